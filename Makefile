@@ -1,0 +1,31 @@
+# make demo: simulate a strip, replay it through the monitor, print kappa1 against the truth.
+# make test: the whole test suite.  Both create .venv on first use.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+DEMO := build/demo
+
+.PHONY: demo test bench clean
+
+$(STAMP): requirements.txt setup.py
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps \
+		--no-build-isolation -e .
+	touch $@
+
+demo: $(STAMP)
+	rm -rf $(DEMO)
+	$(BIN)/radist simulate --out $(DEMO)/flight --corner-px 15 --seed 1
+	$(BIN)/radist replay $(DEMO)/flight --params config/monitor.yaml --out $(DEMO)/replay
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q test
+
+bench: $(STAMP)
+	$(BIN)/python scripts/bench_accuracy.py
+	$(BIN)/python scripts/bench_latency.py
+
+clean:
+	rm -rf build out $(VENV)

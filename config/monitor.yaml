@@ -1,0 +1,37 @@
+# Parameters of the radist_ros monitor node (ROS 2 --params-file layout).
+# `radist replay --params config/monitor.yaml` reads the same file, so node and replay agree.
+# Units are in the names; descriptions, ranges: radist_ros/params.py or `ros2 param describe`.
+/**:
+  ros__parameters:
+    max_tilt_deg: 5.0
+    target_overlap: 0.7
+    min_overlap: 0.45
+    max_heading_change_deg: 10.0
+    ground_altitude_m: 0.0
+    max_pose_gap_s: 0.5
+    feature_method: 'sift'
+    max_features: 1000
+    feature_scale: 0.5
+    ratio_test: 0.8
+    ransac_threshold_px: 6.0
+    min_matches: 30
+    robust_scale_px: 1.0
+    window_pairs: 16
+    refine_tolerance: 0.1
+    refine_max_iterations: 4
+    use_attitude: true
+    attitude_accuracy_deg: 0.1
+    straight_flight_sigma_deg: 0.2
+    attitude_check_factor: 3.0
+    detect_p_value: 0.01
+    detect_min_r2: 0.5
+    detect_min_corner_px: 2.5
+    detect_min_pairs: 3
+    hysteresis_on: 2
+    hysteresis_off: 3
+    fx: 0.0
+    fy: 0.0
+    cx: 0.0
+    cy: 0.0
+    mount_xyzw: [0.0, 0.0, 0.0, 1.0]
+    mount_xyz_m: [0.0, 0.0, 0.0]

@@ -1,0 +1,25 @@
+# Radial distortion estimate over the monitor's window of keyframe pairs.
+#
+# kappa1 convention (paper, Duan et al. 2017 eq. 1-2): correction model
+#   x_ideal = x_dist * (1 + kappa1 * r_dist^2), normalized coordinates (x = (u - cx) / fx),
+#   origin at the principal point; dimensionless; positive = barrel.
+# k1_opencv: OpenCV / ROS plumb_bob forward model x_dist = x_ideal * (1 + k1 r_ideal^2),
+#   least-squares fitted to the total kappa1 over the image (roughly -kappa1).
+
+std_msgs/Header header
+float64 kappa1                      # best estimate (residual to the CameraInfo calibration)
+float64 kappa1_std                  # 1-sigma standard error
+float64 kappa1_phi                  # from the phi trend (eq. 10-11)
+float64 kappa1_bz                   # from the b_z parabola (eq. 10-11)
+float64 kappa1_total                # prior calibration + residual, paper convention
+float64 k1_opencv
+float64 corner_distortion_px        # kappa1 r^3 f at the farthest image corner, px
+string method                       # e.g. phi_trend/attitude_reference, phi_trend/straight_flight
+string attitude_reason              # why the attitude reference was or was not used
+uint32 frames_in_window
+uint32 pairs_in_window
+float64 phi_slope                   # d(phi)_n / dB_n, rad per normalized baseline (= -2 kappa1)
+float64 phi_slope_p_value           # two-sided t-test of the slope against zero
+float64 trend_r2                    # share of the per-pair phi variation the trend explains
+bool bz_agrees                      # b_z curvature has the sign of the phi trend
+bool detected                       # debounced verdict (hysteresis)

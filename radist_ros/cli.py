@@ -1,0 +1,189 @@
+"""The ``radist`` command line: simulate, replay, from-orientation.
+
+Every subcommand is a function returning an exit code; errors a user can fix print one line
+``radist: error: ...`` and exit 1 (2 for bad arguments), never a traceback.
+"""
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+CONVENTION_HELP = (
+    'Conventions: kappa1 is the paper\'s (Duan et al. 2017) correction model '
+    'x_ideal = x_dist (1 + kappa1 r_dist^2) in normalized coordinates (f = 1, origin at the '
+    'principal point), dimensionless, positive = barrel. k1_opencv is the OpenCV/ROS plumb_bob '
+    'forward model x_dist = x_ideal (1 + k1 r^2), fitted over the image (about -kappa1). '
+    'Corner distortion is kappa1 r^3 f in px at the farthest corner.')
+
+
+def _simulate(args) -> int:
+    from .simulate import Flight, FlightSpec, write_flight_bag
+
+    if args.kappa1 is not None and args.corner_px is not None:
+        raise UserError('give --kappa1 or --corner-px, not both')
+    corner = args.corner_px if args.corner_px is not None else (
+        None if args.kappa1 is not None else 15.0)
+    spec = FlightSpec(kappa1=args.kappa1, corner_px=corner, frames=args.frames,
+                      heading_deg=args.heading_deg,
+                      attitude_noise_deg=args.attitude_noise_deg,
+                      attitude_error_deg=args.attitude_error_deg, relief_m=args.relief_m,
+                      seed=args.seed)
+    if spec.frames < 3:
+        raise UserError('--frames must be at least 3')
+    out = Path(args.out)
+    if out.exists():
+        raise UserError(f'{out} exists already')
+    flight = Flight(spec)
+    truth_path = write_flight_bag(flight, out, args.storage, args.compressed)
+    truth = flight.truth()
+    print(f'wrote {out} ({spec.frames} frames, {args.storage}'
+          f'{", compressed" if args.compressed else ""}); truth in {truth_path}: '
+          f'kappa1 = {truth["kappa1"]:.6g}, corner {truth["corner_distortion_px"]:.2f} px')
+    return 0
+
+
+def _load_params(path: str | None):
+    from .params import load_params_file, make_params
+
+    return load_params_file(path) if path else make_params()
+
+
+def _replay(args) -> int:
+    from .replay import replay_bag
+
+    params = _load_params(args.params)
+    out = Path(args.out) if args.out else Path('out') / Path(args.bag).name
+    summary = replay_bag(Path(args.bag), params, out, args.image_topic, args.pose_topic,
+                         args.camera_info_topic)
+    _print_summary(summary, out)
+    truth_path = Path(str(args.bag).rstrip('/') + '.truth.json')
+    if truth_path.exists():
+        truth = json.loads(truth_path.read_text())['kappa1']
+        error = summary['kappa1'] - truth
+        relative = f', {100 * error / truth:+.2f} %' if truth else ''
+        print(f'truth:  kappa1 = {truth:.6g} ({truth_path.name}); error {error:+.3g}{relative}, '
+              f'{abs(error) / summary["kappa1_std"]:.2f} sigma')
+    return 0
+
+
+def _print_summary(summary: dict, out: Path) -> None:
+    rejected = ', '.join(f'{k} {v}' for k, v in sorted(summary['frames_rejected'].items()))
+    print(f'kappa1 = {summary["kappa1"]:.6g} +- {summary["kappa1_std"]:.2g} (paper convention; '
+          f'from phi {summary["kappa1_phi"]:.6g}, from b_z {summary["kappa1_bz"]:.6g}), '
+          f'k1_opencv = {summary["k1_opencv"]:.6g}, corner {summary["corner_distortion_px"]:.2f}'
+          f' px, detected: {summary["detected"]}')
+    print(f'method {summary["method"]}; {summary["frames_used"]} keyframes in '
+          f'{summary["strips"]} strip(s), rejected: {rejected or "none"}')
+    print(f'summary: {out / "summary.json"}')
+
+
+def _from_orientation(args) -> int:
+    from .table import read_table, table_estimates
+
+    params = _load_params(args.params)
+    names, table = read_table(args.table)
+    rows = table_estimates(table, args.focal, args.baseline, params, args.corner_radius,
+                           args.pixel_size)
+    for row in rows:
+        if args.json:
+            print(json.dumps({k: row[k] for k in ('n', 'kappa1_bz', 'kappa1_phi', 'detected')}))
+        else:
+            print(f'{names[0]}~{names[row["n"] - 1]}  n={row["n"]}  kappa1(b_z) = '
+                  f'{row["kappa1_bz"]:.4e}  kappa1(phi) = {row["kappa1_phi"]:.4e}  '
+                  f'detected: {row["detected"]}'
+                  + ('' if row['detected'] else f'  ({"; ".join(row["failed"])})'))
+    return 0
+
+
+class UserError(Exception):
+    """A mistake in the command line that the user can fix."""
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f'must be a positive number, got {text}')
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='radist', description='Monitor a UAV camera\'s radial '
+                                     'lens distortion from its image strips. ' + CONVENTION_HELP)
+    sub = parser.add_subparsers(dest='command', required=True)
+
+    sim = sub.add_parser('simulate', help='render a simulated strip into a rosbag2',
+                         description='Render a UAV strip over textured terrain through a camera '
+                         'with known radial distortion and write a rosbag2 (+ <bag>.truth.json). '
+                         'Camera 1280x960, f = 1100 px, 80 m above ground, yaw north-up. '
+                         + CONVENTION_HELP)
+    sim.add_argument('--out', required=True, help='bag directory to create')
+    sim.add_argument('--kappa1', type=float, help='true kappa1 (paper convention)')
+    sim.add_argument('--corner-px', type=float, help='true corner distortion in px '
+                     '(default 15 when --kappa1 is not given)')
+    sim.add_argument('--frames', type=int, default=25, help='images in the strip (default 25; '
+                     'consecutive images overlap 85 %%, the monitor keeps every other one)')
+    sim.add_argument('--heading-deg', type=float, default=0.0, help='compass heading of the '
+                     'flight, deg (0 north = image up, 90 east = image right)')
+    sim.add_argument('--attitude-noise-deg', type=float, default=0.1, help='how much the true '
+                     'attitude wanders, deg 1-sigma per axis')
+    sim.add_argument('--attitude-error-deg', type=float, default=0.05, help='error of the '
+                     'published attitude, deg 1-sigma per axis')
+    sim.add_argument('--relief-m', type=float, default=2.0, help='terrain relief amplitude, m')
+    sim.add_argument('--seed', type=int, default=0)
+    sim.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    sim.add_argument('--compressed', action='store_true', help='JPEG CompressedImage on '
+                     '/camera/image_raw/compressed instead of mono8 Image')
+    sim.set_defaults(func=_simulate)
+
+    rep = sub.add_parser('replay', help='run a bag through the monitor, write summary.json',
+                         description='Replay a bag (ROS 1, ROS 2 sqlite3 or mcap) through the '
+                         'monitor pipeline and write OUT/summary.json. Topics are found '
+                         'automatically when unambiguous. ' + CONVENTION_HELP)
+    rep.add_argument('bag')
+    rep.add_argument('--image-topic')
+    rep.add_argument('--pose-topic')
+    rep.add_argument('--camera-info-topic')
+    rep.add_argument('--params', help='ROS 2 parameter file (config/monitor.yaml layout)')
+    rep.add_argument('--out', help='output folder (default out/<bag name>)')
+    rep.set_defaults(func=_replay)
+
+    tab = sub.add_parser('from-orientation', help='kappa1 from an existing continuous relative '
+                         'orientation table', description='Read a CSV with columns image,bx,by,'
+                         'bz,phi,omega,kappa (cumulative against the first image, angles in rad, '
+                         'as Duan Table I) and print, for every n, kappa1 from (b_z)_n and '
+                         '(phi)_n by eq. (11) and the detection verdict. kappa1 is in the '
+                         'units of the table (1 / unit^2) with the paper\'s sign.')
+    tab.add_argument('table')
+    tab.add_argument('--focal', type=_positive, required=True, help='focal length f, table units')
+    tab.add_argument('--baseline', type=_positive, required=True, help='per-pair baseline b, '
+                     'table units')
+    tab.add_argument('--corner-radius', type=_positive, help='image corner radius, table units '
+                     '(with --pixel-size enables the corner-size criterion)')
+    tab.add_argument('--pixel-size', type=_positive, help='table units per pixel')
+    tab.add_argument('--params', help='ROS 2 parameter file for the detection thresholds')
+    tab.add_argument('--json', action='store_true', help='one JSON object per line')
+    tab.set_defaults(func=_from_orientation)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``radist``."""
+    from .bagio import BagError
+    from .params import ParamsError
+    from .table import TableError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (UserError, BagError, ParamsError, TableError, OSError) as err:
+        print(f'radist: error: {err}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print('radist: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,294 @@
+"""The monitor pipeline: frames, poses and intrinsics in; pair records and estimates out.
+
+ROS-free and single-threaded: the rclpy node and the bag replay both feed one :class:`Pipeline`.
+A frame waits (in a short queue) until a pose at or after its stamp has arrived, so that the pose
+can be interpolated; :meth:`Pipeline.flush` processes what is left at the end of a bag.
+"""
+
+from collections import Counter, deque
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .chaining import StripState, scale_transfer
+from .conventions import (
+    corner_distortion_px, kappa1_from_corner_px, kappa1_from_opencv_k1, norm_from_px,
+    opencv_k1_from_kappa1, phi_omega_kappa_from_rotation, photo_relative_rotation,
+    rotation_about_z)
+from .estimation import (
+    Hysteresis, decide_attitude_reference, detection_test, fit_kappa1_bz, fit_kappa1_phi)
+from .features import FeatureMatcher, Features
+from .keyframes import KeyframeSelector
+from .orientation import align_points, baseline_angle_rad
+from .params import Params
+from .poses import CameraPose, PoseBuffer
+from .records import Estimate, PairRecord, Rejection
+from .refinement import PairData, image_scale_baseline, orient_pair, refine
+
+MAX_PENDING_FRAMES = 8
+POSE_SPAN_S = 30.0
+NEGLIGIBLE_CORNER_PX = 0.5
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Image size (px), pinhole matrix K (px) and a prior plumb_bob calibration D (OpenCV k1,
+    k2, p1, p2, k3; zeros when the camera is uncalibrated)."""
+
+    width: int
+    height: int
+    K: np.ndarray
+    D: np.ndarray = field(default_factory=lambda: np.zeros(5))
+
+    @property
+    def has_prior(self) -> bool:
+        return bool(np.any(np.asarray(self.D) != 0))
+
+    def prior_kappa1(self) -> float:
+        """The prior's k1 expressed in the paper's convention (fitted over the image)."""
+        if not self.has_prior:
+            return 0.0
+        return kappa1_from_opencv_k1(float(self.D[0]), self.width, self.height, self.K)
+
+
+@dataclass
+class _Keyframe:
+    stamp_ns: int
+    features: Features
+    pose: CameraPose
+
+
+@dataclass
+class _Strip:
+    strip_id: int
+    angle_rad: float | None = None
+    state: StripState = field(default_factory=StripState.start)
+    last_pair: PairData | None = None
+
+
+class Pipeline:
+    """Feed with :meth:`set_camera`, :meth:`add_pose`, :meth:`add_image`; each returns events
+    (:class:`Rejection`, :class:`PairRecord`, :class:`Estimate`)."""
+
+    def __init__(self, params: Params, camera: Camera | None = None):
+        self.params = params
+        self.matcher = FeatureMatcher(params.feature_method, params.max_features,
+                                      params.feature_scale, params.ratio_test,
+                                      params.ransac_threshold_px, params.min_matches)
+        self.poses = PoseBuffer(POSE_SPAN_S, params.max_pose_gap_s, params.mount_xyzw,
+                                params.mount_xyz_m)
+        self.camera: Camera | None = None
+        self.selector: KeyframeSelector | None = None
+        self.window: deque[PairData] = deque(maxlen=params.window_pairs)
+        self.hysteresis = Hysteresis(params.hysteresis_on, params.hysteresis_off)
+        self.frames_received = 0
+        self.keyframes = 0
+        self.frames_skipped = 0
+        self.frames_dropped = 0
+        self.frames_rejected: Counter[str] = Counter()
+        self.poses_rejected: Counter[str] = Counter()
+        self.latest_estimate: Estimate | None = None
+        self._pending: deque[tuple[int, np.ndarray]] = deque()
+        self._last_image_ns: int | None = None
+        self._previous: _Keyframe | None = None
+        self._strip: _Strip | None = None
+        self._strip_count = 0
+        if camera is not None:
+            self.set_camera(camera)
+
+    # -- inputs -------------------------------------------------------------------------------
+    def set_camera(self, camera: Camera) -> None:
+        """Set or update the intrinsics (a change of K or D restarts the window)."""
+        if self.camera is not None and np.array_equal(camera.K, self.camera.K) and \
+                np.array_equal(camera.D, self.camera.D) and \
+                (camera.width, camera.height) == (self.camera.width, self.camera.height):
+            return
+        if self.camera is not None:
+            self.reset()
+        p = self.params
+        self.camera = camera
+        self.selector = KeyframeSelector(camera.width, camera.height, camera.K, p.max_tilt_deg,
+                                         p.target_overlap, p.min_overlap,
+                                         p.max_heading_change_deg, p.ground_altitude_m)
+
+    def add_pose(self, stamp_ns: int, position_m, quaternion_xyzw) -> list:
+        """Buffer a pose of the pose frame (mount applied here); process frames it unblocks."""
+        reason = self.poses.add(stamp_ns, position_m, quaternion_xyzw)
+        if reason:
+            self.poses_rejected[reason] += 1
+        return self._drain(final=False)
+
+    def add_image(self, stamp_ns: int, gray: np.ndarray) -> list:
+        """Queue an 8-bit grayscale frame; it is processed once its pose can be interpolated."""
+        self.frames_received += 1
+        if self._last_image_ns is not None and stamp_ns <= self._last_image_ns:
+            return [self._reject(stamp_ns, 'out_of_order')]
+        self._last_image_ns = stamp_ns
+        self._pending.append((stamp_ns, gray))
+        events = []
+        while len(self._pending) > MAX_PENDING_FRAMES:
+            self._pending.popleft()
+            self.frames_dropped += 1
+        events += self._drain(final=False)
+        return events
+
+    def reject_frame(self, stamp_ns: int, reason: str) -> Rejection:
+        """Count a frame an adapter could not decode (bad encoding, size mismatch...)."""
+        self.frames_received += 1
+        return self._reject(stamp_ns, reason)
+
+    def flush(self) -> list:
+        """Process every queued frame with the poses there are (end of a bag)."""
+        return self._drain(final=True)
+
+    def reset(self) -> None:
+        """Forget the window, the strips and the verdict (e.g. after a lens change)."""
+        self.window.clear()
+        self.hysteresis.reset()
+        self._pending.clear()
+        self._previous = None
+        self._strip = None
+        self.latest_estimate = None
+        if self.selector is not None:
+            self.selector.reset()
+
+    # -- processing ---------------------------------------------------------------------------
+    def _reject(self, stamp_ns: int, reason: str) -> Rejection:
+        self.frames_rejected[reason] += 1
+        return Rejection(stamp_ns, reason)
+
+    def _drain(self, final: bool) -> list:
+        events = []
+        while self._pending and (final or self.poses.covers(self._pending[0][0])):
+            stamp_ns, gray = self._pending.popleft()
+            events += self._process(stamp_ns, gray)
+        return events
+
+    def _ensure_camera(self, gray: np.ndarray) -> bool:
+        p = self.params
+        if self.camera is None and p.fx > 0 and p.fy > 0:
+            K = np.array([[p.fx, 0.0, p.cx], [0.0, p.fy, p.cy], [0.0, 0.0, 1.0]])
+            self.set_camera(Camera(gray.shape[1], gray.shape[0], K))
+        return self.camera is not None
+
+    def _photo(self, points_px: np.ndarray) -> np.ndarray:
+        """Pixels to photogrammetric normalized coordinates (y up), prior calibration removed."""
+        cam = self.camera
+        if cam.has_prior:
+            norm = cv2.undistortPoints(points_px.reshape(-1, 1, 2), cam.K,
+                                       np.asarray(cam.D, float)).reshape(-1, 2)
+        else:
+            norm = norm_from_px(points_px, cam.K)
+        return norm * np.array([1.0, -1.0])
+
+    def _process(self, stamp_ns: int, gray: np.ndarray) -> list:
+        if not self._ensure_camera(gray):
+            return [self._reject(stamp_ns, 'no_camera_info')]
+        if gray.shape != (self.camera.height, self.camera.width):
+            return [self._reject(stamp_ns, 'size_mismatch')]
+        pose = self.poses.at(stamp_ns)
+        if isinstance(pose, str):
+            return [self._reject(stamp_ns, pose)]
+        decision = self.selector.decide(pose)
+        if decision.action == 'reject':
+            return [self._reject(stamp_ns, decision.reason)]
+        if decision.action == 'skip':
+            self.frames_skipped += 1
+            return []
+        features = self.matcher.extract(gray)
+        if len(features.points_px) < self.params.min_matches:
+            return [self._reject(stamp_ns, 'textureless')]
+        keyframe = _Keyframe(stamp_ns, features, pose)
+        if decision.new_strip or self._previous is None or self._strip is None:
+            self._start_strip(keyframe)
+            return []
+        return self._add_pair(keyframe)
+
+    def _start_strip(self, keyframe: _Keyframe) -> None:
+        self._strip_count += 1
+        self._strip = _Strip(self._strip_count)
+        self._previous = keyframe
+        self.selector.accept(keyframe.pose, new_strip=True)
+        self.keyframes += 1
+
+    def _add_pair(self, keyframe: _Keyframe) -> list:
+        prev, strip, p = self._previous, self._strip, self.params
+        matches = self.matcher.match(prev.features, keyframe.features)
+        if not matches.ok:
+            key = 'textureless' if matches.reason.startswith('textureless') else 'few_matches'
+            return [self._reject(keyframe.stamp_ns, key)]
+        left = self._photo(prev.features.points_px[matches.idx_left])
+        right = self._photo(keyframe.features.points_px[matches.idx_right])
+        angle = baseline_angle_rad(left, right) if strip.angle_rad is None else strip.angle_rad
+        left, right = align_points(left, angle), align_points(right, angle)
+        if image_scale_baseline(left, right) < 1e-3:
+            return [self._reject(keyframe.stamp_ns, 'no_parallax')]
+        rz = rotation_about_z(angle)
+        relative = rz.T @ photo_relative_rotation(prev.pose.map_from_optical,
+                                                  keyframe.pose.map_from_optical) @ rz
+        pair = PairData(strip.strip_id, prev.stamp_ns, keyframe.stamp_ns, left, right,
+                        matches.idx_left, matches.idx_right,
+                        phi_omega_kappa_from_rotation(relative),
+                        index_in_strip=strip.state.pairs + 1)
+        kappa_c = self.latest_estimate.kappa1 if self.latest_estimate else 0.0
+        orient_pair(pair, kappa_c, self.camera.K[0, 0], p.robust_scale_px)
+        if not pair.ro.converged or pair.ro.inliers < p.min_matches // 2:
+            return [self._reject(keyframe.stamp_ns, 'orientation_failed')]
+        strip.angle_rad = angle
+        if strip.last_pair is not None:
+            s = scale_transfer(strip.last_pair, pair)
+            pair.scale = strip.last_pair.scale * (s if s is not None else 1.0)
+        strip.state.advance(pair)
+        strip.last_pair = pair
+        self.window.append(pair)
+        self._previous = keyframe
+        self.selector.accept(keyframe.pose, new_strip=False)
+        self.keyframes += 1
+        ro = pair.ro
+        phi_n = strip.state.angles[0]
+        record = PairRecord(pair.stamp_left_ns, pair.stamp_right_ns, pair.strip_id,
+                            pair.index_in_strip, ro.bx, ro.by, ro.bz, ro.phi_rad, ro.omega_rad,
+                            ro.kappa_rad, ro.inliers, ro.residual_rms_px, pair.kappa_c,
+                            float(strip.state.centre[0]), float(strip.state.centre[2]), phi_n)
+        estimate = self._estimate(keyframe.stamp_ns)
+        return [record, estimate]
+
+    def _estimate(self, stamp_ns: int) -> Estimate:
+        p, cam = self.params, self.camera
+        pairs = list(self.window)
+        decision = decide_attitude_reference([q.observation() for q in pairs],
+                                             p.attitude_accuracy_deg, p.straight_flight_sigma_deg,
+                                             p.attitude_check_factor, p.use_attitude)
+        sigma_ref = np.radians(np.sqrt(2.0) * p.attitude_accuracy_deg if decision.used
+                               else p.straight_flight_sigma_deg)
+
+        def estimate(window):
+            return fit_kappa1_phi([q.observation() for q in window], sigma_ref, decision.used)
+
+        floor = kappa1_from_corner_px(NEGLIGIBLE_CORNER_PX, cam.width, cam.height, cam.K)
+        phi_fit, _ = refine(pairs, estimate, cam.K[0, 0], p.robust_scale_px, p.refine_tolerance,
+                            floor, p.refine_max_iterations)
+        bz_fit = fit_kappa1_bz([q.observation() for q in pairs], decision.used)
+        corner = corner_distortion_px(phi_fit.kappa1, cam.width, cam.height, cam.K)
+        corner_std = abs(corner_distortion_px(phi_fit.std, cam.width, cam.height, cam.K))
+        test = detection_test(phi_fit, bz_fit, corner, p.detect_p_value, p.detect_min_r2,
+                              p.detect_min_corner_px, p.detect_min_pairs, len(pairs))
+        detected = self.hysteresis.update(test.passed)
+        prior = cam.prior_kappa1()
+        total = prior + phi_fit.kappa1
+        strips = len({q.strip_id for q in pairs})
+        estimate_record = Estimate(
+            stamp_ns=stamp_ns, kappa1=phi_fit.kappa1, kappa1_std=phi_fit.std,
+            kappa1_phi=phi_fit.kappa1, kappa1_phi_std=phi_fit.std, kappa1_bz=bz_fit.kappa1,
+            kappa1_bz_std=bz_fit.std,
+            k1_opencv=opencv_k1_from_kappa1(total, cam.width, cam.height, cam.K),
+            corner_distortion_px=corner, corner_distortion_std_px=corner_std,
+            method='phi_trend/' + ('attitude_reference' if decision.used else 'straight_flight'),
+            attitude_reason=decision.reason, pairs_in_window=len(pairs),
+            frames_in_window=len(pairs) + strips, phi_slope=-2.0 * phi_fit.kappa1,
+            phi_slope_p=test.p_value, trend_r2=test.trend_r2, bz_agrees=test.bz_agrees,
+            test_passed=test.passed, test_failed=tuple(test.failed), detected=detected,
+            prior_kappa1=prior, total_kappa1=total)
+        self.latest_estimate = estimate_record
+        return estimate_record

@@ -1,0 +1,32 @@
+"""ament_python package radist_ros: `colcon build` on a ROS 2 install, `pip install -e .` here."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'radist_ros'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools', 'numpy', 'opencv-python-headless', 'scipy', 'rosbags',
+                      'PyYAML'],
+    zip_safe=True,
+    maintainer='radist developers',
+    maintainer_email='radist@example.com',
+    description='In-flight radial lens distortion monitor for UAV cameras (Duan et al. 2017).',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    python_requires='>=3.11',
+    entry_points={
+        'console_scripts': [
+            'radist = radist_ros.cli:main',
+        ],
+    },
+)
