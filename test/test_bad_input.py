@@ -1,0 +1,115 @@
+"""Bad input: one readable line and a non-zero exit, or the frame skipped and counted."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from radist_ros import bagio
+from radist_ros.cli import main
+
+from conftest import write_custom_bag
+
+
+def run_cli(*args):
+    """The real command in a subprocess: exit code and stderr (checks there is no traceback)."""
+    proc = subprocess.run([sys.executable, '-m', 'radist_ros.cli', *args], capture_output=True,
+                          text=True, timeout=300)
+    assert 'Traceback' not in proc.stderr
+    return proc.returncode, proc.stderr
+
+
+def summary_of(out_dir):
+    return json.loads((out_dir / 'summary.json').read_text())
+
+
+def test_missing_bag(tmp_path):
+    code, err = run_cli('replay', str(tmp_path / 'nope'))
+    assert code == 1 and err.strip().count('\n') == 0 and 'no such bag' in err
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_truncated_bag_is_one_line(tmp_path, small_flight, storage):
+    bag = write_custom_bag(tmp_path / 'bag', small_flight, storage=storage)
+    db = next(bag.glob('*.mcap' if storage == 'mcap' else '*.db3'))
+    data = db.read_bytes()
+    db.write_bytes(data[:int(len(data) * 0.7)])
+    code, err = run_cli('replay', str(bag), '--out', str(tmp_path / 'out'))
+    assert code == 1 and err.strip().count('\n') == 0, err
+    assert 'radist: error:' in err
+    if (tmp_path / 'out' / 'summary.json').exists():  # damage found part-way: partial kept
+        summary = summary_of(tmp_path / 'out')
+        assert summary['partial'] is True and summary['frames_received'] > 0
+
+
+def test_garbage_file_is_not_a_bag(tmp_path):
+    bag = tmp_path / 'junk.bag'
+    bag.write_bytes(b'\x00garbage' * 100)
+    code, err = run_cli('replay', str(bag))
+    assert code == 1 and 'cannot open bag' in err
+
+
+@pytest.mark.parametrize('missing', ['pose', 'images'])
+def test_bag_without_topic(tmp_path, small_flight, missing):
+    bag = write_custom_bag(tmp_path / 'bag', small_flight, with_pose=missing != 'pose',
+                           with_images=missing != 'images')
+    code, err = run_cli('replay', str(bag))
+    assert code == 1
+    assert ('no pose topic' if missing == 'pose' else 'no sensor_msgs/Image') in err
+
+
+def test_unknown_topic_option(tmp_path, small_flight):
+    bag = write_custom_bag(tmp_path / 'bag', small_flight)
+    code, err = run_cli('replay', str(bag), '--image-topic', '/nope')
+    assert code == 1 and 'topic /nope not in bag' in err
+
+
+def test_unknown_encoding_and_bad_step_are_counted(tmp_path, small_flight):
+    def image(i, stamp, gray):
+        msg = bagio.image_msg(stamp, gray)
+        if i == 3:
+            msg.encoding = 'yuv422'
+        if i == 5:
+            msg.step = msg.width * 2  # says 2 bytes per pixel, data has 1
+        return msg
+
+    bag = write_custom_bag(tmp_path / 'bag', small_flight, image_msg=image)
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out')]) == 0
+    summary = summary_of(tmp_path / 'out')
+    assert summary['frames_rejected'] == {'unsupported_encoding': 1, 'size_mismatch': 1}
+    assert np.isfinite(summary['kappa1'])
+
+
+def test_nan_poses_are_counted_and_bridged(tmp_path, small_flight):
+    def pose(i, stamp, position, rot):
+        if i % 10 == 3:
+            position = np.array([np.nan, 0.0, 0.0])
+        return bagio.pose_msg(stamp, position, rot)
+
+    bag = write_custom_bag(tmp_path / 'bag', small_flight, pose_msg=pose)
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out')]) == 0
+    summary = summary_of(tmp_path / 'out')
+    assert summary['poses_rejected']['bad_pose'] > 10
+    assert summary['frames_rejected'] == {}
+
+
+def test_all_poses_nan_gives_one_line_error(tmp_path, small_flight):
+    def pose(i, stamp, position, rot):
+        return bagio.pose_msg(stamp, np.full(3, np.nan), rot)
+
+    bag = write_custom_bag(tmp_path / 'bag', small_flight, pose_msg=pose)
+    code, err = run_cli('replay', str(bag), '--out', str(tmp_path / 'out'))
+    assert code == 1 and 'no estimate' in err and 'no_pose' in err
+    summary = summary_of(tmp_path / 'out')
+    # frames wait for a pose in a bounded queue: the overflow is dropped and counted too
+    assert summary['frames_rejected']['no_pose'] + summary['frames_dropped'] == 13
+    assert summary['poses_rejected']['bad_pose'] == len(list(small_flight.poses()))
+
+
+def test_bad_params_file(tmp_path, small_flight):
+    params = tmp_path / 'p.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    max_tilt_deg: 99.0\n')
+    code, err = run_cli('replay', str(tmp_path / 'x'), '--params', str(params))
+    assert code == 1 and 'max_tilt_deg must be in' in err

@@ -1,0 +1,52 @@
+"""Simulated strips written as real bags (mcap, sqlite3, raw, compressed) and replayed."""
+
+import json
+
+import pytest
+
+from radist_ros.cli import main
+from radist_ros.simulate import Flight, FlightSpec, write_flight_bag
+
+
+@pytest.fixture(scope='module')
+def default_truth():
+    return Flight(FlightSpec(corner_px=15.0, seed=11)).truth()['kappa1']
+
+
+@pytest.mark.parametrize('storage,compressed', [('mcap', False), ('sqlite3', True)])
+def test_default_strip_within_5_percent(tmp_path, capsys, storage, compressed, default_truth):
+    bag = tmp_path / 'flight'
+    args = ['simulate', '--out', str(bag), '--corner-px', '15', '--seed', '11',
+            '--storage', storage] + (['--compressed'] if compressed else [])
+    assert main(args) == 0
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out')]) == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    assert summary['kappa1'] == pytest.approx(default_truth, rel=0.05)
+    assert summary['detected'] is True
+    assert summary['k1_opencv'] < 0  # barrel in OpenCV's forward convention
+    assert summary['frames_used'] == 13 and summary['frames_rejected'] == {}
+    assert abs(summary['kappa1'] - default_truth) < 3 * summary['kappa1_std']
+    out = capsys.readouterr().out
+    assert 'truth:' in out and 'kappa1 =' in out
+
+
+def test_distortion_free_strip_is_not_detected(tmp_path):
+    bag = tmp_path / 'flat'
+    assert main(['simulate', '--out', str(bag), '--corner-px', '0', '--seed', '12',
+                 '--frames', '17', '--heading-deg', '90']) == 0
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out')]) == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    assert summary['detected'] is False
+    assert abs(summary['corner_distortion_px']) < 1.0
+
+
+def test_bad_attitude_is_dropped_with_reason(tmp_path, small_flight):
+    spec = FlightSpec(corner_px=8.0, seed=6, attitude_error_deg=3.0, attitude_noise_deg=0.05,
+                      width=640, height=480, focal_px=550.0, frames=13)
+    flight = Flight(spec)
+    write_flight_bag(flight, tmp_path / 'bag')
+    assert main(['replay', str(tmp_path / 'bag'), '--out', str(tmp_path / 'out')]) == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    assert summary['method'] == 'phi_trend/straight_flight'
+    assert 'disagrees' in summary['last_estimate']['attitude_reason']
+    assert summary['kappa1'] == pytest.approx(flight.kappa1, rel=0.1)
