@@ -113,3 +113,41 @@ def test_bad_params_file(tmp_path, small_flight):
     params.write_text('/**:\n  ros__parameters:\n    max_tilt_deg: 99.0\n')
     code, err = run_cli('replay', str(tmp_path / 'x'), '--params', str(params))
     assert code == 1 and 'max_tilt_deg must be in' in err
+
+
+def test_textureless_and_out_of_order_frames_are_counted(tmp_path, small_flight):
+    def image(i, stamp, gray):
+        if i == 4:
+            return bagio.image_msg(stamp, np.full_like(gray, 128))  # a blank keyframe
+        if i == 7:
+            return bagio.image_msg(stamp - 2_000_000_000, gray)  # header stamp goes back
+        return bagio.image_msg(stamp, gray)
+
+    bag = write_custom_bag(tmp_path / 'bag', small_flight, image_msg=image)
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out')]) == 0
+    summary = summary_of(tmp_path / 'out')
+    assert summary['frames_rejected'] == {'textureless': 1, 'out_of_order': 1}
+    assert summary['strips'] == 1  # the strip carried on past the blank frame
+    assert summary['kappa1'] == pytest.approx(small_flight.kappa1, rel=0.15)
+
+
+def test_intrinsics_fall_back_to_parameters(tmp_path, small_flight):
+    spec = small_flight.spec
+
+    def no_info_bag(path):
+        with bagio.BagWriter(path) as writer:
+            for stamp, pos, rot in small_flight.poses():
+                writer.write('/pose', bagio.POSE_TYPES[0], stamp, bagio.pose_msg(stamp, pos, rot))
+            for stamp, gray in small_flight.images():
+                writer.write('/img', bagio.IMAGE_TYPE, stamp, bagio.image_msg(stamp, gray))
+        return path
+
+    bag = no_info_bag(tmp_path / 'bag')
+    code, err = run_cli('replay', str(bag), '--out', str(tmp_path / 'a'))
+    assert code == 1 and 'no_camera_info' in err
+    params = tmp_path / 'p.yaml'
+    params.write_text('/**:\n  ros__parameters:\n'
+                      f'    fx: {spec.focal_px}\n    fy: {spec.focal_px}\n'
+                      f'    cx: {spec.K[0, 2]}\n    cy: {spec.K[1, 2]}\n')
+    assert main(['replay', str(bag), '--params', str(params), '--out', str(tmp_path / 'b')]) == 0
+    assert summary_of(tmp_path / 'b')['kappa1'] == pytest.approx(small_flight.kappa1, rel=0.15)

@@ -1,0 +1,154 @@
+"""Accuracy benchmark: 60 seeded simulated strips, monitor estimate vs truth vs Duan eq. (11).
+
+Grid: corner distortion 0, 5, 10, 20, 40 px x heading 0, 45, 90 deg x attitude wander 0.1, 1 deg
+x published attitude error 0.05, 3 deg (default 25-frame strip, 1280x960, f = 1100 px).
+Each strip runs the same Pipeline as `radist replay`, fed in memory (no bag I/O). The paper's
+endpoint estimator is eq. (11) on the window's pairs re-oriented without correction.
+Writes docs/benchmark_accuracy.json and the accuracy section of docs/benchmarks.md.
+
+    python scripts/bench_accuracy.py [--jobs 2] [--quick]
+"""
+
+import argparse
+import itertools
+import json
+import os
+import sys
+from multiprocessing import Pool
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_common import feed_flight, machine  # noqa: E402
+
+from radist_ros.chaining import chain  # noqa: E402
+from radist_ros.estimation import endpoint_kappa1  # noqa: E402
+from radist_ros.params import make_params  # noqa: E402
+from radist_ros.pipeline import Camera, Pipeline  # noqa: E402
+from radist_ros.refinement import orient_pair  # noqa: E402
+from radist_ros.simulate import Flight, FlightSpec  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+CORNERS = (0.0, 5.0, 10.0, 20.0, 40.0)
+HEADINGS = (0.0, 45.0, 90.0)
+NOISES = (0.1, 1.0)
+ERRORS = (0.05, 3.0)
+
+
+def run_strip(case):
+    import cv2
+    cv2.setNumThreads(1)
+    seed, corner, heading, noise, error = case
+    spec = FlightSpec(corner_px=corner, heading_deg=heading, attitude_noise_deg=noise,
+                      attitude_error_deg=error, seed=seed)
+    flight = Flight(spec)
+    pipe = Pipeline(make_params(), Camera(spec.width, spec.height, spec.K))
+    est = feed_flight(pipe, flight)
+    pairs = list(pipe.window)
+    for pair in pairs:  # the paper's estimator works on the uncorrected orientation
+        orient_pair(pair, 0.0, spec.focal_px, pipe.params.robust_scale_px)
+    rows = chain(pairs)
+    steps = len(pairs)
+    b_mean = rows[-1, 0] / steps
+    end_phi, end_bz = endpoint_kappa1(rows[-1, 3], rows[-1, 2], steps, 1.0, b_mean)
+    return {'seed': seed, 'corner_px': corner, 'heading_deg': heading,
+            'attitude_noise_deg': noise, 'attitude_error_deg': error, 'truth': flight.kappa1,
+            'kappa1': est.kappa1, 'kappa1_std': est.kappa1_std, 'kappa1_bz': est.kappa1_bz,
+            'detected': est.detected, 'method': est.method, 'pairs': est.pairs_in_window,
+            'endpoint_phi': end_phi, 'endpoint_bz': end_bz}
+
+
+def rel_errors(rows, key):
+    return np.array([abs(r[key] - r['truth']) / r['truth'] for r in rows])
+
+
+def describe(rows, key):
+    e = rel_errors(rows, key)
+    return f'{100 * np.median(e):.1f} % / {100 * np.percentile(e, 90):.1f} %'
+
+
+def report(results, quick):
+    distorted = [r for r in results if r['corner_px'] >= 10]
+    good = [r for r in distorted if r['attitude_noise_deg'] == 0.1 or
+            r['attitude_error_deg'] == 0.05]
+    hard = [r for r in distorted if r['attitude_noise_deg'] == 1.0 and
+            r['attitude_error_deg'] == 3.0]
+    zero = [r for r in results if r['corner_px'] == 0]
+    five_up = [r for r in results if r['corner_px'] >= 5]
+    five_up_good = [r for r in five_up if not (r['attitude_noise_deg'] == 1.0 and
+                                               r['attitude_error_deg'] == 3.0)]
+    z_hard = [abs(r['kappa1'] - r['truth']) / r['kappa1_std'] for r in hard]
+    lines = [
+        f'### Accuracy ({len(results)} strips{", quick subset" if quick else ""})', '',
+        f'Machine: {machine()}.', '',
+        'Command: `python scripts/bench_accuracy.py` (raw numbers in '
+        '`docs/benchmark_accuracy.json`). Median / 90th percentile of |kappa1 error| / kappa1:',
+        '',
+        '| strips | n | monitor (phi trend, refined) | monitor b_z | Duan eq. 11 (phi)_n | '
+        'Duan eq. 11 (b_z)_n |',
+        '|---|---|---|---|---|---|',
+    ]
+    for name, rows in (('>= 10 px, attitude steady (0.1 deg) or published well (0.05 deg)',
+                        good), ('>= 10 px, wander 1 deg and published error 3 deg', hard)):
+        if rows:
+            lines.append(f'| {name} | {len(rows)} | {describe(rows, "kappa1")} | '
+                         f'{describe(rows, "kappa1_bz")} | {describe(rows, "endpoint_phi")} | '
+                         f'{describe(rows, "endpoint_bz")} |')
+    lines += ['', f'- 0 px strips without detection: {sum(not r["detected"] for r in zero)} of '
+              f'{len(zero)}.',
+              f'- >= 5 px strips detected: {sum(r["detected"] for r in five_up)} of '
+              f'{len(five_up)} (all regimes); {sum(r["detected"] for r in five_up_good)} of '
+              f'{len(five_up_good)} outside the 1 deg / 3 deg regime.']
+    if z_hard:
+        lines.append(f'- 1 deg / 3 deg regime: |error| / published std median '
+                     f'{np.median(z_hard):.2f}, max {np.max(z_hard):.2f}; within 2 std: '
+                     f'{sum(z < 2 for z in z_hard)} of {len(z_hard)}.')
+    used = sum(r['method'].endswith('attitude_reference') for r in results)
+    lines.append(f'- Attitude reference used in {used} of {len(results)} strips (dropped where '
+                 'the published attitude disagreed with the image rotations).')
+    missed = [r for r in five_up_good if not r['detected']]
+    for r in missed:
+        lines.append(f'  - missed: {r["corner_px"]:g} px, heading {r["heading_deg"]:g}, wander '
+                     f'{r["attitude_noise_deg"]:g}, error {r["attitude_error_deg"]:g}')
+    return '\n'.join(lines) + '\n'
+
+
+def update_benchmarks_md(section: str, marker: str) -> None:
+    path = ROOT / 'docs' / 'benchmarks.md'
+    text = path.read_text() if path.exists() else '# Benchmarks\n'
+    begin, end = f'<!-- {marker} -->', f'<!-- /{marker} -->'
+    block = f'{begin}\n{section}{end}'
+    if begin in text:
+        text = text[:text.index(begin)] + block + text[text.index(end) + len(end):]
+    else:
+        text = text.rstrip() + '\n\n' + block + '\n'
+    path.write_text(text)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
+    parser.add_argument('--quick', action='store_true', help='heading 0 only (20 strips)')
+    args = parser.parse_args()
+    headings = HEADINGS[:1] if args.quick else HEADINGS
+    cases = [(i, *c) for i, c in enumerate(itertools.product(CORNERS, headings, NOISES, ERRORS))]
+    with Pool(args.jobs) as pool:
+        results = []
+        for r in pool.imap_unordered(run_strip, cases):
+            results.append(r)
+            err = abs(r['kappa1'] - r['truth']) / r['truth'] if r['truth'] else r['kappa1']
+            print(f'{len(results):3d}/{len(cases)} corner {r["corner_px"]:4.0f} px heading '
+                  f'{r["heading_deg"]:3.0f} wander {r["attitude_noise_deg"]} err '
+                  f'{r["attitude_error_deg"]}: rel err {err:.3f} detected {r["detected"]} '
+                  f'{r["method"]}', flush=True)
+    results.sort(key=lambda r: r['seed'])
+    (ROOT / 'docs').mkdir(exist_ok=True)
+    (ROOT / 'docs' / 'benchmark_accuracy.json').write_text(json.dumps(results, indent=1))
+    section = report(results, args.quick)
+    update_benchmarks_md(section, 'accuracy')
+    print(section)
+
+
+if __name__ == '__main__':
+    main()

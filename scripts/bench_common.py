@@ -1,0 +1,46 @@
+"""Helpers shared by the benchmark scripts: machine facts and feeding a flight in memory."""
+
+import os
+import platform
+from datetime import date
+
+import cv2
+import numpy as np
+
+from radist_ros.conventions import quaternion_xyzw_from_matrix
+from radist_ros.records import Estimate
+
+
+def machine() -> str:
+    """One line: date, CPU model, cores, Python and library versions."""
+    cpu = 'unknown CPU'
+    try:
+        for line in open('/proc/cpuinfo'):
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    cores = os.cpu_count()
+    return (f'{date.today().isoformat()}, {cpu}, {cores} cores, Python '
+            f'{platform.python_version()}, numpy {np.__version__}, OpenCV {cv2.__version__}')
+
+
+def feed_flight(pipeline, flight, on_image=None):
+    """Feed a simulated flight's poses and images in time order; return the last Estimate.
+
+    ``on_image(stamp, gray)`` replaces ``pipeline.add_image`` (for timing), if given.
+    """
+    poses = list(flight.poses())
+    pose_i, last = 0, None
+    for stamp, gray in flight.images():
+        while pose_i < len(poses) and poses[pose_i][0] <= stamp + 30_000_000:
+            s, position, rot = poses[pose_i]
+            events = pipeline.add_pose(s, position, quaternion_xyzw_from_matrix(rot))
+            last = next((e for e in reversed(events) if isinstance(e, Estimate)), last)
+            pose_i += 1
+        events = on_image(stamp, gray) if on_image else pipeline.add_image(stamp, gray)
+        last = next((e for e in reversed(events) if isinstance(e, Estimate)), last)
+    for e in pipeline.flush():
+        last = e if isinstance(e, Estimate) else last
+    return last

@@ -1,0 +1,100 @@
+"""Latency benchmark: time per keyframe at 1280x960 on one core (decode -> estimate).
+
+Frames are rendered first, wrapped in real sensor_msgs/Image (mono8) or CompressedImage (jpeg)
+rosbags messages, then decoded and fed to the Pipeline like the replay does. Per keyframe it
+times decode, feature extraction, matching and the rest (orientation, chaining, estimate,
+refinement). Writes the latency section of docs/benchmarks.md.
+
+    python scripts/bench_latency.py
+"""
+
+import os
+
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_accuracy import update_benchmarks_md  # noqa: E402
+from bench_common import machine  # noqa: E402
+
+from radist_ros import bagio  # noqa: E402
+from radist_ros.conventions import quaternion_xyzw_from_matrix  # noqa: E402
+from radist_ros.params import make_params  # noqa: E402
+from radist_ros.pipeline import Camera, Pipeline  # noqa: E402
+from radist_ros.rosconv import compressed_to_gray, image_to_gray  # noqa: E402
+from radist_ros.simulate import Flight, FlightSpec  # noqa: E402
+
+
+def timed(fn, bucket):
+    def wrapper(*args):
+        t = time.perf_counter()
+        out = fn(*args)
+        bucket.append(time.perf_counter() - t)
+        return out
+    return wrapper
+
+
+def run(method: str, compressed: bool, frames) -> dict:
+    spec = frames['spec']
+    pipe = Pipeline(make_params({'feature_method': method}),
+                    Camera(spec.width, spec.height, spec.K))
+    extract, match = [], []
+    pipe.matcher.extract = timed(pipe.matcher.extract, extract)
+    pipe.matcher.match = timed(pipe.matcher.match, match)
+    rows = []
+    poses, pose_i = frames['poses'], 0
+    for stamp, msg in frames['compressed' if compressed else 'raw']:
+        while pose_i < len(poses) and poses[pose_i][0] <= stamp + 30_000_000:
+            s, position, rot = poses[pose_i]
+            pipe.add_pose(s, position, quaternion_xyzw_from_matrix(rot))
+            pose_i += 1
+        n_extract, n_match, keyframes = len(extract), len(match), pipe.keyframes
+        t0 = time.perf_counter()
+        gray = compressed_to_gray(msg) if compressed else image_to_gray(msg)
+        t1 = time.perf_counter()
+        pipe.add_image(stamp, gray)
+        t2 = time.perf_counter()
+        if pipe.keyframes > keyframes and len(match) > n_match:  # a keyframe that made a pair
+            e, m = sum(extract[n_extract:]), sum(match[n_match:])
+            rows.append((t1 - t0, e, m, t2 - t1 - e - m, t2 - t0))
+    return {'method': method, 'compressed': compressed, 'rows': np.array(rows),
+            'kappa1': pipe.latest_estimate.kappa1, 'truth': frames['truth']}
+
+
+def main():
+    cv2.setNumThreads(1)
+    spec = FlightSpec(corner_px=15.0, frames=41, seed=21)
+    flight = Flight(spec)
+    images = list(flight.images())
+    frames = {'spec': spec, 'poses': list(flight.poses()), 'truth': flight.kappa1,
+              'raw': [(s, bagio.image_msg(s, g)) for s, g in images],
+              'compressed': [(s, bagio.compressed_msg(s, g)) for s, g in images]}
+    lines = ['### Latency per keyframe (1280x960, one core)', '',
+             f'Machine: {machine()}; `cv2.setNumThreads(1)`, OMP/OpenBLAS 1 thread.', '',
+             'Command: `python scripts/bench_latency.py`. A 41-frame simulated strip, 20 '
+             'keyframe pairs per row; times in ms, median (90th percentile).', '',
+             '| features | image | decode | features | matching | orientation + estimate | '
+             'total |', '|---|---|---|---|---|---|---|']
+    for method in ('sift', 'orb'):
+        for compressed in (False, True):
+            r = run(method, compressed, frames)
+            med = 1000 * np.median(r['rows'], axis=0)
+            p90 = 1000 * np.percentile(r['rows'], 90, axis=0)
+            cells = ' | '.join(f'{m:.0f} ({p:.0f})' for m, p in zip(med, p90))
+            lines.append(f'| {method} (max_features 1000, scale 0.5) | '
+                         f'{"jpeg" if compressed else "mono8"} | {cells} |')
+            print(lines[-1], f'kappa1 {r["kappa1"]:.5f} truth {r["truth"]:.5f}', flush=True)
+    section = '\n'.join(lines) + '\n'
+    update_benchmarks_md(section, 'latency')
+    print(section)
+
+
+if __name__ == '__main__':
+    main()
