@@ -1,4 +1,4 @@
-"""Distortion models, coordinate frames and angle conventions: every sign of the project lives here.
+"""Distortion models, coordinate frames and angle conventions: every sign of the project.
 
 Image coordinates
     Pixels ``(u, v)``: OpenCV / ROS, origin at the top-left pixel centre, v down.
@@ -63,8 +63,9 @@ def correct_points(points_dist_norm: np.ndarray, kappa1: float) -> np.ndarray:
     return points * (1.0 + kappa1 * r2)
 
 
-def distort_points(points_ideal_norm: np.ndarray, kappa1: float, iterations: int = 20) -> np.ndarray:
-    """Invert :func:`correct_points` (Newton on the radius); exact to ~1e-15 for |kappa1 r^2| < 0.3."""
+def distort_points(points_ideal_norm: np.ndarray, kappa1: float,
+                   iterations: int = 20) -> np.ndarray:
+    """Invert :func:`correct_points` by Newton on the radius (exact for |kappa1 r^2| < 0.3)."""
     points = _check_points(points_ideal_norm, 'points_ideal_norm')
     r_ideal = np.linalg.norm(points, axis=1)
     r_dist = r_ideal.copy()
@@ -77,7 +78,8 @@ def distort_points(points_ideal_norm: np.ndarray, kappa1: float, iterations: int
 
 def corner_radius_norm(width: int, height: int, K: np.ndarray) -> float:
     """Largest normalized radius of the image: the corner farthest from the principal point."""
-    corners_px = np.array([[0, 0], [width - 1, 0], [0, height - 1], [width - 1, height - 1]], float)
+    corners_px = np.array([[0, 0], [width - 1, 0], [0, height - 1], [width - 1, height - 1]],
+                          float)
     return float(np.max(np.linalg.norm(norm_from_px(corners_px, K), axis=1)))
 
 
@@ -112,6 +114,14 @@ def kappa1_per_mm2(kappa1: float, focal_mm: float) -> float:
     return kappa1 / focal_mm**2
 
 
+def _grid_radii_norm(width: int, height: int, K: np.ndarray, grid: int) -> np.ndarray:
+    """Normalized radii of a regular grid x grid lattice of pixels covering the image."""
+    u = np.linspace(0, width - 1, grid)
+    v = np.linspace(0, height - 1, grid)
+    grid_px = np.stack(np.meshgrid(u, v), axis=-1).reshape(-1, 2)
+    return np.linalg.norm(norm_from_px(grid_px, K), axis=1)
+
+
 def opencv_k1_from_kappa1(kappa1: float, width: int, height: int, K: np.ndarray,
                           grid: int = 41) -> float:
     """Fit the OpenCV/plumb_bob forward model ``x_d = x_i (1 + k1 r_i^2)`` to the paper's model.
@@ -119,10 +129,7 @@ def opencv_k1_from_kappa1(kappa1: float, width: int, height: int, K: np.ndarray,
     The fit minimises the squared image displacement over a regular grid covering the image
     (so corners count as much as they cover), rather than flipping the sign of kappa1.
     """
-    u = np.linspace(0, width - 1, grid)
-    v = np.linspace(0, height - 1, grid)
-    grid_px = np.stack(np.meshgrid(u, v), axis=-1).reshape(-1, 2)
-    r_dist = np.linalg.norm(norm_from_px(grid_px, K), axis=1)
+    r_dist = _grid_radii_norm(width, height, K, grid)
     r_ideal = r_dist * (1.0 + kappa1 * r_dist**2)
     # minimise sum (r_i (1 + k1 r_i^2) - r_d)^2 over k1: linear least squares
     return float(np.sum(r_ideal**3 * (r_dist - r_ideal)) / np.sum(r_ideal**6))
@@ -131,16 +138,14 @@ def opencv_k1_from_kappa1(kappa1: float, width: int, height: int, K: np.ndarray,
 def kappa1_from_opencv_k1(k1: float, width: int, height: int, K: np.ndarray,
                           grid: int = 41) -> float:
     """Fit the paper's correction model to an OpenCV/plumb_bob ``k1`` (inverse of the above)."""
-    u = np.linspace(0, width - 1, grid)
-    v = np.linspace(0, height - 1, grid)
-    grid_px = np.stack(np.meshgrid(u, v), axis=-1).reshape(-1, 2)
-    r_ideal = np.linalg.norm(norm_from_px(grid_px, K), axis=1)
+    r_ideal = _grid_radii_norm(width, height, K, grid)
     r_dist = r_ideal * (1.0 + k1 * r_ideal**2)
     # minimise sum (r_d (1 + kappa1 r_d^2) - r_i)^2 over kappa1
     return float(np.sum(r_dist**3 * (r_ideal - r_dist)) / np.sum(r_dist**6))
 
 
-def rotation_from_phi_omega_kappa(phi_rad: float, omega_rad: float, kappa_rad: float) -> np.ndarray:
+def rotation_from_phi_omega_kappa(phi_rad: float, omega_rad: float,
+                                  kappa_rad: float) -> np.ndarray:
     """Return ``R_phi(y) R_omega(x) R_kappa(z)`` in the paper's phi-omega-kappa convention."""
     cp, sp = np.cos(phi_rad), np.sin(phi_rad)
     co, so = np.cos(omega_rad), np.sin(omega_rad)
@@ -166,7 +171,7 @@ def rotation_about_z(angle_rad: float) -> np.ndarray:
 
 
 def matrix_from_quaternion_xyzw(q_xyzw) -> np.ndarray:
-    """Rotation matrix from a ROS quaternion (x, y, z, w order); the only place that order is read."""
+    """Rotation matrix from a ROS quaternion in (x, y, z, w) order: the one place it is read."""
     q = np.asarray(q_xyzw, dtype=float)
     if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
         raise ValueError(f'quaternion must be 4 finite numbers, not all zero, got {q_xyzw!r}')
@@ -186,6 +191,10 @@ def tilt_from_nadir_rad(map_from_optical: np.ndarray) -> float:
 
 def photo_relative_rotation(map_from_optical_left: np.ndarray,
                             map_from_optical_right: np.ndarray) -> np.ndarray:
-    """Rotation of the right camera in the left camera's photogrammetric frame (left_from_right)."""
+    """Rotation of the right camera in the left camera's photogrammetric frame (left_from_right).
+
+    Both inputs are ``map_from_optical``; the result is ``D (L^T R) D`` with ``D`` the
+    photo_from_optical flip.
+    """
     left_from_right_optical = map_from_optical_left.T @ map_from_optical_right
     return PHOTO_FROM_OPTICAL @ left_from_right_optical @ PHOTO_FROM_OPTICAL

@@ -87,7 +87,7 @@ def main():
             r = run(method, compressed, frames)
             med = 1000 * np.median(r['rows'], axis=0)
             p90 = 1000 * np.percentile(r['rows'], 90, axis=0)
-            cells = ' | '.join(f'{m:.0f} ({p:.0f})' for m, p in zip(med, p90))
+            cells = ' | '.join(f'{m:.0f} ({p:.0f})' for m, p in zip(med, p90, strict=True))
             lines.append(f'| {method} (max_features 1000, scale 0.5) | '
                          f'{"jpeg" if compressed else "mono8"} | {cells} |')
             print(lines[-1], f'kappa1 {r["kappa1"]:.5f} truth {r["truth"]:.5f}', flush=True)

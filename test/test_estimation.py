@@ -22,7 +22,7 @@ def test_from_orientation_reproduces_table2(capsys):
                  '--json']) == 0
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [r['n'] for r in rows] == list(range(2, 10))
-    for row, (bz, phi) in zip(rows, TABLE2):
+    for row, (bz, phi) in zip(rows, TABLE2, strict=True):
         # 4 significant digits agree (the table prints 5, rounded half up)
         assert f'{row["kappa1_bz"]:.3e}' == f'{bz:.3e}'
         assert f'{row["kappa1_phi"]:.3e}' == f'{phi:.3e}'
