@@ -68,10 +68,14 @@ class KeyframeSelector:
         self._strip_first: CameraPose | None = None
         self._strip_direction: np.ndarray | None = None
 
-    def decide(self, pose: CameraPose) -> KeyframeDecision:
-        """Classify one frame by its pose; does not change state (see :meth:`accept`)."""
+    def decide(self, pose: CameraPose, tilt_margin_deg: float = 0.0) -> KeyframeDecision:
+        """Classify one frame by its pose; does not change state (see :meth:`accept`).
+
+        ``tilt_margin_deg`` widens the tilt gate by the pose attitude's own error, when the
+        images have shown it to be worse than stated (the published tilt is then that uncertain).
+        """
         tilt_deg = np.degrees(tilt_from_nadir_rad(pose.map_from_optical))
-        if tilt_deg > self.max_tilt_deg:
+        if tilt_deg > self.max_tilt_deg + tilt_margin_deg:
             return KeyframeDecision('reject', 'tilt')
         height_m = pose.position_m[2] - self.ground_altitude_m
         if height_m <= 0:

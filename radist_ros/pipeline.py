@@ -89,6 +89,7 @@ class Pipeline:
         self.frames_rejected: Counter[str] = Counter()
         self.poses_rejected: Counter[str] = Counter()
         self.latest_estimate: Estimate | None = None
+        self.tilt_margin_deg = 0.0
         self._pending: deque[tuple[int, np.ndarray]] = deque()
         self._last_image_ns: int | None = None
         self._previous: _Keyframe | None = None
@@ -150,6 +151,7 @@ class Pipeline:
         self._previous = None
         self._strip = None
         self.latest_estimate = None
+        self.tilt_margin_deg = 0.0
         if self.selector is not None:
             self.selector.reset()
 
@@ -190,7 +192,7 @@ class Pipeline:
         pose = self.poses.at(stamp_ns)
         if isinstance(pose, str):
             return [self._reject(stamp_ns, pose)]
-        decision = self.selector.decide(pose)
+        decision = self.selector.decide(pose, self.tilt_margin_deg)
         if decision.action == 'reject':
             return [self._reject(stamp_ns, decision.reason)]
         if decision.action == 'skip':
@@ -260,6 +262,10 @@ class Pipeline:
         decision = decide_attitude_reference([q.observation() for q in pairs],
                                              p.attitude_accuracy_deg, p.straight_flight_sigma_deg,
                                              p.attitude_check_factor, p.use_attitude)
+        # a pose attitude the images contradict cannot gate tilt to better than its own error:
+        # widen the gate by twice the per-frame error measured (relative RMS / sqrt 2)
+        measured = not decision.used and np.isfinite(decision.rms_deg)
+        self.tilt_margin_deg = 2.0 * decision.rms_deg / np.sqrt(2.0) if measured else 0.0
         sigma_ref = np.radians(np.sqrt(2.0) * p.attitude_accuracy_deg if decision.used
                                else p.straight_flight_sigma_deg)
 

@@ -110,3 +110,11 @@ def test_tilted_frames_are_rejected_and_turns_start_a_strip():
     yawed = CameraPose(np.array([0, 2 * step, 80.0]),
                        np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]) @ NADIR)
     assert sel.decide(yawed).reason == 'heading'
+
+
+def test_tilt_gate_widens_by_the_measured_attitude_error():
+    sel = selector()
+    tilt = np.array([[1, 0, 0], [0, np.cos(0.1), -np.sin(0.1)], [0, np.sin(0.1), np.cos(0.1)]])
+    pose = CameraPose(np.array([0, 0, 80.0]), tilt @ NADIR)  # 5.7 deg from nadir
+    assert sel.decide(pose).reason == 'tilt'
+    assert sel.decide(pose, tilt_margin_deg=2.0).action == 'keyframe'
