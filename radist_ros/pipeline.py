@@ -127,12 +127,10 @@ class Pipeline:
             return [self._reject(stamp_ns, 'out_of_order')]
         self._last_image_ns = stamp_ns
         self._pending.append((stamp_ns, gray))
-        events = []
-        while len(self._pending) > MAX_PENDING_FRAMES:
+        while len(self._pending) > MAX_PENDING_FRAMES:  # poses lag far behind: oldest goes
             self._pending.popleft()
             self.frames_dropped += 1
-        events += self._drain(final=False)
-        return events
+        return self._drain(final=False)
 
     def reject_frame(self, stamp_ns: int, reason: str) -> Rejection:
         """Count a frame an adapter could not decode (bad encoding, size mismatch...)."""
