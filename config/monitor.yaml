@@ -10,8 +10,8 @@
     ground_altitude_m: 0.0
     max_pose_gap_s: 0.5
     feature_method: 'sift'
-    max_features: 1000
-    feature_scale: 0.5
+    max_features: 800
+    feature_scale: 0.0
     ratio_test: 0.8
     ransac_threshold_px: 6.0
     min_matches: 30

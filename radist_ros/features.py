@@ -37,19 +37,24 @@ class Matches:
 class FeatureMatcher:
     """Detects, describes and matches keypoints; one instance per pipeline (not thread-safe)."""
 
-    METHODS = ('sift', 'orb')
+    # detection scale when none is given: SIFT doubles its input internally, so 0.35 keeps
+    # sub-pixel accuracy at a third of the cost; ORB keypoints are integer pixels of their
+    # pyramid level and lose accuracy (kappa1 biased low) when downscaled
+    DEFAULT_SCALE = {'sift': 0.35, 'orb': 1.0}
 
-    def __init__(self, method: str = 'sift', max_features: int = 1000, scale: float = 0.5,
+    def __init__(self, method: str = 'sift', max_features: int = 800, scale: float = 0.0,
                  ratio: float = 0.8, ransac_threshold_px: float = 6.0, min_matches: int = 30):
-        if method not in self.METHODS:
-            raise ValueError(f'feature method must be one of {self.METHODS}, got {method!r}')
+        if method not in self.DEFAULT_SCALE:
+            raise ValueError(f'feature method must be one of {tuple(self.DEFAULT_SCALE)}, '
+                             f'got {method!r}')
+        scale = scale or self.DEFAULT_SCALE[method]
         if not 0.1 <= scale <= 1.0:
-            raise ValueError(f'feature scale must be in [0.1, 1], got {scale}')
+            raise ValueError(f'feature scale must be 0 (default) or in [0.1, 1], got {scale}')
         self.method, self.scale, self.ratio = method, scale, ratio
         self.ransac_threshold_px, self.min_matches = ransac_threshold_px, min_matches
         if method == 'sift':
             self._detector = cv2.SIFT_create(nfeatures=max_features)
-            self._matcher = cv2.FlannBasedMatcher({'algorithm': 1, 'trees': 4}, {'checks': 48})
+            self._matcher = cv2.FlannBasedMatcher({'algorithm': 1, 'trees': 4}, {'checks': 32})
         else:
             self._detector = cv2.ORB_create(nfeatures=max_features, fastThreshold=10)
             self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)

@@ -42,8 +42,10 @@ SPECS: dict[str, ParamSpec] = {
     # features
     'feature_method': ParamSpec('sift', 'Keypoint detector and descriptor.',
                                 choices=('sift', 'orb')),
-    'max_features': ParamSpec(1000, 'Keypoints per keyframe.', 100, 20000),
-    'feature_scale': ParamSpec(0.5, 'Image scale for detection (1 = full resolution).', 0.1, 1.0),
+    'max_features': ParamSpec(800, 'Keypoints per keyframe.', 100, 20000),
+    'feature_scale': ParamSpec(0.0, 'Image scale for detection (1 = full resolution); 0 = the '
+                               "method's default: 0.35 for SIFT (it doubles the image "
+                               'internally), 1 for ORB (integer-pixel keypoints).', 0.0, 1.0),
     'ratio_test': ParamSpec(0.8, "Lowe's ratio for descriptor matches.", 0.5, 0.99),
     'ransac_threshold_px': ParamSpec(6.0, 'Epipolar RANSAC threshold (px, full resolution); '
                                      'kept loose so distorted corners survive.', 0.5, 50.0),
@@ -166,6 +168,8 @@ def make_params(overrides: dict | None = None) -> Params:
         values[name] = check_value(name, value)
     if values['min_overlap'] >= values['target_overlap']:
         raise ParamsError('min_overlap must be below target_overlap')
+    if 0.0 < values['feature_scale'] < 0.1:
+        raise ParamsError('feature_scale must be 0 (the method default) or in [0.1, 1]')
     return Params(**values)
 
 

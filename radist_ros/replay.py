@@ -16,7 +16,7 @@ from .pipeline import Pipeline
 from .records import Estimate, PairRecord
 from .rosconv import (
     COMPRESSED_TYPE, ImageError, camera_from_info, compressed_to_gray, image_to_gray,
-    pose_from_msg)
+    pose_from_msg, stamp_ns)
 
 CONVENTIONS = {
     'kappa1': 'paper (Duan 2017) correction model x_ideal = x_dist (1 + kappa1 r_dist^2), '
@@ -65,7 +65,7 @@ class Replay:
         if topic == topics.pose:
             self._collect(pipe.add_pose(*pose_from_msg(msg, msgtype)))
             return
-        stamp = int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
+        stamp = stamp_ns(msg.header)
         try:
             gray = compressed_to_gray(msg) if msgtype == COMPRESSED_TYPE else image_to_gray(msg)
         except ImageError as err:

@@ -26,6 +26,7 @@ from bench_common import machine  # noqa: E402
 
 from radist_ros import bagio  # noqa: E402
 from radist_ros.conventions import quaternion_xyzw_from_matrix  # noqa: E402
+from radist_ros.features import FeatureMatcher  # noqa: E402
 from radist_ros.params import make_params  # noqa: E402
 from radist_ros.pipeline import Camera, Pipeline  # noqa: E402
 from radist_ros.rosconv import compressed_to_gray, image_to_gray  # noqa: E402
@@ -88,7 +89,8 @@ def main():
             med = 1000 * np.median(r['rows'], axis=0)
             p90 = 1000 * np.percentile(r['rows'], 90, axis=0)
             cells = ' | '.join(f'{m:.0f} ({p:.0f})' for m, p in zip(med, p90, strict=True))
-            lines.append(f'| {method} (max_features 1000, scale 0.5) | '
+            scale = FeatureMatcher.DEFAULT_SCALE[method]
+            lines.append(f'| {method} (max_features 800, scale {scale}) | '
                          f'{"jpeg" if compressed else "mono8"} | {cells} |')
             print(lines[-1], f'kappa1 {r["kappa1"]:.5f} truth {r["truth"]:.5f}', flush=True)
     section = '\n'.join(lines) + '\n'

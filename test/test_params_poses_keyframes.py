@@ -25,7 +25,7 @@ def test_config_file_holds_every_parameter_at_its_default():
 @pytest.mark.parametrize('override,message', [
     ({'max_tilt_deg': 99.0}, 'must be in'), ({'feature_method': 'surf'}, 'one of'),
     ({'window_pairs': 2.5}, 'must be like'), ({'nope': 1}, 'unknown parameter'),
-    ({'min_overlap': 0.8}, 'below target_overlap')])
+    ({'min_overlap': 0.8}, 'below target_overlap'), ({'feature_scale': 0.05}, 'method default')])
 def test_bad_parameters_are_refused(override, message):
     with pytest.raises(ParamsError, match=message):
         make_params(override)
