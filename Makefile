@@ -4,6 +4,8 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+ROS := build/ros
+ROS_STAMP := $(ROS)/.built
 DEMO := build/demo
 
 .PHONY: demo test bench clean
@@ -15,13 +17,20 @@ $(STAMP): requirements.txt setup.py
 		--no-build-isolation -e .
 	touch $@
 
+# ROS 2 Jazzy wheels and the radist_msgs interfaces built with colcon (scripts/build_interfaces.py)
+$(ROS_STAMP): $(STAMP) requirements-ros.txt msg_defs/CMakeLists.txt msg_defs/package.xml \
+		$(wildcard msg_defs/msg/*.msg) scripts/build_interfaces.py
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements-ros.txt
+	$(BIN)/python scripts/build_interfaces.py --out $(ROS)
+	touch $@
+
 demo: $(STAMP)
 	rm -rf $(DEMO)
 	$(BIN)/radist simulate --out $(DEMO)/flight --corner-px 15 --seed 1
 	$(BIN)/radist replay $(DEMO)/flight --params config/monitor.yaml --out $(DEMO)/replay
 
-test: $(STAMP)
-	$(BIN)/python -m pytest -q test
+test: $(ROS_STAMP)
+	. $(ROS)/env.sh && $(BIN)/python -m pytest -q test
 
 bench: $(STAMP)
 	$(BIN)/python scripts/bench_accuracy.py

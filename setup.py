@@ -27,6 +27,7 @@ setup(
     entry_points={
         'console_scripts': [
             'radist = radist_ros.cli:main',
+            'monitor = radist_ros.node:main',
         ],
     },
 )

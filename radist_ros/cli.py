@@ -97,6 +97,32 @@ def _from_orientation(args) -> int:
     return 0
 
 
+def _play(args) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from .play import play
+
+    rclpy.init(args=['radist_play', *args.ros_args])
+    node = rclpy.create_node('radist_play')
+    try:
+        sent = play(node, Path(args.bag), args.rate, args.topics, args.loop,
+                    should_stop=lambda: not rclpy.ok())
+        print(f'played {sent} messages from {args.bag}')
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def _monitor(args) -> int:
+    from .node import main as node_main
+
+    return node_main(['radist_monitor', *args.ros_args])
+
+
 class UserError(Exception):
     """A mistake in the command line that the user can fix."""
 
@@ -165,6 +191,23 @@ def build_parser() -> argparse.ArgumentParser:
     tab.add_argument('--params', help='ROS 2 parameter file for the detection thresholds')
     tab.add_argument('--json', action='store_true', help='one JSON object per line')
     tab.set_defaults(func=_from_orientation)
+    mon = sub.add_parser('monitor', help='run the live monitor node (rclpy)',
+                         description='The radist monitor node, as `ros2 run radist_ros monitor`: '
+                         'subscribes image, camera_info and pose, publishes ~/estimate, '
+                         '~/relative_orientation, ~/detected, ~/camera_info and /diagnostics. '
+                         'Parameters and remapping after --ros-args (-p, --params-file, -r). '
+                         + CONVENTION_HELP)
+    mon.set_defaults(func=_monitor)
+
+    ply = sub.add_parser('play', help='publish a bag onto live topics with its timing',
+                         description='Publish a recorded bag (ROS 1, ROS 2 sqlite3 or mcap) onto '
+                         'live ROS 2 topics with the original timing, like ros2 bag play. '
+                         'ROS options after --ros-args.')
+    ply.add_argument('bag')
+    ply.add_argument('--rate', type=_positive, default=1.0, help='speed factor (default 1)')
+    ply.add_argument('--topics', nargs='+', help='only these topics')
+    ply.add_argument('--loop', action='store_true', help='start again at the end')
+    ply.set_defaults(func=_play)
     return parser
 
 
@@ -174,7 +217,10 @@ def main(argv: list[str] | None = None) -> int:
     from .params import ParamsError
     from .table import TableError
 
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
+    args = build_parser().parse_args(argv[:len(argv) - len(ros_args)])
+    args.ros_args = ros_args
     try:
         return args.func(args)
     except (UserError, BagError, ParamsError, TableError, OSError) as err:

@@ -128,11 +128,12 @@ class Params:
     mount_xyz_m: list
 
 
-def check_value(name: str, value):
+def check_value(name: str, value, specs: dict[str, ParamSpec] | None = None):
     """Return ``value`` coerced to the type of the default, or raise :class:`ParamsError`."""
-    if name not in SPECS:
+    specs = SPECS if specs is None else specs
+    if name not in specs:
         raise ParamsError(f'unknown parameter {name!r}')
-    spec = SPECS[name]
+    spec = specs[name]
     default = spec.default
     try:
         if isinstance(default, bool):

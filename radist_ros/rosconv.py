@@ -100,3 +100,41 @@ def pose_from_msg(msg, msgtype: str) -> tuple[int, np.ndarray, np.ndarray]:
     p, q = pose.position, pose.orientation
     return (stamp_ns(msg.header), np.array([p.x, p.y, p.z], float),
             np.array([q.x, q.y, q.z, q.w], float))
+
+
+def set_stamp(time_msg, stamp_ns_: int) -> None:
+    """Write int nanoseconds into a builtin_interfaces/Time."""
+    time_msg.sec, time_msg.nanosec = divmod(int(stamp_ns_), 1_000_000_000)
+
+
+def fill_estimate_msg(msg, est) -> None:
+    """radist_msgs/DistortionEstimate from a :class:`~radist_ros.records.Estimate`."""
+    set_stamp(msg.header.stamp, est.stamp_ns)
+    msg.kappa1, msg.kappa1_std = est.kappa1, est.kappa1_std
+    msg.kappa1_phi, msg.kappa1_bz = est.kappa1_phi, est.kappa1_bz
+    msg.kappa1_total, msg.k1_opencv = est.total_kappa1, est.k1_opencv
+    msg.corner_distortion_px = est.corner_distortion_px
+    msg.method, msg.attitude_reason = est.method, est.attitude_reason
+    msg.frames_in_window, msg.pairs_in_window = est.frames_in_window, est.pairs_in_window
+    msg.phi_slope, msg.phi_slope_p_value = est.phi_slope, est.phi_slope_p
+    msg.trend_r2, msg.bz_agrees, msg.detected = est.trend_r2, est.bz_agrees, est.detected
+
+
+def fill_relative_orientation_msg(msg, rec) -> None:
+    """radist_msgs/RelativeOrientation from a :class:`~radist_ros.records.PairRecord`."""
+    set_stamp(msg.header.stamp, rec.stamp_right_ns)
+    set_stamp(msg.stamp_left, rec.stamp_left_ns)
+    set_stamp(msg.stamp_right, rec.stamp_right_ns)
+    msg.strip_id, msg.index_in_strip = rec.strip_id, rec.index_in_strip
+    msg.b_x, msg.b_y, msg.b_z = rec.bx, rec.by, rec.bz
+    msg.phi, msg.omega, msg.kappa = rec.phi_rad, rec.omega_rad, rec.kappa_rad
+    msg.inliers, msg.residual_rms_px = rec.inliers, rec.residual_rms_px
+    msg.kappa1_applied = rec.kappa_c
+
+
+def corrected_distortion(d, k1_opencv: float) -> list[float]:
+    """plumb_bob D with k1 replaced by the estimate (the prior's other terms kept)."""
+    out = [float(v) for v in d][:5] if len(d) else []
+    out += [0.0] * (5 - len(out))
+    out[0] = float(k1_opencv)
+    return out

@@ -1,0 +1,190 @@
+"""The live monitor node over real rclpy and Fast DDS, fed by `radist play` from real bags."""
+
+import threading
+import time
+from contextlib import contextmanager
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy', reason='ROS 2 wheels not installed (make test installs them)')
+pytest.importorskip('radist_msgs.msg', reason='radist_msgs not built (make test builds it)')
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from domain_coordinator import domain_id  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from radist_msgs.msg import DistortionEstimate  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile  # noqa: E402
+from sensor_msgs.msg import CompressedImage, Image  # noqa: E402
+from std_msgs.msg import Bool  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from radist_ros.node import MonitorNode  # noqa: E402
+from radist_ros.params import make_params  # noqa: E402
+from radist_ros.play import play  # noqa: E402
+from radist_ros.replay import replay_bag  # noqa: E402
+from radist_ros.simulate import Flight, FlightSpec, write_flight_bag  # noqa: E402
+
+REMAP = ['--ros-args', '-r', 'image:=/camera/image_raw', '-r', 'pose:=/camera/pose',
+         '-r', 'camera_info:=/camera/camera_info',
+         '-r', 'image/compressed:=/camera/image_raw/compressed']
+
+
+class Probe:
+    """A test-side node that records what the monitor publishes."""
+
+    def __init__(self, ctx):
+        self.node = rclpy.create_node('probe', context=ctx)
+        self.estimates, self.diagnostics, self.detected = [], [], []
+        self.node.create_subscription(DistortionEstimate, '/monitor/estimate',
+                                      self.estimates.append, 100)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics',
+                                      self.diagnostics.append, 100)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.node.create_subscription(Bool, '/monitor/detected',
+                                      lambda m: self.detected.append(m.data), latched)
+
+    def last_diag_values(self) -> dict:
+        status = self.diagnostics[-1].status[0]
+        return {kv.key: kv.value for kv in status.values}
+
+
+@contextmanager
+def monitor_graph(**parameters):
+    """Monitor + probe on a private context and ROS domain, spun in a thread."""
+    with domain_id() as dom:
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=dom)
+        node = MonitorNode(context=ctx, cli_args=REMAP,
+                           parameter_overrides=[Parameter(k, value=v)
+                                                for k, v in parameters.items()])
+        probe = Probe(ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        executor.add_node(probe.node)
+        thread = threading.Thread(target=executor.spin, daemon=True)
+        thread.start()
+        try:
+            yield node, probe
+        finally:
+            executor.shutdown()
+            thread.join(timeout=5)
+            node.destroy_node()
+            probe.node.destroy_node()
+            ctx.try_shutdown()
+
+
+def wait_until(predicate, timeout_s=60.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def play_and_settle(node, probe, bag, rate=3.0, frames=25):
+    """Play the bag, wait until the worker has taken every frame and the probe holds the
+    node's latest estimate."""
+    play(probe.node, bag, rate=rate, wait_for_subscribers_s=5.0)
+    assert wait_until(lambda: node._pipeline.frames_received >= frames and not node._images)
+    time.sleep(0.5)  # the bag's trailing poses
+    with node._lock:  # the worker has finished the frame it held
+        latest = node._estimate
+    if latest is not None:
+        assert wait_until(lambda: probe.estimates and stamp_of(probe.estimates[-1]) ==
+                          latest.stamp_ns, 20)
+
+
+def stamp_of(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory):
+    root = tmp_path_factory.mktemp('node_bags')
+    out = {}
+    for name, corner, compressed in (('raw15', 15.0, False), ('jpeg15', 15.0, True),
+                                     ('raw0', 0.0, False)):
+        flight = Flight(FlightSpec(corner_px=corner, seed=31))
+        write_flight_bag(flight, root / name, compressed=compressed)
+        out[name] = (root / name, flight.kappa1)
+    return out
+
+
+@pytest.mark.parametrize('bag,params', [
+    ('raw15', {'feature_method': 'sift'}),
+    ('jpeg15', {'feature_method': 'orb', 'image_transport': 'compressed'}),
+])
+def test_live_estimate_within_5_percent(bags, bag, params):
+    path, truth = bags[bag]
+    with monitor_graph(**params) as (node, probe):
+        play_and_settle(node, probe, path)
+        assert probe.estimates, 'no estimate published'
+        last = probe.estimates[-1]
+        assert last.kappa1 == pytest.approx(truth, rel=0.05)
+        assert last.detected and probe.detected[-1] is True
+        assert 'paper' not in last.method and last.k1_opencv < 0
+        assert wait_until(lambda: probe.diagnostics)
+        values = probe.last_diag_values()
+        assert values['detected'] == 'True' and int(values['frames_in_window']) >= 10
+
+
+def test_distortion_free_strip_stays_undetected(bags):
+    path, _ = bags['raw0']
+    with monitor_graph() as (node, probe):
+        play_and_settle(node, probe, path)
+        assert probe.estimates and not any(e.detected for e in probe.estimates)
+        assert wait_until(lambda: probe.detected) and probe.detected[-1] is False
+
+
+def test_live_and_replay_agree(bags, tmp_path):
+    path, _ = bags['raw15']
+    summary = replay_bag(path, make_params({'window_pairs': 16}), tmp_path / 'replay')
+    with monitor_graph(queue_size=50) as (node, probe):
+        play_and_settle(node, probe, path, rate=3.0)
+        pipe = node._pipeline
+        assert pipe.frames_dropped == 0 and node._dropped == 0, dict(pipe.frames_rejected)
+        assert dict(pipe.frames_rejected) == summary['frames_rejected']
+        assert probe.estimates[-1].kappa1 == pytest.approx(summary['kappa1'], rel=1e-9)
+
+
+def test_bad_input_is_reported_and_node_keeps_answering():
+    with monitor_graph(image_transport='compressed', diagnostics_period_s=0.2) as (node, probe):
+        pub_c = probe.node.create_publisher(CompressedImage, '/camera/image_raw/compressed', 10)
+        pub_p = probe.node.create_publisher(PoseStamped, '/camera/pose', 10)
+        assert wait_until(lambda: pub_c.get_subscription_count() and
+                          pub_p.get_subscription_count(), 10)
+        garbage = CompressedImage(format='jpeg', data=b'\xff\xd8 not a jpeg')
+        garbage.header.stamp.sec = 1
+        pub_c.publish(garbage)
+        pose = PoseStamped()
+        pose.pose.position.x = float('nan')
+        pub_p.publish(pose)
+        assert wait_until(lambda: probe.diagnostics and
+                          'rejected.bad_compressed' in probe.last_diag_values() and
+                          'poses_rejected.bad_pose' in probe.last_diag_values(), 20)
+        client = probe.node.create_client(Trigger, '/monitor/reset')
+        assert client.wait_for_service(timeout_sec=10)
+        future = client.call_async(Trigger.Request())
+        assert wait_until(future.done, 10) and future.result().success
+
+
+def test_unsupported_encoding_and_step_mismatch_on_diagnostics():
+    with monitor_graph(diagnostics_period_s=0.2) as (node, probe):
+        pub = probe.node.create_publisher(Image, '/camera/image_raw', 10)
+        assert wait_until(lambda: pub.get_subscription_count(), 10)
+        bad = Image(height=4, width=4, encoding='yuv422', step=8, data=bytes(32))
+        short = Image(height=4, width=4, encoding='mono8', step=8, data=bytes(16))
+        for i, msg in enumerate((bad, short)):
+            msg.header.stamp.sec = i + 1
+            pub.publish(msg)
+            time.sleep(0.2)
+        assert wait_until(lambda: probe.diagnostics and
+                          {'rejected.unsupported_encoding', 'rejected.size_mismatch'}
+                          <= set(probe.last_diag_values()), 20)
+        status = probe.diagnostics[-1].status[0]
+        assert status.level in (b'\x01', b'\x02', 1, 2)  # WARN or ERROR (no pose, no camera)
+        assert np.isfinite(float(probe.last_diag_values()['frames_received']))
