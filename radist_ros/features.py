@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+RNG_SEED = 12345
+
 
 @dataclass
 class Features:
@@ -80,6 +82,9 @@ class FeatureMatcher:
         if left.descriptors is None or right.descriptors is None or \
                 len(left.points_px) < n_min or len(right.points_px) < n_min:
             return Matches(empty, empty, 'textureless: too few keypoints')
+        # FLANN's randomised kd-trees and RANSAC draw from OpenCV's thread-local RNG: seed it so
+        # a pair matches the same in the node's worker thread as in a replay
+        cv2.setRNGSeed(RNG_SEED)
         knn = self._matcher.knnMatch(left.descriptors, right.descriptors, k=2)
         good = [m[0] for m in knn if len(m) == 2 and m[0].distance < self.ratio * m[1].distance]
         if len(good) < n_min:

@@ -10,10 +10,11 @@ SMALL = dict(width=640, height=480, focal_px=550.0, frames=13)
 
 
 def write_custom_bag(path, flight, image_msg=None, pose_msg=None, with_pose=True,
-                     with_images=True, storage='mcap'):
+                     with_images=True, storage='mcap', D=(0.0, 0.0, 0.0, 0.0, 0.0)):
     """Write ``flight`` with optional per-message replacements (to inject bad input).
 
-    ``image_msg(i, stamp, gray)`` and ``pose_msg(i, stamp, position, rot)`` return a message.
+    ``image_msg(i, stamp, gray)`` and ``pose_msg(i, stamp, position, rot)`` return a message;
+    ``D`` is the plumb_bob calibration written into every CameraInfo.
     """
     spec = flight.spec
     with bagio.BagWriter(path, storage) as writer:
@@ -24,7 +25,8 @@ def write_custom_bag(path, flight, image_msg=None, pose_msg=None, with_pose=True
         if with_images:
             for i, (stamp, gray) in enumerate(flight.images()):
                 writer.write(CAMERA_INFO_TOPIC, bagio.CAMERA_INFO_TYPE, stamp - 1,
-                             bagio.camera_info_msg(stamp - 1, spec.width, spec.height, spec.K))
+                             bagio.camera_info_msg(stamp - 1, spec.width, spec.height, spec.K,
+                                                   D))
                 msg = image_msg(i, stamp, gray) if image_msg else bagio.image_msg(stamp, gray)
                 writer.write(IMAGE_TOPIC, bagio.IMAGE_TYPE, stamp, msg)
     return path

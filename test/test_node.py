@@ -21,6 +21,9 @@ from sensor_msgs.msg import CompressedImage, Image  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from conftest import write_custom_bag  # noqa: E402
+from radist_ros import bagio  # noqa: E402
+from radist_ros.conventions import opencv_k1_from_kappa1  # noqa: E402
 from radist_ros.node import MonitorNode  # noqa: E402
 from radist_ros.params import make_params  # noqa: E402
 from radist_ros.play import play  # noqa: E402
@@ -102,6 +105,38 @@ def stamp_of(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
+# PX4/MAVROS: base_link is FLU; a nadir camera with the image top towards the nose
+BODY_FROM_OPTICAL = np.array([[0.0, -1, 0], [-1, 0, 0], [0, 0, -1]])
+MOUNT_XYZW = [0.70710678, -0.70710678, 0.0, 0.0]
+
+
+def odometry_msg(stamp, position, map_from_optical):
+    """nav_msgs/Odometry of base_link, for a camera mounted at BODY_FROM_OPTICAL."""
+    t = bagio.TYPESTORE.types
+    pose = bagio.pose_msg(stamp, position, map_from_optical @ BODY_FROM_OPTICAL.T)
+    zero = t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)
+    return t['nav_msgs/msg/Odometry'](
+        header=pose.header, child_frame_id='base_link',
+        pose=t['geometry_msgs/msg/PoseWithCovariance'](pose=pose.pose, covariance=np.zeros(36)),
+        twist=t['geometry_msgs/msg/TwistWithCovariance'](
+            twist=t['geometry_msgs/msg/Twist'](linear=zero, angular=zero),
+            covariance=np.zeros(36)))
+
+
+def write_odometry_bag(path, flight):
+    spec = flight.spec
+    with bagio.BagWriter(path) as writer:
+        for stamp, position, rot in flight.poses():
+            writer.write('/camera/pose', 'nav_msgs/msg/Odometry', stamp,
+                         odometry_msg(stamp, position, rot))
+        for stamp, gray in flight.images():
+            writer.write('/camera/camera_info', bagio.CAMERA_INFO_TYPE, stamp - 1,
+                         bagio.camera_info_msg(stamp - 1, spec.width, spec.height, spec.K))
+            writer.write('/camera/image_raw', bagio.IMAGE_TYPE, stamp,
+                         bagio.image_msg(stamp, gray))
+    return path
+
+
 @pytest.fixture(scope='module')
 def bags(tmp_path_factory):
     root = tmp_path_factory.mktemp('node_bags')
@@ -111,12 +146,20 @@ def bags(tmp_path_factory):
         flight = Flight(FlightSpec(corner_px=corner, seed=31))
         write_flight_bag(flight, root / name, compressed=compressed)
         out[name] = (root / name, flight.kappa1)
+    flight = Flight(FlightSpec(corner_px=15.0, seed=32))
+    out['odom15'] = (write_odometry_bag(root / 'odom15', flight), flight.kappa1)
+    spec = flight.spec
+    k1 = opencv_k1_from_kappa1(flight.kappa1, spec.width, spec.height, spec.K)
+    for name, k1_prior in (('calib_ok', k1), ('calib_bad', 0.4 * k1)):
+        write_custom_bag(root / name, flight, D=(k1_prior, 0.0, 0.0, 0.0, 0.0))
+        out[name] = (root / name, flight.kappa1)
     return out
 
 
 @pytest.mark.parametrize('bag,params', [
     ('raw15', {'feature_method': 'sift'}),
     ('jpeg15', {'feature_method': 'orb', 'image_transport': 'compressed'}),
+    ('odom15', {'pose_type': 'odometry', 'mount_xyzw': MOUNT_XYZW}),
 ])
 def test_live_estimate_within_5_percent(bags, bag, params):
     path, truth = bags[bag]
@@ -138,6 +181,18 @@ def test_distortion_free_strip_stays_undetected(bags):
         play_and_settle(node, probe, path)
         assert probe.estimates and not any(e.detected for e in probe.estimates)
         assert wait_until(lambda: probe.detected) and probe.detected[-1] is False
+
+
+@pytest.mark.parametrize('bag,detected', [('calib_ok', False), ('calib_bad', True)])
+def test_calibration_in_camera_info(bags, bag, detected):
+    """A plumb_bob calibration in CameraInfo is removed first; the residual is monitored."""
+    path, truth = bags[bag]
+    with monitor_graph() as (node, probe):
+        play_and_settle(node, probe, path)
+        last = probe.estimates[-1]
+        assert last.detected is detected
+        assert any(e.detected for e in probe.estimates) is detected
+        assert last.kappa1_total == pytest.approx(truth, rel=0.05)  # prior + residual
 
 
 def test_live_and_replay_agree(bags, tmp_path):
