@@ -24,9 +24,10 @@ $(ROS_STAMP): $(STAMP) requirements-ros.txt msg_defs/CMakeLists.txt msg_defs/pac
 	$(BIN)/python scripts/build_interfaces.py --out $(ROS)
 	touch $@
 
-demo: $(STAMP)
+demo: $(ROS_STAMP)
 	rm -rf $(DEMO)
 	$(BIN)/radist simulate --out $(DEMO)/flight --corner-px 15 --seed 1
+	. $(ROS)/env.sh && $(BIN)/python scripts/demo_live.py $(DEMO)/flight --rate 2
 	$(BIN)/radist replay $(DEMO)/flight --params config/monitor.yaml --out $(DEMO)/replay
 
 test: $(ROS_STAMP)

@@ -107,7 +107,7 @@ def _play(args) -> int:
     node = rclpy.create_node('radist_play')
     try:
         sent = play(node, Path(args.bag), args.rate, args.topics, args.loop,
-                    should_stop=lambda: not rclpy.ok())
+                    should_stop=lambda: not rclpy.ok(), wait_for_subscribers_s=args.wait_s)
         print(f'played {sent} messages from {args.bag}')
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -207,6 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
     ply.add_argument('--rate', type=_positive, default=1.0, help='speed factor (default 1)')
     ply.add_argument('--topics', nargs='+', help='only these topics')
     ply.add_argument('--loop', action='store_true', help='start again at the end')
+    ply.add_argument('--wait-s', type=float, default=2.0, help='wait up to this long for every '
+                     'topic to have a subscriber before playing (s, default 2)')
     ply.set_defaults(func=_play)
     return parser
 

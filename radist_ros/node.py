@@ -24,7 +24,7 @@ from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -49,6 +49,11 @@ NODE_SPECS: dict[str, ParamSpec] = {
                                  choices=('raw', 'compressed')),
     'pose_type': ParamSpec('pose', 'Message type on pose: PoseStamped, '
                            'PoseWithCovarianceStamped or Odometry.', choices=tuple(POSE_TYPES)),
+    'image_reliability': ParamSpec('best_effort', 'QoS reliability of the image subscription '
+                                   '(sensor-data QoS otherwise). Large images crossing processes '
+                                   'over UDP lose fragments best-effort: use reliable when '
+                                   'frames_received on /diagnostics lags the camera.',
+                                   choices=('best_effort', 'reliable')),
     'queue_size': ParamSpec(2, 'Images waiting for the worker; the oldest is dropped when full.',
                             1, 100),
     'diagnostics_period_s': ParamSpec(1.0, 'Period of /diagnostics and of ~/detected (s).',
@@ -105,9 +110,13 @@ class MonitorNode(Node):
 
         compressed = node_values['image_transport'] == 'compressed'
         self._compressed = compressed
+        image_qos = QoSProfile(**{k: getattr(qos_profile_sensor_data, k)
+                                  for k in ('history', 'depth', 'durability')})
+        image_qos.reliability = ReliabilityPolicy.RELIABLE \
+            if node_values['image_reliability'] == 'reliable' else ReliabilityPolicy.BEST_EFFORT
         self.create_subscription(CompressedImage if compressed else Image,
                                  'image/compressed' if compressed else 'image',
-                                 self._on_image, qos_profile_sensor_data)
+                                 self._on_image, image_qos)
         self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, 10)
         pose_cls, self._pose_type = POSE_TYPES[node_values['pose_type']]
         self.create_subscription(pose_cls, 'pose', self._on_pose, 1000)  # 20 s at 50 Hz
