@@ -3,6 +3,7 @@
 import threading
 import time
 from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ import pytest
 rclpy = pytest.importorskip('rclpy', reason='ROS 2 wheels not installed (make test installs them)')
 pytest.importorskip('radist_msgs.msg', reason='radist_msgs not built (make test builds it)')
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from domain_coordinator import domain_id  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from radist_msgs.msg import DistortionEstimate  # noqa: E402
@@ -30,6 +31,7 @@ from radist_ros.play import play  # noqa: E402
 from radist_ros.replay import replay_bag  # noqa: E402
 from radist_ros.simulate import Flight, FlightSpec, write_flight_bag  # noqa: E402
 
+CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
 REMAP = ['--ros-args', '-r', 'image:=/camera/image_raw', '-r', 'pose:=/camera/pose',
          '-r', 'camera_info:=/camera/camera_info',
          '-r', 'image/compressed:=/camera/image_raw/compressed']
@@ -241,5 +243,75 @@ def test_unsupported_encoding_and_step_mismatch_on_diagnostics():
                           {'rejected.unsupported_encoding', 'rejected.size_mismatch'}
                           <= set(probe.last_diag_values()), 20)
         status = probe.diagnostics[-1].status[0]
-        assert status.level in (b'\x01', b'\x02', 1, 2)  # WARN or ERROR (no pose, no camera)
+        assert status.level in (DiagnosticStatus.WARN, DiagnosticStatus.ERROR)  # no pose yet
         assert np.isfinite(float(probe.last_diag_values()['frames_received']))
+
+
+def test_runtime_parameters_and_corrected_camera_info(bags):
+    from rcl_interfaces.srv import SetParameters
+    from sensor_msgs.msg import CameraInfo
+
+    path, _ = bags['raw15']
+    with monitor_graph() as (node, probe):
+        infos = []
+        probe.node.create_subscription(CameraInfo, '/monitor/camera_info', infos.append, 10)
+        client = probe.node.create_client(SetParameters, '/monitor/set_parameters')
+        assert client.wait_for_service(timeout_sec=10)
+
+        def set_param(name, value):
+            future = client.call_async(SetParameters.Request(
+                parameters=[Parameter(name, value=value).to_parameter_msg()]))
+            assert wait_until(future.done, 10)
+            return future.result().results[0]
+
+        assert not set_param('max_tilt_deg', 99.0).successful  # outside the declared range
+        assert not set_param('image_transport', 'compressed').successful  # read-only
+        assert set_param('detect_min_corner_px', 3.0).successful
+        assert node.get_parameter('detect_min_corner_px').value == 3.0
+        play_and_settle(node, probe, path)
+        assert node._pipeline.params.detect_min_corner_px == 3.0
+        assert wait_until(lambda: infos, 10)
+        assert infos[-1].distortion_model == 'plumb_bob'
+        assert infos[-1].d[0] == pytest.approx(probe.estimates[-1].k1_opencv)
+
+
+def test_overload_drops_oldest_and_counts(bags):
+    path, _ = bags['raw15']
+    with monitor_graph(queue_size=1, diagnostics_period_s=0.2) as (node, probe):
+        play(probe.node, path, rate=40.0, wait_for_subscribers_s=5.0)
+        assert wait_until(lambda: not node._images, 30)
+        time.sleep(0.5)
+        assert wait_until(lambda: int(probe.last_diag_values()['frames_dropped']) > 0, 10)
+        assert node._dropped + node._pipeline.frames_received >= 20  # nothing silently lost
+
+
+def test_monitor_subprocess_takes_ros_args():
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    with domain_id() as dom:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(dom))
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'radist_ros.cli', 'monitor', '--ros-args', '-r',
+             '__node:=watcher', '-r', '__ns:=/uav1', '-p', 'diagnostics_period_s:=0.2',
+             '--params-file', str(CONFIG)], env=env, stderr=subprocess.PIPE, text=True)
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=dom)
+        node = rclpy.create_node('listener', context=ctx)
+        got = []
+        node.create_subscription(DiagnosticArray, '/diagnostics', got.append, 10)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        deadline = time.monotonic() + 30
+        while not got and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        executor.shutdown()
+        node.destroy_node()
+        ctx.try_shutdown()
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    assert got and got[-1].status[0].name == 'watcher: radial distortion'
+    assert got[-1].status[0].level == DiagnosticStatus.ERROR  # no images, no poses yet
+    assert proc.returncode == 0 and 'Traceback' not in err
