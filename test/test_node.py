@@ -239,9 +239,14 @@ def test_unsupported_encoding_and_step_mismatch_on_diagnostics():
             msg.header.stamp.sec = i + 1
             pub.publish(msg)
             time.sleep(0.2)
+        for sec in (5, 3):  # decodable frames whose stamps go backwards
+            ok = Image(height=4, width=4, encoding='mono8', step=4, data=bytes(16))
+            ok.header.stamp.sec = sec
+            pub.publish(ok)
+            time.sleep(0.2)
         assert wait_until(lambda: probe.diagnostics and
-                          {'rejected.unsupported_encoding', 'rejected.size_mismatch'}
-                          <= set(probe.last_diag_values()), 20)
+                          {'rejected.unsupported_encoding', 'rejected.size_mismatch',
+                           'rejected.out_of_order'} <= set(probe.last_diag_values()), 20)
         status = probe.diagnostics[-1].status[0]
         assert status.level in (DiagnosticStatus.WARN, DiagnosticStatus.ERROR)  # no pose yet
         assert np.isfinite(float(probe.last_diag_values()['frames_received']))
@@ -315,3 +320,15 @@ def test_monitor_subprocess_takes_ros_args():
     assert got and got[-1].status[0].name == 'watcher: radial distortion'
     assert got[-1].status[0].level == DiagnosticStatus.ERROR  # no images, no poses yet
     assert proc.returncode == 0 and 'Traceback' not in err
+
+
+def test_play_topic_filter_and_unknown_topic(bags):
+    from radist_ros.bagio import BagError
+
+    path, _ = bags['raw0']
+    with monitor_graph() as (node, probe):
+        sent = play(probe.node, path, rate=50.0, topics=['/camera/camera_info'],
+                    wait_for_subscribers_s=5.0)
+        assert sent == 25  # one CameraInfo per image, nothing else
+        with pytest.raises(BagError, match='not in bag'):
+            play(probe.node, path, topics=['/nope'])
