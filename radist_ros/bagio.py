@@ -168,3 +168,15 @@ def read_messages(reader: AnyReader, topics: Topics):
     except Exception as err:  # truncated chunk, bad CDR, sqlite or mcap damage
         where = f'after t={last_ns} ns' if last_ns is not None else 'before the first message'
         raise BagError(f'bag damaged {where}: {type(err).__name__}: {err}') from err
+
+
+def describe(reader: AnyReader) -> list[dict]:
+    """Per topic: type, message count and mean rate (Hz) over the bag's duration."""
+    duration_s = max((reader.end_time - reader.start_time) / 1e9, 1e-9)
+    counts: dict[str, dict] = {}
+    for c in reader.connections:
+        row = counts.setdefault(c.topic, {'topic': c.topic, 'type': c.msgtype, 'count': 0})
+        row['count'] += c.msgcount
+    for row in counts.values():
+        row['rate_hz'] = row['count'] / duration_s
+    return sorted(counts.values(), key=lambda r: r['topic'])

@@ -68,6 +68,31 @@ def _replay(args) -> int:
     return 0
 
 
+def _inspect(args) -> int:
+    from . import bagio
+
+    reader = bagio.open_reader([Path(args.bag)])
+    try:
+        rows = bagio.describe(reader)
+        duration = (reader.end_time - reader.start_time) / 1e9
+        print(f'{args.bag}: {duration:.1f} s, {sum(r["count"] for r in rows)} messages')
+        for r in rows:
+            print(f'  {r["topic"]:40s} {r["type"]:45s} {r["count"]:7d}  {r["rate_hz"]:7.2f} Hz')
+        try:
+            topics = bagio.find_topics(reader, args.image_topic, args.pose_topic,
+                                       args.camera_info_topic)
+        except bagio.BagError as err:
+            print(f'replay would not run: {err}')
+            return 1
+        print(f'replay would use: image {topics.image} ({topics.image_type}), pose '
+              f'{topics.pose} ({topics.pose_type}), camera_info '
+              f'{topics.camera_info or "none (fx fy cx cy parameters needed)"} '
+              '(the only topic of each kind, or the one named by an option)')
+    finally:
+        reader.close()
+    return 0
+
+
 def _print_summary(summary: dict, out: Path) -> None:
     rejected = ', '.join(f'{k} {v}' for k, v in sorted(summary['frames_rejected'].items()))
     print(f'kappa1 = {summary["kappa1"]:.6g} +- {summary["kappa1_std"]:.2g} (paper convention; '
@@ -174,6 +199,15 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument('--params', help='ROS 2 parameter file (config/monitor.yaml layout)')
     rep.add_argument('--out', help='output folder (default out/<bag name>)')
     rep.set_defaults(func=_replay)
+
+    ins = sub.add_parser('inspect', help='list a bag\'s topics and what replay would use',
+                         description='List the topics of a bag with types, counts and rates, '
+                         'and say which image, pose and camera_info topics replay would use.')
+    ins.add_argument('bag')
+    ins.add_argument('--image-topic')
+    ins.add_argument('--pose-topic')
+    ins.add_argument('--camera-info-topic')
+    ins.set_defaults(func=_inspect)
 
     tab = sub.add_parser('from-orientation', help='kappa1 from an existing continuous relative '
                          'orientation table', description='Read a CSV with columns image,bx,by,'

@@ -1,10 +1,13 @@
-"""Replay a recorded bag through the pipeline and write ``summary.json``.
+"""Replay a recorded bag through the pipeline and write ``summary.json`` and ``estimates.csv``.
 
 The bag adapter: it reads messages in time order, converts them (:mod:`radist_ros.rosconv`) and
-feeds one :class:`~radist_ros.pipeline.Pipeline`, exactly as the live node does. A bag damaged
-part-way still gets a summary of everything before the damage, marked ``partial``.
+feeds one :class:`~radist_ros.pipeline.Pipeline`, exactly as the live node does. Writes
+``summary.json`` and ``estimates.csv``; a bag damaged part-way still gets both for everything
+before the damage, the summary marked ``partial``.
 """
 
+import csv
+import io
 import json
 import os
 import tempfile
@@ -27,17 +30,40 @@ CONVENTIONS = {
 }
 
 
-def write_json_atomic(path: Path, data) -> None:
-    """Write JSON to a temporary file beside ``path`` and rename it into place."""
+CSV_COLUMNS = ('stamp_ns', 'strip', 'index_in_strip', 'bx', 'by', 'bz', 'phi_rad', 'omega_rad',
+               'kappa_rad', 'inliers', 'residual_rms_px', 'cum_bx', 'cum_phi_rad', 'cum_bz',
+               'kappa1', 'kappa1_std', 'detected')
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path`` and rename it into place, so an
+    interrupted run never leaves a half-written file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix='.tmp')
     try:
         with os.fdopen(fd, 'w') as f:
-            json.dump(data, f, indent=1, default=float)
+            f.write(text)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def estimates_csv(pairs: list[PairRecord], estimates: list[Estimate]) -> str:
+    """One row per keyframe pair: its orientation, the strip's cumulative values, and the
+    estimate made at that keyframe (kappa1 in the paper's convention)."""
+    by_stamp = {e.stamp_ns: e for e in estimates}
+    out = io.StringIO()
+    writer = csv.writer(out)
+    writer.writerow(CSV_COLUMNS)
+    for p in pairs:
+        e = by_stamp.get(p.stamp_right_ns)
+        writer.writerow([p.stamp_right_ns, p.strip_id, p.index_in_strip, p.bx, p.by, p.bz,
+                         p.phi_rad, p.omega_rad, p.kappa_rad, p.inliers, p.residual_rms_px,
+                         p.cum_bx, p.cum_phi_rad, p.cum_bz,
+                         e.kappa1 if e else '', e.kappa1_std if e else '',
+                         e.detected if e else ''])
+    return out.getvalue()
 
 
 class Replay:
@@ -135,7 +161,8 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
     finally:
         reader.close()
     summary = run.summary()
-    write_json_atomic(out_dir / 'summary.json', summary)
+    write_atomic(out_dir / 'estimates.csv', estimates_csv(run.pairs, run.estimates))
+    write_atomic(out_dir / 'summary.json', json.dumps(summary, indent=1, default=float))
     if run.error:
         raise bagio.BagError(f'{run.error} (partial summary in {out_dir / "summary.json"})')
     if not run.estimates:

@@ -58,6 +58,7 @@ def test_bag_without_topic(tmp_path, small_flight, missing):
     code, err = run_cli('replay', str(bag))
     assert code == 1
     assert ('no pose topic' if missing == 'pose' else 'no sensor_msgs/Image') in err
+    assert main(['inspect', str(bag)]) == 1  # lists the topics, says why replay would not run
 
 
 def test_unknown_topic_option(tmp_path, small_flight):

@@ -1,5 +1,6 @@
 """Simulated strips written as real bags (mcap, sqlite3, raw, compressed) and replayed."""
 
+import csv
 import json
 
 import pytest
@@ -28,6 +29,14 @@ def test_default_strip_within_5_percent(tmp_path, capsys, storage, compressed, d
     assert abs(summary['kappa1'] - default_truth) < 3 * summary['kappa1_std']
     out = capsys.readouterr().out
     assert 'truth:' in out and 'kappa1 =' in out
+    with open(tmp_path / 'out' / 'estimates.csv') as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 12 and [int(r['index_in_strip']) for r in rows] == list(range(1, 13))
+    assert float(rows[-1]['kappa1']) == pytest.approx(summary['kappa1'])
+    assert float(rows[-1]['cum_bx']) > 11 * float(rows[0]['bx'])  # the chained strip
+    assert main(['inspect', str(bag)]) == 0
+    out = capsys.readouterr().out
+    assert 'replay would use: image /camera/image_raw' in out and '50.0' in out
 
 
 def test_distortion_free_strip_is_not_detected(tmp_path):
