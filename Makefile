@@ -30,7 +30,13 @@ demo: $(ROS_STAMP)
 	. $(ROS)/env.sh && $(BIN)/python scripts/demo_live.py $(DEMO)/flight --rate 2
 	$(BIN)/radist replay $(DEMO)/flight --params config/monitor.yaml --out $(DEMO)/replay
 
-test: $(ROS_STAMP)
+# Debian's chromium renders report.html in the report test (root here and in CI)
+CHROMIUM := /usr/bin/chromium
+$(CHROMIUM):
+	apt-get install -y -q chromium >/dev/null || \
+		(apt-get update -q >/dev/null && apt-get install -y -q chromium >/dev/null)
+
+test: $(ROS_STAMP) $(CHROMIUM)
 	. $(ROS)/env.sh && $(BIN)/python -m pytest -q test
 
 bench: $(STAMP)

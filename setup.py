@@ -14,9 +14,11 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        # the interface definitions, for rosbags to register when writing result bags
+        ('share/' + PACKAGE + '/msg_defs/msg', glob('msg_defs/msg/*.msg')),
     ],
     install_requires=['setuptools', 'numpy', 'opencv-python-headless', 'scipy', 'rosbags',
-                      'PyYAML'],
+                      'PyYAML', 'matplotlib', 'pillow', 'tqdm'],
     zip_safe=True,
     maintainer='radist developers',
     maintainer_email='radist@example.com',

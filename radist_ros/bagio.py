@@ -8,7 +8,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from rosbags.convert.converter import migrate_message
 from rosbags.highlevel import AnyReader
+from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
@@ -16,6 +18,12 @@ from .conventions import quaternion_xyzw_from_matrix
 from .rosconv import CAMERA_INFO_TYPE, COMPRESSED_TYPE, IMAGE_TYPE, POSE_TYPES
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+ROS1_TYPESTORE = get_typestore(Stores.ROS1_NOETIC)
+STORAGES = ('mcap', 'sqlite3', 'ros1')
+# Image encodings the simulator can write: (channels, OpenCV conversion from gray)
+IMAGE_ENCODINGS = ('mono8', 'mono16', 'rgb8', 'bgr8', 'rgba8', 'bgra8', 'bayer_rggb8',
+                   'bayer_bggr8', 'bayer_gbrg8', 'bayer_grbg8')
+COMPRESSED_FORMATS = ('jpeg', 'png')
 
 
 class BagError(Exception):
@@ -33,29 +41,50 @@ class Topics:
     camera_info: str | None
 
 
-def _header(stamp_ns: int, frame_id: str):
+def header_msg(stamp_ns: int, frame_id: str):
+    """std_msgs/Header with an int-nanosecond stamp."""
     t = TYPESTORE.types
     return t['std_msgs/msg/Header'](
         stamp=t['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9),
         frame_id=frame_id)
 
 
-def image_msg(stamp_ns: int, gray: np.ndarray, frame_id: str = 'camera_optical'):
-    """sensor_msgs/Image, mono8."""
+def _pixels(gray: np.ndarray, encoding: str) -> tuple[np.ndarray, int]:
+    """``gray`` laid out in ``encoding`` (uint8 rows), and the bytes per pixel.
+
+    mono16 scales by 257 (full range); colour encodings repeat the grey value; the Bayer
+    encodings sample the grey image through the mosaic (every site carries the grey value).
+    """
+    if encoding == 'mono16':
+        return (gray.astype('<u2') * 257).view(np.uint8).reshape(gray.shape[0], -1), 2
+    if encoding in ('mono8',) or encoding.startswith('bayer_'):
+        return gray, 1
+    channels = 4 if encoding.endswith('a8') else 3
+    return np.repeat(gray[:, :, None], channels, axis=2).reshape(gray.shape[0], -1), channels
+
+
+def image_msg(stamp_ns: int, gray: np.ndarray, frame_id: str = 'camera_optical',
+              encoding: str = 'mono8'):
+    """sensor_msgs/Image of a grey image in any of :data:`IMAGE_ENCODINGS` (little endian)."""
+    if encoding not in IMAGE_ENCODINGS:
+        raise ValueError(f'encoding {encoding!r} not one of {", ".join(IMAGE_ENCODINGS)}')
     h, w = gray.shape
-    return TYPESTORE.types[IMAGE_TYPE](header=_header(stamp_ns, frame_id), height=h, width=w,
-                                       encoding='mono8', is_bigendian=0, step=w,
-                                       data=np.ascontiguousarray(gray).reshape(-1))
+    rows, bytes_per_px = _pixels(gray, encoding)
+    return TYPESTORE.types[IMAGE_TYPE](header=header_msg(stamp_ns, frame_id), height=h, width=w,
+                                       encoding=encoding, is_bigendian=0, step=w * bytes_per_px,
+                                       data=np.ascontiguousarray(rows).reshape(-1))
 
 
 def compressed_msg(stamp_ns: int, gray: np.ndarray, frame_id: str = 'camera_optical',
-                   quality: int = 95):
-    """sensor_msgs/CompressedImage, jpeg."""
-    ok, buf = cv2.imencode('.jpg', gray, [cv2.IMWRITE_JPEG_QUALITY, quality])
+                   quality: int = 95, image_format: str = 'jpeg'):
+    """sensor_msgs/CompressedImage, jpeg (``quality`` 0-100) or png."""
+    ext, options = {'jpeg': ('.jpg', [cv2.IMWRITE_JPEG_QUALITY, quality]),
+                    'png': ('.png', [])}[image_format]
+    ok, buf = cv2.imencode(ext, gray, options)
     if not ok:
-        raise ValueError('JPEG encoding failed')
-    return TYPESTORE.types[COMPRESSED_TYPE](header=_header(stamp_ns, frame_id), format='jpeg',
-                                            data=buf.reshape(-1))
+        raise ValueError(f'{image_format} encoding failed')
+    return TYPESTORE.types[COMPRESSED_TYPE](header=header_msg(stamp_ns, frame_id),
+                                            format=image_format, data=buf.reshape(-1))
 
 
 def camera_info_msg(stamp_ns: int, width: int, height: int, K: np.ndarray,
@@ -65,7 +94,7 @@ def camera_info_msg(stamp_ns: int, width: int, height: int, K: np.ndarray,
     P = np.hstack([K, np.zeros((3, 1))])
     roi = t['sensor_msgs/msg/RegionOfInterest'](x_offset=0, y_offset=0, height=0, width=0,
                                                 do_rectify=False)
-    return t[CAMERA_INFO_TYPE](header=_header(stamp_ns, frame_id), height=height, width=width,
+    return t[CAMERA_INFO_TYPE](header=header_msg(stamp_ns, frame_id), height=height, width=width,
                                distortion_model='plumb_bob', d=np.asarray(D, float),
                                k=K.reshape(-1).astype(float), r=np.eye(3).reshape(-1),
                                p=P.reshape(-1).astype(float), binning_x=0, binning_y=0, roi=roi)
@@ -81,20 +110,29 @@ def pose_msg(stamp_ns: int, position_m: np.ndarray, map_from_optical: np.ndarray
                                               z=float(position_m[2])),
         orientation=t['geometry_msgs/msg/Quaternion'](x=float(q[0]), y=float(q[1]),
                                                       z=float(q[2]), w=float(q[3])))
-    return t[POSE_TYPES[0]](header=_header(stamp_ns, frame_id), pose=pose)
+    return t[POSE_TYPES[0]](header=header_msg(stamp_ns, frame_id), pose=pose)
 
 
 class BagWriter:
-    """A rosbag2 writer for a few topics: ``write(topic, msgtype, stamp_ns, msg)``."""
+    """A bag writer for a few topics: ``write(topic, msgtype, stamp_ns, msg)`` with ROS 2
+    (rosbags Jazzy) messages. ``storage`` is ``mcap`` or ``sqlite3`` (rosbag2 folder) or
+    ``ros1`` (a ROS 1 ``.bag`` file; messages are migrated to the Noetic definitions, e.g.
+    CameraInfo ``d``/``k`` become ``D``/``K`` and headers get ``seq``)."""
 
-    def __init__(self, path: str | Path, storage: str = 'mcap'):
-        plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}.get(storage)
-        if plugin is None:
-            raise BagError(f'unknown storage {storage!r} (mcap or sqlite3)')
+    def __init__(self, path: str | Path, storage: str = 'mcap', typestore=TYPESTORE):
+        if storage not in STORAGES:
+            raise BagError(f'unknown storage {storage!r} ({", ".join(STORAGES)})')
         if Path(path).exists():
             raise BagError(f'{path} exists already')
-        self._writer = Writer(Path(path), version=9, storage_plugin=plugin)
+        self._ros1 = storage == 'ros1'
+        self._typestore = typestore
+        if self._ros1:
+            self._writer = Writer1(Path(path))
+        else:
+            plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
+            self._writer = Writer(Path(path), version=9, storage_plugin=plugin)
         self._connections = {}
+        self._migration_cache: dict = {}
 
     def __enter__(self) -> 'BagWriter':
         self._writer.open()
@@ -104,11 +142,17 @@ class BagWriter:
         self._writer.close()
 
     def write(self, topic: str, msgtype: str, stamp_ns: int, msg) -> None:
+        store = ROS1_TYPESTORE if self._ros1 else self._typestore
         if topic not in self._connections:
             self._connections[topic] = self._writer.add_connection(topic, msgtype,
-                                                                   typestore=TYPESTORE)
-        self._writer.write(self._connections[topic], stamp_ns,
-                           TYPESTORE.serialize_cdr(msg, msgtype))
+                                                                   typestore=store)
+        if self._ros1:
+            msg = migrate_message(self._typestore, store, msgtype, msgtype,
+                                  self._migration_cache, msg)
+            raw = store.serialize_ros1(msg, msgtype)
+        else:
+            raw = store.serialize_cdr(msg, msgtype)
+        self._writer.write(self._connections[topic], stamp_ns, raw)
 
 
 def _pick(reader: AnyReader, types: tuple[str, ...], wanted: str | None, what: str) -> str | None:
@@ -180,3 +224,67 @@ def describe(reader: AnyReader) -> list[dict]:
     for row in counts.values():
         row['rate_hz'] = row['count'] / duration_s
     return sorted(counts.values(), key=lambda r: r['topic'])
+
+
+RESULT_TOPICS = {
+    'estimate': ('/radist/estimate', 'radist_msgs/msg/DistortionEstimate'),
+    'relative_orientation': ('/radist/relative_orientation',
+                             'radist_msgs/msg/RelativeOrientation'),
+    'detected': ('/radist/detected', 'std_msgs/msg/Bool'),
+}
+
+
+def msg_defs_dir() -> Path:
+    """The ``.msg`` files of radist_msgs: the source tree's ``msg_defs/msg`` or, installed,
+    ``share/radist_ros/msg_defs/msg`` (setup.py data_files)."""
+    import sys
+
+    candidates = [Path(__file__).resolve().parent.parent / 'msg_defs' / 'msg',
+                  Path(sys.prefix) / 'share' / 'radist_ros' / 'msg_defs' / 'msg']
+    for path in candidates:
+        if any(path.glob('*.msg')):
+            return path
+    raise BagError('radist_msgs .msg files not found (looked in '
+                   + ', '.join(str(p) for p in candidates) + ')')
+
+
+def results_typestore():
+    """The Jazzy typestore with the radist_msgs types registered from the ``.msg`` files
+    (one source of truth: the same files colcon builds the interface package from)."""
+    from rosbags.typesys import get_types_from_msg
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for path in sorted(msg_defs_dir().glob('*.msg')):
+        types.update(get_types_from_msg(path.read_text(), f'radist_msgs/msg/{path.stem}'))
+    store.register(types)
+    return store
+
+
+def write_results_bag(path: Path, pairs, estimates, storage: str = 'mcap') -> None:
+    """Write the replay's results as a bag: ``/radist/estimate`` (DistortionEstimate),
+    ``/radist/relative_orientation`` (RelativeOrientation) and ``/radist/detected``
+    (std_msgs/Bool, on every change), each stamped with its keyframe's image stamp."""
+    from rosbags.convert.converter import default_message
+
+    from .rosconv import fill_estimate_msg, fill_relative_orientation_msg
+
+    store = results_typestore()
+    messages = []
+    for rec in pairs:
+        msg = default_message(store, RESULT_TOPICS['relative_orientation'][1])
+        fill_relative_orientation_msg(msg, rec)
+        messages.append((rec.stamp_right_ns, 0, 'relative_orientation', msg))
+    detected = None
+    for est in estimates:
+        msg = default_message(store, RESULT_TOPICS['estimate'][1])
+        fill_estimate_msg(msg, est)
+        messages.append((est.stamp_ns, 1, 'estimate', msg))
+        if est.detected != detected:
+            detected = est.detected
+            messages.append((est.stamp_ns, 2, 'detected',
+                             store.types['std_msgs/msg/Bool'](data=bool(detected))))
+    with BagWriter(path, storage, typestore=store) as writer:
+        for stamp, _, key, msg in sorted(messages, key=lambda m: (m[0], m[1])):
+            topic, msgtype = RESULT_TOPICS[key]
+            writer.write(topic, msgtype, stamp, msg)

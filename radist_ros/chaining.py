@@ -7,12 +7,12 @@ same in both models. The strip's unit is the median depth of its first pair, so 
 the cumulative image-scale baseline ``B_n`` of Duan eq. (11).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .conventions import phi_omega_kappa_from_rotation, rotation_from_phi_omega_kappa
-from .refinement import PairData
+from .refinement import PairData, orient_pair
 
 MIN_TIE_POINTS = 5
 
@@ -73,3 +73,19 @@ def chain(pairs: list[PairData]) -> np.ndarray:
         state.advance(pair)
         rows.append(np.concatenate([state.centre, state.angles]))
     return np.array(rows)
+
+
+def chain_corrected(pairs: list[PairData], kappa_c: float, focal_px: float,
+                    robust_scale_px: float) -> np.ndarray:
+    """:func:`chain` of one strip's consecutive pairs re-oriented with ``kappa_c`` (paper
+    convention; 0 = the points as imaged), the scale transferred again. The pairs themselves
+    are left as they are (copies are oriented), so before/after views of one strip agree on
+    everything but the correction (Duan Fig. 8 and 9)."""
+    oriented: list[PairData] = []
+    for pair in pairs:
+        copy = replace(pair)
+        orient_pair(copy, kappa_c, focal_px, robust_scale_px)
+        s = scale_transfer(oriented[-1], copy) if oriented else None
+        copy.scale = oriented[-1].scale * (s if s is not None else 1.0) if oriented else 1.0
+        oriented.append(copy)
+    return chain(oriented)

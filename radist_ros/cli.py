@@ -10,6 +10,12 @@ import math
 import sys
 from pathlib import Path
 
+# plain tuples, so that --help does not import the bag libraries
+STORAGES = ('mcap', 'sqlite3', 'ros1')
+IMAGE_ENCODINGS = ('mono8', 'mono16', 'rgb8', 'bgr8', 'rgba8', 'bgra8', 'bayer_rggb8',
+                   'bayer_bggr8', 'bayer_gbrg8', 'bayer_grbg8')
+COMPRESSED_FORMATS = ('jpeg', 'png')
+
 CONVENTION_HELP = (
     'Conventions: kappa1 is the paper\'s (Duan et al. 2017) correction model '
     'x_ideal = x_dist (1 + kappa1 r_dist^2) in normalized coordinates (f = 1, origin at the '
@@ -29,17 +35,22 @@ def _simulate(args) -> int:
                       heading_deg=args.heading_deg,
                       attitude_noise_deg=args.attitude_noise_deg,
                       attitude_error_deg=args.attitude_error_deg, relief_m=args.relief_m,
-                      seed=args.seed)
+                      seed=args.seed, strips=args.strips, turn_bank_deg=args.turn_bank_deg)
     if spec.frames < 3:
         raise UserError('--frames must be at least 3')
+    if spec.strips < 1:
+        raise UserError('--strips must be at least 1')
+    if args.compressed and args.encoding not in (None, 'jpeg'):
+        raise UserError('--compressed means --encoding jpeg; give one of them')
+    encoding = 'jpeg' if args.compressed else (args.encoding or 'mono8')
     out = Path(args.out)
     if out.exists():
         raise UserError(f'{out} exists already')
     flight = Flight(spec)
-    truth_path = write_flight_bag(flight, out, args.storage, args.compressed)
+    truth_path = write_flight_bag(flight, out, args.storage, encoding)
     truth = flight.truth()
-    print(f'wrote {out} ({spec.frames} frames, {args.storage}'
-          f'{", compressed" if args.compressed else ""}); truth in {truth_path}: '
+    print(f'wrote {out} ({len(flight.image_times_s)} frames in {spec.strips} strip(s), '
+          f'{args.storage}, {encoding}); truth in {truth_path}: '
           f'kappa1 = {truth["kappa1"]:.6g}, corner {truth["corner_distortion_px"]:.2f} px')
     return 0
 
@@ -51,21 +62,31 @@ def _load_params(path: str | None):
 
 
 def _replay(args) -> int:
-    from .replay import replay_bag
+    from .replay import replay_bag, replay_many
 
     params = _load_params(args.params)
-    out = Path(args.out) if args.out else Path('out') / Path(args.bag).name
-    summary = replay_bag(Path(args.bag), params, out, args.image_topic, args.pose_topic,
-                         args.camera_info_topic)
-    _print_summary(summary, out)
-    truth_path = Path(str(args.bag).rstrip('/') + '.truth.json')
-    if truth_path.exists():
-        truth = json.loads(truth_path.read_text())['kappa1']
-        error = summary['kappa1'] - truth
-        relative = f', {100 * error / truth:+.2f} %' if truth else ''
-        print(f'truth:  kappa1 = {truth:.6g} ({truth_path.name}); error {error:+.3g}{relative}, '
-              f'{abs(error) / summary["kappa1_std"]:.2f} sigma')
-    return 0
+    bags = [Path(b) for b in args.bags]
+    topics = (args.image_topic, args.pose_topic, args.camera_info_topic)
+    if len(bags) == 1 and args.jobs == 1:
+        out = Path(args.out) if args.out else Path('out') / bags[0].name.removesuffix('.bag')
+        write_bag = Path(args.write_bag) if args.write_bag else None
+        summary = replay_bag(bags[0], params, out, *topics, write_bag=write_bag,
+                             quiet=args.quiet)
+        _print_summary(summary, out)
+        return 0
+    out_root = Path(args.out) if args.out else Path('out')
+
+    def done(entry):
+        if not args.quiet:
+            state = (f'kappa1 = {entry["kappa1"]:.6g} +- {entry["kappa1_std"]:.2g}, detected: '
+                     f'{entry["detected"]}' if entry['ok'] else f'FAILED: {entry["error"]}')
+            print(f'{entry["bag"]}: {state} ({entry["seconds"]:.1f} s) -> {entry["out"]}')
+
+    entries = replay_many(bags, params, out_root, args.jobs, topics, args.write_bag, done)
+    failed = [e for e in entries if not e['ok']]
+    print(f'{len(entries) - len(failed)} of {len(entries)} bags replayed; index: '
+          f'{out_root / "index.json"}')
+    return 1 if failed else 0
 
 
 def _inspect(args) -> int:
@@ -93,6 +114,26 @@ def _inspect(args) -> int:
     return 0
 
 
+def _import_images(args) -> int:
+    from .geotag import GeotagError, import_images
+
+    out = Path(args.out)
+    if out.exists():
+        raise UserError(f'{out} exists already')
+    try:
+        result = import_images(Path(args.folder), out, args.width, args.sensor_width_mm,
+                               args.ground_alt_m, args.storage)
+    except GeotagError as err:
+        raise UserError(str(err)) from err
+    sources = sorted({p['attitude_source'] for p in result['photos']})
+    print(f'wrote {out}: {result["images"]} images {result["width_px"]}x{result["height_px"]}, '
+          f'f = {result["focal_px"]:.1f} px ({result["focal_source"]}), attitude from '
+          f'{", ".join(sources)}, ENU origin lat/lon/alt {result["origin_lat_lon_alt"]}')
+    for name, reason in sorted(result['skipped'].items()):
+        print(f'skipped {name}: {reason}')
+    return 0
+
+
 def _print_summary(summary: dict, out: Path) -> None:
     rejected = ', '.join(f'{k} {v}' for k, v in sorted(summary['frames_rejected'].items()))
     print(f'kappa1 = {summary["kappa1"]:.6g} +- {summary["kappa1_std"]:.2g} (paper convention; '
@@ -101,7 +142,17 @@ def _print_summary(summary: dict, out: Path) -> None:
           f' px, detected: {summary["detected"]}')
     print(f'method {summary["method"]}; {summary["frames_used"]} keyframes in '
           f'{summary["strips"]} strip(s), rejected: {rejected or "none"}')
-    print(f'summary: {out / "summary.json"}')
+    print(f'summary: {out / "summary.json"}, report: {out / "report.html"}')
+    flight = summary.get('flight_estimate')
+    if flight and summary['strips'] > 1:
+        print(f'all {summary["strips"]} strips combined: kappa1 = {flight["kappa1"]:.6g} +- '
+              f'{flight["kappa1_std"]:.2g} over {flight["pairs_in_window"]} pairs')
+    truth = summary.get('truth_kappa1')
+    if truth is not None:
+        error = summary['kappa1'] - truth
+        relative = f', {100 * error / truth:+.2f} %' if truth else ''
+        print(f'truth:  kappa1 = {truth:.6g} (simulator truth file); error {error:+.3g}'
+              f'{relative}, {abs(error) / summary["kappa1_std"]:.2f} sigma')
 
 
 def _from_orientation(args) -> int:
@@ -183,23 +234,40 @@ def build_parser() -> argparse.ArgumentParser:
                      'published attitude, deg 1-sigma per axis')
     sim.add_argument('--relief-m', type=float, default=2.0, help='terrain relief amplitude, m')
     sim.add_argument('--seed', type=int, default=0)
-    sim.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
-    sim.add_argument('--compressed', action='store_true', help='JPEG CompressedImage on '
-                     '/camera/image_raw/compressed instead of mono8 Image')
+    sim.add_argument('--strips', type=int, default=1, help='parallel strips flown as a '
+                     'lawnmower, joined by banked half-circle turns (default 1)')
+    sim.add_argument('--turn-bank-deg', type=float, default=25.0, help='bank of the camera in '
+                     'the turns, deg (default 25)')
+    sim.add_argument('--storage', choices=STORAGES, default='mcap', help='rosbag2 mcap or '
+                     'sqlite3 folder, or a ROS 1 .bag file (default mcap)')
+    sim.add_argument('--encoding', choices=IMAGE_ENCODINGS + COMPRESSED_FORMATS,
+                     help='Image encoding on /camera/image_raw, or jpeg/png as CompressedImage '
+                     'on /camera/image_raw/compressed (default mono8)')
+    sim.add_argument('--compressed', action='store_true', help='same as --encoding jpeg')
     sim.set_defaults(func=_simulate)
 
-    rep = sub.add_parser('replay', help='run a bag through the monitor, write summary.json',
-                         description='Replay a bag (ROS 1, ROS 2 sqlite3 or mcap) through the '
-                         'monitor pipeline and write OUT/summary.json. Topics are found '
-                         'automatically when unambiguous. ' + CONVENTION_HELP)
-    rep.add_argument('bag')
+    rep = sub.add_parser('replay', help='run bags through the monitor, write summary and report',
+                         description='Replay bags (ROS 1 .bag, ROS 2 sqlite3 or mcap) through the '
+                         'monitor pipeline. Per bag: summary.json, estimates.csv (one row per '
+                         'keyframe pair), report.html with PNG plots, optionally a results bag. '
+                         'Topics are found automatically when unambiguous. Several bags run in '
+                         'parallel processes (--jobs), one folder each under --out, with '
+                         'OUT/index.json. Exit status 1 when a bag failed (the others are '
+                         'still written). ' + CONVENTION_HELP)
+    rep.add_argument('bags', nargs='+', metavar='BAG')
     rep.add_argument('--image-topic')
     rep.add_argument('--pose-topic')
     rep.add_argument('--camera-info-topic')
     rep.add_argument('--params', help='ROS 2 parameter file (config/monitor.yaml layout)')
-    rep.add_argument('--out', help='output folder (default out/<bag name>)')
+    rep.add_argument('--out', help='output folder (default out/<bag name>; with several bags '
+                     'the root of one folder per bag, default out)')
+    rep.add_argument('--jobs', type=int, default=1, help='bags processed in parallel (default 1)')
+    rep.add_argument('--write-bag', metavar='OUT', help='write /radist/estimate, '
+                     '/radist/relative_orientation and /radist/detected (radist_msgs types) as '
+                     'a rosbag2 (mcap) at OUT; with several bags, at <bag folder>/OUT')
+    rep.add_argument('--quiet', action='store_true', help='no progress bar (it is off anyway '
+                     'when stderr is not a terminal)')
     rep.set_defaults(func=_replay)
-
     ins = sub.add_parser('inspect', help='list a bag\'s topics and what replay would use',
                          description='List the topics of a bag with types, counts and rates, '
                          'and say which image, pose and camera_info topics replay would use.')
@@ -225,6 +293,27 @@ def build_parser() -> argparse.ArgumentParser:
     tab.add_argument('--params', help='ROS 2 parameter file for the detection thresholds')
     tab.add_argument('--json', action='store_true', help='one JSON object per line')
     tab.set_defaults(func=_from_orientation)
+    imp = sub.add_parser('import-images', help='build a rosbag2 from geotagged JPEGs',
+                         description='Write a folder of geotagged drone JPEGs as a rosbag2 that '
+                         'replay reads like any bag: CompressedImage per file, CameraInfo from '
+                         'the EXIF focal length and the sensor width (EXIF FocalPlaneXResolution, '
+                         'a table of common drone cameras, or --sensor-width-mm), PoseStamped of '
+                         'the '
+                         'camera optical frame in a local ENU frame (origin on the ground below '
+                         'the first photo) from EXIF GPS and the DJI gimbal / flight or senseFly '
+                         'XMP attitude. Capture times (EXIF DateTimeOriginal) are taken as UTC.')
+    imp.add_argument('folder')
+    imp.add_argument('--out', required=True, help='bag to create')
+    imp.add_argument('--width', type=int, help='resize to this width in px (default: keep the '
+                     'original JPEG bytes)')
+    imp.add_argument('--sensor-width-mm', type=_positive, help='sensor width, mm (overrides '
+                     'EXIF and the table)')
+    imp.add_argument('--ground-alt-m', type=float, help='ground altitude in the GPS altitude '
+                     'reference, m (default: first photo altitude minus its DJI '
+                     'RelativeAltitude)')
+    imp.add_argument('--storage', choices=STORAGES, default='mcap')
+    imp.set_defaults(func=_import_images)
+
     mon = sub.add_parser('monitor', help='run the live monitor node (rclpy)',
                          description='The radist monitor node, as `ros2 run radist_ros monitor`: '
                          'subscribes image, camera_info and pose, publishes ~/estimate, '

@@ -104,6 +104,30 @@ def radial_profile_px(kappa1: float, radii_px: np.ndarray, focal_px: float) -> n
     return kappa1 * r_norm**3 * focal_px
 
 
+def polynomial_profile_px(coefficients, radii_px: np.ndarray, focal_px: float,
+                          kappa1_after: float = 0.0) -> np.ndarray:
+    """Radial correction ``r_ideal - r_dist`` (px) of a forward polynomial model at distorted
+    radii (px), signed like :func:`radial_profile_px` (positive = barrel).
+
+    ``coefficients`` (k1, k2, k3) of ``r_dist = r_ideal (1 + k1 r^2 + k2 r^4 + k3 r^6)``, r the
+    normalized ideal radius: OpenCV / ROS plumb_bob (k1, k2, p1, p2, k3 -> pass D[0], D[1], D[4])
+    or COLMAP RADIAL (k1, k2). ``kappa1_after`` is a paper-convention correction applied after
+    this model (a residual estimated on points the model had already corrected). The forward
+    model is inverted by interpolation over a dense sampling where it is monotonic.
+    """
+    k = np.zeros(3)
+    k[:len(coefficients)] = coefficients
+    r_dist_norm = np.asarray(radii_px, float) / focal_px
+    r_ideal = np.linspace(0.0, 2.0 * max(float(np.max(r_dist_norm, initial=0.0)), 1e-6), 4001)
+    r2 = r_ideal**2
+    forward = r_ideal * (1.0 + k[0] * r2 + k[1] * r2**2 + k[2] * r2**3)
+    monotonic = np.concatenate([[True], np.diff(forward) > 0])
+    stop = int(np.argmin(monotonic)) if not monotonic.all() else len(forward)
+    ideal = np.interp(r_dist_norm, forward[:stop], r_ideal[:stop], right=np.nan)
+    ideal = ideal * (1.0 + kappa1_after * ideal**2)
+    return (ideal - r_dist_norm) * focal_px
+
+
 def kappa1_per_px2(kappa1: float, focal_px: float) -> float:
     """Express kappa1 for pixel coordinates about the principal point (1/px^2)."""
     return kappa1 / focal_px**2

@@ -95,6 +95,7 @@ class Pipeline:
         self._previous: _Keyframe | None = None
         self._strip: _Strip | None = None
         self._strip_count = 0
+        self.pair_log: list[PairData] | None = None  # a replay sets a list to keep every pair
         if camera is not None:
             self.set_camera(camera)
 
@@ -242,6 +243,8 @@ class Pipeline:
         strip.state.advance(pair)
         strip.last_pair = pair
         self.window.append(pair)
+        if self.pair_log is not None:
+            self.pair_log.append(pair)
         self._previous = keyframe
         self.selector.accept(keyframe.pose, new_strip=False)
         self.keyframes += 1
@@ -255,15 +258,27 @@ class Pipeline:
         return [record, estimate]
 
     def _estimate(self, stamp_ns: int) -> Estimate:
+        estimate = self.fit_pairs(list(self.window), stamp_ns, update_state=True)
+        self.latest_estimate = estimate
+        return estimate
+
+    def fit_pairs(self, pairs: list[PairData], stamp_ns: int,
+                  update_state: bool = False) -> Estimate:
+        """Estimate kappa1 from ``pairs`` (re-orienting the stale ones in place) and test it.
+
+        With ``update_state`` (the running window) the hysteresis and the tilt margin follow the
+        result; without it (e.g. a whole flight or one strip after a replay) nothing else
+        changes and ``detected`` is the test's own verdict.
+        """
         p, cam = self.params, self.camera
-        pairs = list(self.window)
         decision = decide_attitude_reference([q.observation() for q in pairs],
                                              p.attitude_accuracy_deg, p.straight_flight_sigma_deg,
                                              p.attitude_check_factor, p.use_attitude)
-        # a pose attitude the images contradict cannot gate tilt to better than its own error:
-        # widen the gate by twice the per-frame error measured (relative RMS / sqrt 2)
-        measured = not decision.used and np.isfinite(decision.rms_deg)
-        self.tilt_margin_deg = 2.0 * decision.rms_deg / np.sqrt(2.0) if measured else 0.0
+        if update_state:
+            # a pose attitude the images contradict cannot gate tilt to better than its own
+            # error: widen the gate by twice the per-frame error measured (relative RMS / sqrt 2)
+            measured = not decision.used and np.isfinite(decision.rms_deg)
+            self.tilt_margin_deg = 2.0 * decision.rms_deg / np.sqrt(2.0) if measured else 0.0
         sigma_ref = np.radians(np.sqrt(2.0) * p.attitude_accuracy_deg if decision.used
                                else p.straight_flight_sigma_deg)
 
@@ -278,11 +293,11 @@ class Pipeline:
         corner_std = abs(corner_distortion_px(phi_fit.std, cam.width, cam.height, cam.K))
         test = detection_test(phi_fit, bz_fit, corner, p.detect_p_value, p.detect_min_r2,
                               p.detect_min_corner_px, p.detect_min_pairs, len(pairs))
-        detected = self.hysteresis.update(test.passed)
+        detected = self.hysteresis.update(test.passed) if update_state else test.passed
         prior = cam.prior_kappa1()
         total = prior + phi_fit.kappa1
         strips = len({q.strip_id for q in pairs})
-        estimate_record = Estimate(
+        return Estimate(
             stamp_ns=stamp_ns, kappa1=phi_fit.kappa1, kappa1_std=phi_fit.std,
             kappa1_phi=phi_fit.kappa1, kappa1_phi_std=phi_fit.std, kappa1_bz=bz_fit.kappa1,
             kappa1_bz_std=bz_fit.std,
@@ -294,5 +309,3 @@ class Pipeline:
             phi_slope_p=test.p_value, trend_r2=test.trend_r2, bz_agrees=test.bz_agrees,
             test_passed=test.passed, test_failed=tuple(test.failed), detected=detected,
             prior_kappa1=prior, total_kappa1=total)
-        self.latest_estimate = estimate_record
-        return estimate_record

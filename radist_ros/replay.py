@@ -1,9 +1,15 @@
-"""Replay a recorded bag through the pipeline and write ``summary.json`` and ``estimates.csv``.
+"""Replay recorded bags through the pipeline; write the summary, the table, the report.
 
 The bag adapter: it reads messages in time order, converts them (:mod:`radist_ros.rosconv`) and
-feeds one :class:`~radist_ros.pipeline.Pipeline`, exactly as the live node does. Writes
-``summary.json`` and ``estimates.csv``; a bag damaged part-way still gets both for everything
-before the damage, the summary marked ``partial``.
+feeds one :class:`~radist_ros.pipeline.Pipeline`, exactly as the live node does. Per bag it writes
+``summary.json``, ``estimates.csv``, ``report.html`` with its PNG plots and optionally a results
+bag; a bag damaged part-way still gets all of them for everything before the damage, the summary
+marked ``partial``. Several bags run in parallel processes, each into its own folder, with an
+``index.json`` saying which succeeded and why the others failed.
+
+Unlike the node, a replay keeps every oriented pair (not only the window) so that the report can
+show whole strips and the summary can give per-strip and whole-flight estimates; memory grows
+with the number of keyframes (about 40 kB each), which a replay can afford.
 """
 
 import csv
@@ -11,12 +17,19 @@ import io
 import json
 import os
 import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numpy as np
+
 from . import bagio
+from .chaining import chain_corrected
+from .conventions import corner_distortion_px, polynomial_profile_px, radial_profile_px
 from .params import Params
 from .pipeline import Pipeline
-from .records import Estimate, PairRecord
+from .records import Estimate, PairRecord, Rejection
+from .report import Profile, ReportData, StripTrend, write_report
 from .rosconv import (
     COMPRESSED_TYPE, ImageError, camera_from_info, compressed_to_gray, image_to_gray,
     pose_from_msg, stamp_ns)
@@ -27,6 +40,11 @@ CONVENTIONS = {
     'k1_opencv': 'OpenCV / ROS plumb_bob forward model x_dist = x_ideal (1 + k1 r_ideal^2), '
                  'fitted to kappa1 over the image',
     'corner_distortion_px': 'kappa1 r^3 f at the farthest image corner, px, positive = barrel',
+    'radial_profile': 'r_ideal - r_dist in px at distorted radii, positive = barrel, '
+                      '(negative = pincushion: imaged points lie outside their ideal position)',
+    'phi_rad, bz': 'continuous relative orientation of each strip against its first image '
+                   '(Duan Table I): angles in rad, baselines in image scale (base / height of '
+                   'the strip\'s first pair)',
 }
 
 
@@ -35,14 +53,14 @@ CSV_COLUMNS = ('stamp_ns', 'strip', 'index_in_strip', 'bx', 'by', 'bz', 'phi_rad
                'kappa1', 'kappa1_std', 'detected')
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path`` and rename it into place, so an
+def write_atomic(path: Path, data: str | bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path`` and rename it into place, so an
     interrupted run never leaves a half-written file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix='.tmp')
     try:
-        with os.fdopen(fd, 'w') as f:
-            f.write(text)
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data.encode() if isinstance(data, str) else data)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -66,14 +84,22 @@ def estimates_csv(pairs: list[PairRecord], estimates: list[Estimate]) -> str:
     return out.getvalue()
 
 
+SKIPPED = 'skipped'  # status of a frame neither used nor rejected (overlap, or a lone strip start)
+
+
 class Replay:
-    """Collects what a replay produced; :meth:`summary` turns it into the summary schema."""
+    """Feeds one bag's messages to a pipeline and collects everything the outputs need."""
 
     def __init__(self, bag: Path, params: Params):
         self.bag = bag
+        self.params = params
         self.pipeline = Pipeline(params)
+        self.pipeline.pair_log = []
         self.pairs: list[PairRecord] = []
         self.estimates: list[Estimate] = []
+        self.status: dict[int, str] = {}
+        self.pose_stamps: list[int] = []
+        self.pose_east_north: list[tuple[float, float]] = []
         self.first_ns: int | None = None
         self.last_ns: int | None = None
         self.error = ''
@@ -89,13 +115,18 @@ class Replay:
                 pipe.set_camera(camera)
             return
         if topic == topics.pose:
-            self._collect(pipe.add_pose(*pose_from_msg(msg, msgtype)))
+            stamp, position, quaternion = pose_from_msg(msg, msgtype)
+            if np.all(np.isfinite(position)):
+                self.pose_stamps.append(stamp)
+                self.pose_east_north.append((float(position[0]), float(position[1])))
+            self._collect(pipe.add_pose(stamp, position, quaternion))
             return
         stamp = stamp_ns(msg.header)
+        self.status.setdefault(stamp, SKIPPED)
         try:
             gray = compressed_to_gray(msg) if msgtype == COMPRESSED_TYPE else image_to_gray(msg)
         except ImageError as err:
-            pipe.reject_frame(stamp, err.reason)
+            self._collect([pipe.reject_frame(stamp, err.reason)])
             return
         self._collect(pipe.add_image(stamp, gray))
 
@@ -103,19 +134,48 @@ class Replay:
         for event in events:
             if isinstance(event, PairRecord):
                 self.pairs.append(event)
+                self.status[event.stamp_left_ns] = self.status[event.stamp_right_ns] = 'keyframe'
             elif isinstance(event, Estimate):
                 self.estimates.append(event)
+            elif isinstance(event, Rejection) and self.status.get(event.stamp_ns) != 'keyframe':
+                self.status[event.stamp_ns] = event.reason
 
     def finish(self) -> None:
         self._collect(self.pipeline.flush())
+        self.strip_estimates, self.flight_estimate = self._combined_estimates()
+
+    def _strip_pairs(self) -> dict[int, list]:
+        strips: dict[int, list] = {}
+        for pair in self.pipeline.pair_log:
+            strips.setdefault(pair.strip_id, []).append(pair)
+        return strips
+
+    def _combined_estimates(self) -> tuple[list[dict], Estimate | None]:
+        """Each strip on its own, then all oriented pairs of the flight together (the pairs'
+        per-pair increments combine across strips, Duan eq. 10 summed over strips)."""
+        pipe, log = self.pipeline, self.pipeline.pair_log
+        if pipe.camera is None or len(log) < 2:
+            return [], None
+        stamp = log[-1].stamp_right_ns
+        per_strip = []
+        for strip_id, pairs in sorted(self._strip_pairs().items()):
+            if len(pairs) < 2:
+                continue
+            est = pipe.fit_pairs(pairs, stamp)
+            per_strip.append({'strip': strip_id, 'pairs': len(pairs), 'kappa1': est.kappa1,
+                              'kappa1_std': est.kappa1_std,
+                              'corner_distortion_px': est.corner_distortion_px,
+                              'detected': est.test_passed})
+        return per_strip, pipe.fit_pairs(log, stamp)
 
     def summary(self) -> dict:
         pipe = self.pipeline
         last = self.estimates[-1] if self.estimates else None
         nan = float('nan')
         duration = (self.last_ns - self.first_ns) / 1e9 if self.first_ns is not None else 0.0
-        summary = {
+        return {
             'bag': str(self.bag),
+            'bag_name': self.bag.name,
             'partial': bool(self.error),
             'error': self.error,
             'duration_s': duration,
@@ -135,37 +195,187 @@ class Replay:
             'poses_rejected': dict(pipe.poses_rejected),
             'pairs': len(self.pairs),
             'strips': len({p.strip_id for p in self.pairs}),
+            'strip_estimates': self.strip_estimates,
+            'flight_estimate': self.flight_estimate.as_dict() if self.flight_estimate else None,
             'conventions': CONVENTIONS,
             'last_estimate': last.as_dict() if last else None,
         }
-        return summary
+
+    def report_data(self, summary: dict, truth_kappa1: float | None) -> ReportData:
+        """Everything the report draws, from this replay (see :mod:`radist_ros.report`)."""
+        t0 = self.first_ns or 0
+        data = ReportData(title=self.bag.name, summary=summary, truth_kappa1=truth_kappa1)
+        if self.estimates:
+            data.estimate_times_s = np.array([(e.stamp_ns - t0) / 1e9 for e in self.estimates])
+            data.estimate_kappa1 = np.array([e.kappa1 for e in self.estimates])
+            data.estimate_std = np.array([e.kappa1_std for e in self.estimates])
+            data.estimate_detected = np.array([e.detected for e in self.estimates])
+        stamps = sorted(self.status)
+        if stamps and self.pose_stamps:
+            en = np.array(self.pose_east_north)
+            t = np.array(self.pose_stamps, dtype=float)
+            order = np.argsort(t)
+            inside = (np.array(stamps) >= t[order[0]]) & (np.array(stamps) <= t[order[-1]])
+            data.frames_east_m = np.where(inside, np.interp(stamps, t[order], en[order, 0]),
+                                          np.nan)
+            data.frames_north_m = np.where(inside, np.interp(stamps, t[order], en[order, 1]),
+                                           np.nan)
+            data.frames_status = [self.status[s] for s in stamps]
+        cam = self.pipeline.camera
+        best = self.flight_estimate or (self.estimates[-1] if self.estimates else None)
+        if cam is None or best is None:
+            return data
+        f, p = cam.K[0, 0], self.params
+        data.kappa1_to_corner_px = corner_distortion_px(1.0, cam.width, cam.height, cam.K)
+        for strip_id, pairs in sorted(self._strip_pairs().items()):
+            data.trends.append(StripTrend(
+                strip_id, chain_corrected(pairs, 0.0, f, p.robust_scale_px),
+                chain_corrected(pairs, best.kappa1, f, p.robust_scale_px)))
+        corner_px = np.hypot(max(cam.K[0, 2], cam.width - 1 - cam.K[0, 2]),
+                             max(cam.K[1, 2], cam.height - 1 - cam.K[1, 2]))
+        radii = np.linspace(0.0, corner_px, 200)
+        prior = np.asarray(cam.D, float)[[0, 1, 4]]
+        data.profiles.append(Profile(
+            f'estimate{" (CameraInfo calibration + residual)" if cam.has_prior else ""}, '
+            f'kappa1 {best.kappa1:.4g} +- {best.kappa1_std:.2g}',
+            radii, polynomial_profile_px(prior, radii, f, best.kappa1),
+            np.abs(radial_profile_px(best.kappa1_std, radii, f))))
+        data.profiles.append(Profile(
+            'calibration in CameraInfo' + ('' if cam.has_prior else ' (none: D = 0)'), radii,
+            polynomial_profile_px(prior, radii, f), style='--'))
+        if truth_kappa1 is not None:
+            data.profiles.append(Profile('truth (simulation)', radii,
+                                         radial_profile_px(truth_kappa1, radii, f), style=':'))
+        return data
+
+
+def _truth_kappa1(bag: Path) -> float | None:
+    """kappa1 from the simulator's ``<bag>.truth.json`` beside the bag, when there is one."""
+    path = Path(str(bag).rstrip('/') + '.truth.json')
+    if not path.exists():
+        return None
+    try:
+        return float(json.loads(path.read_text())['kappa1'])
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _progress(reader, topics: bagio.Topics, label: str, quiet: bool):
+    """A tqdm bar over the bag's messages (frames, strips, rate); off when not a terminal."""
+    from tqdm import tqdm
+
+    wanted = {topics.image, topics.pose, topics.camera_info}
+    total = sum(c.msgcount for c in reader.connections if c.topic in wanted)
+    return tqdm(total=total, desc=label, unit='msg', disable=True if quiet else None,
+                mininterval=0.5, leave=False)
 
 
 def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None = None,
-               pose_topic: str | None = None, camera_info_topic: str | None = None) -> dict:
-    """Run a bag through the pipeline; write ``out_dir/summary.json`` and return the summary.
+               pose_topic: str | None = None, camera_info_topic: str | None = None,
+               write_bag: Path | None = None, quiet: bool = True, report: bool = True) -> dict:
+    """Run a bag through the pipeline; write ``out_dir/summary.json``, ``estimates.csv``,
+    ``report.html`` with its PNGs (unless ``report`` is false) and, with ``write_bag``, a
+    results bag. Returns the summary.
 
     Raises :class:`bagio.BagError` for a bag that cannot be used at all; a bag damaged part-way
-    gets its partial summary written first, then the error is raised.
+    gets its partial outputs written first, then the error is raised.
     """
+    if write_bag is not None and write_bag.exists():
+        raise bagio.BagError(f'{write_bag} exists already (results bag)')
     reader = bagio.open_reader([bag])
     try:
         topics = bagio.find_topics(reader, image_topic, pose_topic, camera_info_topic)
         run = Replay(bag, params)
+        bar = _progress(reader, topics, bag.name, quiet)
         try:
             for topic, msgtype, time_ns, msg in bagio.read_messages(reader, topics):
                 run.feed(topic, msgtype, time_ns, msg, topics)
+                bar.update()
+                if topic == topics.image:
+                    bar.set_postfix(frames=run.pipeline.frames_received, refresh=False,
+                                    strips=run.pairs[-1].strip_id if run.pairs else 0)
         except bagio.BagError as err:
             run.error = str(err)
+        finally:
+            bar.close()
         run.finish()
     finally:
         reader.close()
     summary = run.summary()
+    truth = _truth_kappa1(bag)
+    if truth is not None:
+        summary['truth_kappa1'] = truth
+    outputs = ['summary.json', 'estimates.csv']
     write_atomic(out_dir / 'estimates.csv', estimates_csv(run.pairs, run.estimates))
+    if report:
+        write_report(run.report_data(summary, truth), out_dir, write_atomic)
+        outputs.append('report.html')
+    if write_bag is not None:
+        bagio.write_results_bag(write_bag, run.pairs, run.estimates)
+        summary['results_bag'] = str(write_bag)
+    summary['outputs'] = outputs
     write_atomic(out_dir / 'summary.json', json.dumps(summary, indent=1, default=float))
     if run.error:
-        raise bagio.BagError(f'{run.error} (partial summary in {out_dir / "summary.json"})')
+        raise bagio.BagError(f'{run.error} (partial results in {out_dir})')
     if not run.estimates:
         raise bagio.BagError(f'no estimate: {summary["frames_used"]} keyframes, rejected '
                              f'{summary["frames_rejected"] or "none"} (summary in {out_dir})')
     return summary
+
+
+def _replay_job(job: dict) -> dict:
+    """One bag of :func:`replay_many` (runs in a worker process): an index entry."""
+    entry = {'bag': str(job['bag']), 'out': str(job['out_dir'])}
+    started = time.perf_counter()
+    try:
+        summary = replay_bag(job['bag'], job['params'], job['out_dir'], *job['topics'],
+                             write_bag=job['write_bag'], quiet=job['quiet'])
+        entry.update(ok=True, error='', kappa1=summary['kappa1'],
+                     kappa1_std=summary['kappa1_std'], detected=summary['detected'],
+                     corner_distortion_px=summary['corner_distortion_px'],
+                     frames=summary['frames_received'])
+    except bagio.BagError as err:
+        entry.update(ok=False, error=str(err))
+    except Exception as err:  # one bad bag must not stop the others; keep the reason
+        entry.update(ok=False, error=f'{type(err).__name__}: {err}')
+    entry['seconds'] = time.perf_counter() - started
+    return entry
+
+
+def output_dirs(bags: list[Path], out_root: Path) -> list[Path]:
+    """One folder per bag under ``out_root``, named after the bag (``_2``... on clashes)."""
+    dirs, seen = [], set()
+    for bag in bags:
+        name = bag.name.removesuffix('.bag') or 'bag'
+        candidate, n = name, 1
+        while candidate in seen:
+            n += 1
+            candidate = f'{name}_{n}'
+        seen.add(candidate)
+        dirs.append(out_root / candidate)
+    return dirs
+
+
+def replay_many(bags: list[Path], params: Params, out_root: Path, jobs: int = 1,
+                topics: tuple = (None, None, None), write_bag_name: str | None = None,
+                on_done=None) -> list[dict]:
+    """Replay several bags, ``jobs`` at a time in worker processes; write
+    ``out_root/index.json`` (one entry per bag: ok, error, kappa1...) and return the entries.
+
+    ``on_done(entry)`` is called as each bag finishes. With ``write_bag_name`` each bag's
+    results bag goes to ``<its folder>/<write_bag_name>``.
+    """
+    work = [{'bag': bag, 'params': params, 'out_dir': out_dir, 'topics': topics,
+             'write_bag': out_dir / write_bag_name if write_bag_name else None,
+             'quiet': True}
+            for bag, out_dir in zip(bags, output_dirs(bags, out_root), strict=True)]
+    entries: list[dict] = [{}] * len(work)
+    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+        futures = [pool.submit(_replay_job, job) for job in work]
+        for i, future in enumerate(futures):
+            entries[i] = future.result()
+            if on_done is not None:
+                on_done(entries[i])
+            write_atomic(out_root / 'index.json', json.dumps(
+                {'bags': [e for e in entries if e]}, indent=1, default=float))
+    return entries

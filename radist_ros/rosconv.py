@@ -1,6 +1,7 @@
 """ROS message <-> numpy conversion, for rclpy messages and rosbags messages alike.
 
-Both libraries give messages the same field names, so these functions read attributes only.
+Both libraries give messages the same field names, so these functions read attributes only;
+the one ROS 1 difference that matters (CameraInfo ``D``/``K`` for ``d``/``k``) is handled here.
 Stamps become int nanoseconds; images become 8-bit grayscale (what the features use).
 """
 
@@ -76,11 +77,12 @@ def compressed_to_gray(msg) -> np.ndarray:
 
 def camera_from_info(msg) -> Camera | None:
     """Camera from sensor_msgs/CameraInfo; None when K is unset (all zero) or not usable."""
-    K = np.asarray(msg.k, float).reshape(3, 3)
+    ros1 = hasattr(msg, 'K')  # ROS 1 sensor_msgs/CameraInfo spells them D, K
+    K = np.asarray(msg.K if ros1 else msg.k, float).reshape(3, 3)
     if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or msg.width <= 0:
         return None
     D = np.zeros(5)
-    d = np.asarray(msg.d, float)
+    d = np.asarray(msg.D if ros1 else msg.d, float)
     if msg.distortion_model in ('plumb_bob', 'rational_polynomial') and d.size:
         if not np.all(np.isfinite(d)):
             return None

@@ -8,6 +8,11 @@ Distortion follows the paper's convention: a pixel at distorted normalized posit
 the ground along the ideal ray ``x_d (1 + kappa1 r_d^2)``, so rendering needs no inversion.
 The true attitude wanders (smooth random process, ``attitude_noise_deg`` 1-sigma per axis); the
 published attitude is the true one times an error rotation (``attitude_error_deg`` per axis).
+
+With ``strips > 1`` the flight is a lawnmower: parallel strips of ``frames`` images each, flown
+alternately out and back ``strip_spacing_m`` apart, joined by half-circle turns in which the
+camera banks with the aircraft (up to ``turn_bank_deg``, about the direction of flight) while
+the gimbal keeps the yaw north-up; images are taken through the turns at the same period.
 """
 
 import json
@@ -47,6 +52,17 @@ class FlightSpec:
     frame_period_s: float = 1.0
     pose_rate_hz: float = 50.0
     image_noise: float = 1.5
+    strips: int = 1
+    side_overlap: float = 0.6
+    turn_bank_deg: float = 25.0
+
+    @property
+    def strip_spacing_m(self) -> float:
+        """Distance between parallel strips: (1 - side overlap) x the across-track footprint."""
+        heading = np.radians(self.heading_deg)
+        across = NADIR_NORTH_UP.T @ np.array([np.cos(heading), -np.sin(heading), 0.0])
+        return (1.0 - self.side_overlap) * chord_norm(across[:2], self.width, self.height,
+                                                     self.K) * self.altitude_m
 
     @property
     def K(self) -> np.ndarray:
@@ -104,7 +120,14 @@ class Flight:
         d_img = NADIR_NORTH_UP.T @ self.direction
         footprint_m = chord_norm(d_img[:2], spec.width, spec.height, spec.K) * spec.altitude_m
         self.speed_mps = (1.0 - spec.frame_overlap) * footprint_m / spec.frame_period_s
-        self.image_times_s = 0.5 + spec.frame_period_s * np.arange(spec.frames)
+        self.right = np.array([self.direction[1], -self.direction[0], 0.0])
+        self.strip_s = spec.frame_period_s * spec.frames
+        self.turn_radius_m = spec.strip_spacing_m / 2
+        self.turn_s = np.pi * self.turn_radius_m / self.speed_mps if spec.strips > 1 else 0.0
+        duration = spec.strips * self.strip_s + (spec.strips - 1) * self.turn_s
+        self.image_times_s = 0.5 + spec.frame_period_s * np.arange(
+            int(round((duration - 0.5) / spec.frame_period_s)) + 1 if spec.strips > 1
+            else spec.frames)
         duration = self.image_times_s[-1] + 0.5
         self.pose_times_s = np.arange(0.0, duration + 1e-9, 1.0 / spec.pose_rate_hz)
         all_times = np.concatenate([self.pose_times_s, self.image_times_s])
@@ -121,16 +144,54 @@ class Flight:
 
     def position(self, t_s: float | np.ndarray) -> np.ndarray:
         """Camera centre (m, ENU map) at time ``t_s`` after the start."""
-        start = -self.direction * self.speed_mps * self.image_times_s[-1] / 2
-        return start + np.multiply.outer(t_s, self.direction * self.speed_mps) + \
-            np.array([0.0, 0.0, self.spec.altitude_m])
+        t = np.asarray(t_s, float)
+        if self.spec.strips == 1:
+            start = -self.direction * self.speed_mps * self.image_times_s[-1] / 2
+            return start + np.multiply.outer(t, self.direction * self.speed_mps) + \
+                np.array([0.0, 0.0, self.spec.altitude_m])
+        return self._lawnmower(t)[0]
+
+    def _lawnmower(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position (m), unit direction of flight and bank angle (rad) along a lawnmower."""
+        v, radius, period = self.speed_mps, self.turn_radius_m, self.strip_s + self.turn_s
+        k = np.clip(np.floor(t / period), 0, self.spec.strips - 1)
+        local = t - k * period
+        sign = np.where(k % 2 == 0, 1.0, -1.0)[..., None]
+        d = sign * self.direction
+        start = (-self.direction * v * self.strip_s / 2 * sign
+                 + self.right * (2 * radius * k)[..., None])
+        in_turn = (local > self.strip_s) & (k < self.spec.strips - 1)
+        theta = np.where(in_turn, (local - self.strip_s) * v / radius, 0.0)[..., None]
+        along = np.minimum(local, self.strip_s)[..., None] * v
+        strip_end = start + d * along
+        turn_offset = self.right * radius * (1 - np.cos(theta)) + d * radius * np.sin(theta)
+        position = strip_end + np.where(in_turn[..., None], turn_offset, 0.0)
+        direction = np.where(in_turn[..., None],
+                             d * np.cos(theta) + self.right * np.sin(theta), d)
+        bank = np.where(in_turn, np.radians(self.spec.turn_bank_deg) * np.sin(theta[..., 0]), 0.0)
+        return position + np.array([0.0, 0.0, self.spec.altitude_m]), direction, bank
+
+    def true_rotation(self, t_s: float, wander_rotvec: np.ndarray) -> np.ndarray:
+        """True map_from_optical at ``t_s``: wander x bank (about the flight direction) x nadir."""
+        rot = Rotation.from_rotvec(wander_rotvec).as_matrix()
+        if self.spec.strips > 1:
+            _, direction, bank = self._lawnmower(np.asarray(t_s, float))
+            rot = rot @ Rotation.from_rotvec(float(bank) * direction).as_matrix()
+        return rot @ NADIR_NORTH_UP
+
+    def turn_frames(self) -> list[int]:
+        """Indices of the images taken while banked in a turn (|bank| > 0)."""
+        if self.spec.strips == 1:
+            return []
+        return [i for i, t in enumerate(self.image_times_s)
+                if abs(float(self._lawnmower(np.asarray(t))[2])) > 0]
 
     def _setup_ground(self, rng: np.random.Generator) -> None:
         spec = self.spec
         self.texel_m = spec.altitude_m / spec.focal_px
         half_diag = np.hypot(spec.width, spec.height) / 2 / spec.focal_px * spec.altitude_m
         margin = half_diag * 1.3 + 3 * spec.relief_m + 5.0
-        ends = self.position(np.array([0.0, self.image_times_s[-1] + 0.5]))[:, :2]
+        ends = self.position(np.linspace(0.0, self.image_times_s[-1] + 0.5, 200))[:, :2]
         self.x0, self.y1 = ends[:, 0].min() - margin, ends[:, 1].max() + margin
         x1, y0 = ends[:, 0].max() + margin, ends[:, 1].min() - margin
         shape = (int((self.y1 - y0) / self.texel_m) + 1, int((x1 - self.x0) / self.texel_m) + 1)
@@ -156,7 +217,7 @@ class Flight:
     def render(self, index: int, rng: np.random.Generator) -> np.ndarray:
         """uint8 image of frame ``index`` (true attitude, distorted camera, sensor noise)."""
         spec = self.spec
-        rot = Rotation.from_rotvec(self._image_wander[index]).as_matrix() @ NADIR_NORTH_UP
+        rot = self.true_rotation(self.image_times_s[index], self._image_wander[index])
         centre = self.position(self.image_times_s[index])
         rays = self._rays @ rot.T
         dz = rays[:, 2].reshape(spec.height, spec.width)
@@ -183,7 +244,7 @@ class Flight:
         """Yield (stamp_ns, position_m, published map_from_optical) at the pose rate."""
         positions = self.position(self.pose_times_s)
         for i, t in enumerate(self.pose_times_s):
-            true = Rotation.from_rotvec(self._pose_wander[i]).as_matrix() @ NADIR_NORTH_UP
+            true = self.true_rotation(t, self._pose_wander[i])
             published = Rotation.from_rotvec(self._pose_error[i]).as_matrix() @ true
             yield T0_NS + int(round(t * 1e9)), positions[i], published
 
@@ -199,6 +260,8 @@ class Flight:
             'k1_opencv': opencv_k1_from_kappa1(self.kappa1, spec.width, spec.height, spec.K),
             'camera': {'width': spec.width, 'height': spec.height, 'K': spec.K.tolist()},
             'speed_mps': self.speed_mps,
+            'strips': spec.strips,
+            'turn_frames': self.turn_frames(),
             'spec': asdict(spec),
         }
 
@@ -209,16 +272,21 @@ POSE_TOPIC = '/camera/pose'
 
 
 def write_flight_bag(flight: Flight, out: Path, storage: str = 'mcap',
-                     compressed: bool = False) -> Path:
-    """Write the flight as a rosbag2 at ``out`` and its truth to ``<out>.truth.json``.
+                     encoding: str = 'mono8') -> Path:
+    """Write the flight as a bag at ``out`` and its truth to ``<out>.truth.json``.
 
-    Topics: ``/camera/image_raw`` (mono8 Image) or ``/camera/image_raw/compressed`` (jpeg),
-    ``/camera/camera_info`` (K set, D zero) before each image, ``/camera/pose`` (PoseStamped of
-    the camera optical frame in ``map``, ENU) at the pose rate.
+    ``storage``: mcap or sqlite3 (rosbag2 folder) or ros1 (``.bag`` file). ``encoding``: an
+    Image encoding of :data:`bagio.IMAGE_ENCODINGS` on ``/camera/image_raw``, or ``jpeg`` /
+    ``png`` as CompressedImage on ``/camera/image_raw/compressed``. Also ``/camera/camera_info``
+    (K set, D zero) before each image and ``/camera/pose`` (PoseStamped of the camera optical
+    frame in ``map``, ENU) at the pose rate.
     """
     from . import bagio
 
     spec = flight.spec
+    compressed = encoding in bagio.COMPRESSED_FORMATS
+    if not compressed and encoding not in bagio.IMAGE_ENCODINGS:
+        raise ValueError(f'unknown encoding {encoding!r}')
     image_topic = IMAGE_TOPIC + ('/compressed' if compressed else '')
     image_type = bagio.COMPRESSED_TYPE if compressed else bagio.IMAGE_TYPE
     poses = list(flight.poses())
@@ -231,8 +299,8 @@ def write_flight_bag(flight: Flight, out: Path, storage: str = 'mcap',
                 pose_i += 1
             writer.write(CAMERA_INFO_TOPIC, bagio.CAMERA_INFO_TYPE, stamp - 1,
                          bagio.camera_info_msg(stamp - 1, spec.width, spec.height, spec.K))
-            msg = bagio.compressed_msg(stamp, image) if compressed else bagio.image_msg(stamp,
-                                                                                        image)
+            msg = (bagio.compressed_msg(stamp, image, image_format=encoding) if compressed
+                   else bagio.image_msg(stamp, image, encoding=encoding))
             writer.write(image_topic, image_type, stamp, msg)
         for stamp, position, rot in poses[pose_i:]:
             writer.write(POSE_TOPIC, bagio.POSE_TYPES[0], stamp,

@@ -1,10 +1,13 @@
-"""Simulated strips written as real bags (mcap, sqlite3, raw, compressed) and replayed."""
+"""Simulated strips written as real bags (every storage, every image encoding) and replayed."""
 
 import csv
 import json
 
 import pytest
 
+from rosbags.highlevel import AnyReader
+
+from radist_ros import bagio
 from radist_ros.cli import main
 from radist_ros.simulate import Flight, FlightSpec, write_flight_bag
 
@@ -14,13 +17,17 @@ def default_truth():
     return Flight(FlightSpec(corner_px=15.0, seed=11)).truth()['kappa1']
 
 
-@pytest.mark.parametrize('storage,compressed', [('mcap', False), ('sqlite3', True)])
-def test_default_strip_within_5_percent(tmp_path, capsys, storage, compressed, default_truth):
-    bag = tmp_path / 'flight'
+CASES = ([('mcap', 'mono8'), ('sqlite3', 'jpeg'), ('ros1', 'mono8'), ('ros1', 'png')]
+         + [('mcap', enc) for enc in bagio.IMAGE_ENCODINGS[1:] + bagio.COMPRESSED_FORMATS])
+
+
+@pytest.mark.parametrize('storage,encoding', CASES)
+def test_default_strip_within_5_percent(tmp_path, capsys, storage, encoding, default_truth):
+    bag = tmp_path / ('flight.bag' if storage == 'ros1' else 'flight')
     args = ['simulate', '--out', str(bag), '--corner-px', '15', '--seed', '11',
-            '--storage', storage] + (['--compressed'] if compressed else [])
+            '--storage', storage, '--encoding', encoding]
     assert main(args) == 0
-    assert main(['replay', str(bag), '--out', str(tmp_path / 'out')]) == 0
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out'), '--quiet']) == 0
     summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
     assert summary['kappa1'] == pytest.approx(default_truth, rel=0.05)
     assert summary['detected'] is True
@@ -37,6 +44,15 @@ def test_default_strip_within_5_percent(tmp_path, capsys, storage, compressed, d
     assert main(['inspect', str(bag)]) == 0
     out = capsys.readouterr().out
     assert 'replay would use: image /camera/image_raw' in out and '50.0' in out
+    with AnyReader([bag]) as reader:  # the encoding and the storage are what was asked for
+        conn = next(c for c in reader.connections if 'image_raw' in c.topic)
+        msg = reader.deserialize(next(reader.messages([conn]))[2], conn.msgtype)
+        assert getattr(msg, 'encoding', None) or msg.format == encoding
+        if hasattr(msg, 'encoding'):
+            assert msg.encoding == encoding
+        if storage == 'ros1':
+            info = next(c for c in reader.connections if c.topic == '/camera/camera_info')
+            assert 'float64[9] K' in info.msgdef.data  # a real Noetic definition
 
 
 def test_distortion_free_strip_is_not_detected(tmp_path):

@@ -1,0 +1,158 @@
+"""The replay's outputs beyond the summary: report.html in a real browser, results bags,
+several bags in parallel, a two-strip lawnmower with a banked turn."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from radist_ros import bagio
+from radist_ros.cli import main
+from radist_ros.simulate import Flight, FlightSpec, write_flight_bag
+
+from conftest import SMALL
+
+CHROMIUM_FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic',
+                  '--no-first-run', '--disable-background-networking',
+                  '--disable-component-update', '--disable-sync']
+
+
+@pytest.fixture(scope='module')
+def replayed(tmp_path_factory):
+    """A small strip replayed with a results bag: (bag, output folder)."""
+    root = tmp_path_factory.mktemp('report')
+    flight = Flight(FlightSpec(corner_px=8.0, seed=21, **SMALL))
+    write_flight_bag(flight, root / 'flight')
+    assert main(['replay', str(root / 'flight'), '--out', str(root / 'out'), '--quiet',
+                 '--write-bag', str(root / 'results')]) == 0
+    return root, flight
+
+
+def _chromium(*args, cwd):
+    exe = shutil.which('chromium')
+    assert exe, 'Debian chromium is needed (make test installs it: apt-get install chromium)'
+    return subprocess.run([exe, *CHROMIUM_FLAGS, f'--user-data-dir={cwd / "profile"}', *args],
+                          capture_output=True, text=True, timeout=120, cwd=cwd)
+
+
+def test_report_renders_in_headless_chromium(replayed, tmp_path):
+    root, _ = replayed
+    report = root / 'out' / 'report.html'
+    html = report.read_text()
+    assert 'src="http' not in html and 'href="http' not in html  # self-contained
+    dom = _chromium('--virtual-time-budget=10000', '--dump-dom', report.as_uri(), cwd=tmp_path)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    status = dom.stdout.split('id="plots-status">')[1].split('<')[0]
+    assert status.startswith('5 of 5 plots displayed'), status
+    for name in ('phi_trend', 'bz_trend', 'kappa1_over_flight', 'radial_profile',
+                 'keyframe_map'):
+        width, height = status.split(f'{name} ')[1].split(',')[0].split('x')
+        assert int(width) > 400 and int(height) > 300
+        png = (root / 'out' / f'{name}.png').read_bytes()
+        assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 10_000
+    shot = tmp_path / 'report.png'
+    _chromium('--window-size=1300,2400', f'--screenshot={shot}', report.as_uri(), cwd=tmp_path)
+    import cv2
+
+    image = cv2.imread(str(shot), cv2.IMREAD_GRAYSCALE)
+    assert image is not None and image.shape == (2400, 1300)
+    assert (image < 128).mean() > 0.01  # text and plot lines drawn, not a blank page
+
+
+def test_results_bag_has_the_replay_estimates(replayed):
+    root, _ = replayed
+    summary = json.loads((root / 'out' / 'summary.json').read_text())
+    store = bagio.results_typestore()
+    with AnyReader([root / 'results'], default_typestore=store) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        last = None
+        for conn, _, raw in reader.messages():
+            if conn.topic == '/radist/estimate':
+                last = reader.deserialize(raw, conn.msgtype)
+    assert counts['/radist/relative_orientation'] == summary['pairs']
+    assert counts['/radist/estimate'] == summary['pairs']
+    assert counts['/radist/detected'] >= 1
+    assert last.kappa1 == pytest.approx(summary['kappa1'], rel=1e-12)
+    assert last.detected == summary['detected']
+
+
+def test_results_bag_reads_with_generated_message_classes(replayed):
+    """The .msg files are the one source of truth: colcon's generated classes read the CDR."""
+    msgs = pytest.importorskip('radist_msgs.msg', reason='needs the built radist_msgs (make)')
+    from rclpy.serialization import deserialize_message
+
+    root, _ = replayed
+    summary = json.loads((root / 'out' / 'summary.json').read_text())
+    with AnyReader([root / 'results'], default_typestore=bagio.results_typestore()) as reader:
+        raws = [raw for conn, _, raw in reader.messages() if conn.topic == '/radist/estimate']
+    msg = deserialize_message(bytes(raws[-1]), msgs.DistortionEstimate)
+    assert msg.kappa1 == pytest.approx(summary['kappa1'], rel=1e-12)
+    assert msg.method == summary['method']
+
+
+def test_several_bags_in_parallel_one_bad(tmp_path, replayed, capsys):
+    root, _ = replayed
+    good = tmp_path / 'good'
+    shutil.copytree(root / 'flight', good)
+    garbage = tmp_path / 'garbage.bag'
+    garbage.write_bytes(b'not a bag at all' * 100)
+    out = tmp_path / 'out'
+    code = main(['replay', str(root / 'flight'), str(garbage), str(good), '--jobs', '2',
+                 '--out', str(out), '--write-bag', 'results'])
+    assert code == 1
+    index = json.loads((out / 'index.json').read_text())['bags']
+    assert [e['ok'] for e in index] == [True, False, True]
+    assert 'cannot open bag' in index[1]['error']
+    assert index[0]['kappa1'] == index[2]['kappa1']  # same bag, same answer in any worker
+    for name in ('flight', 'good'):
+        assert (out / name / 'summary.json').exists() and (out / name / 'report.html').exists()
+        assert (out / name / 'results').is_dir()
+    printed = capsys.readouterr().out
+    assert 'FAILED' in printed and '2 of 3 bags replayed' in printed
+
+
+def test_cli_lists_match_the_bag_module():
+    from radist_ros import cli
+
+    assert cli.STORAGES == bagio.STORAGES
+    assert cli.IMAGE_ENCODINGS == bagio.IMAGE_ENCODINGS
+    assert cli.COMPRESSED_FORMATS == bagio.COMPRESSED_FORMATS
+
+
+def test_progress_bar_only_on_request(replayed, tmp_path):
+    """Not a terminal: no bar on stderr (tqdm's own check), whatever --quiet says."""
+    root, _ = replayed
+    run = subprocess.run([sys.executable, '-m', 'radist_ros.cli', 'replay', str(root / 'flight'),
+                          '--out', str(tmp_path / 'o')], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert run.stderr == '' and 'kappa1 =' in run.stdout
+
+
+def test_lawnmower_turn_rejected_strips_combined(tmp_path):
+    flight = Flight(FlightSpec(corner_px=15.0, seed=31, strips=2, frames=16))
+    bag = tmp_path / 'lawnmower'
+    write_flight_bag(flight, bag)
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out'), '--quiet']) == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    from radist_ros.conventions import tilt_from_nadir_rad
+
+    banked = [i for i in flight.turn_frames()
+              if np.degrees(tilt_from_nadir_rad(flight.true_rotation(
+                  flight.image_times_s[i], np.zeros(3)))) > 6.0]
+    assert len(banked) >= 4
+    assert summary['frames_rejected'].get('tilt', 0) >= len(banked)
+    assert summary['strips'] == 2
+    strips = summary['strip_estimates']
+    assert [s['strip'] for s in strips] == [1, 2]
+    for strip in strips:
+        assert strip['kappa1'] == pytest.approx(flight.kappa1, rel=0.1)
+    combined = summary['flight_estimate']
+    assert combined['pairs_in_window'] == sum(s['pairs'] for s in strips) == summary['pairs']
+    assert combined['kappa1'] == pytest.approx(flight.kappa1, rel=0.05)
+    assert combined['kappa1_std'] < min(s['kappa1_std'] for s in strips)
+    # the report's map marks the turn frames with their reason
+    assert (tmp_path / 'out' / 'keyframe_map.png').stat().st_size > 10_000
