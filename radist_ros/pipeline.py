@@ -29,6 +29,10 @@ from .refinement import PairData, image_scale_baseline, orient_pair, refine
 MAX_PENDING_FRAMES = 8
 POSE_SPAN_S = 30.0
 NEGLIGIBLE_CORNER_PX = 0.5
+# A pair of near-vertical images cannot turn by more than both tilts together, nor climb or
+# crab by more than half its forward base: beyond these it is a false orientation (moving
+# water, repeated texture) and would bend the strip's trend.
+MAX_BASE_RATIO = 0.5
 
 
 @dataclass(frozen=True)
@@ -236,6 +240,11 @@ class Pipeline:
         orient_pair(pair, kappa_c, self.camera.K[0, 0], p.robust_scale_px)
         if not pair.ro.converged or pair.ro.inliers < p.min_matches // 2:
             return [self._reject(keyframe.stamp_ns, 'orientation_failed')]
+        max_turn_rad = np.radians(2.0 * (p.max_tilt_deg + self.tilt_margin_deg))
+        ro = pair.ro
+        if max(abs(ro.phi_rad), abs(ro.omega_rad)) > max_turn_rad or \
+                max(abs(ro.by), abs(ro.bz)) > MAX_BASE_RATIO * abs(ro.bx):
+            return [self._reject(keyframe.stamp_ns, 'implausible_orientation')]
         strip.angle_rad = angle
         if strip.last_pair is not None:
             s = scale_transfer(strip.last_pair, pair)
