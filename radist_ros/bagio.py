@@ -188,8 +188,8 @@ def open_reader(paths: list[Path]) -> AnyReader:
     for path in paths:
         if not path.exists():
             raise BagError(f'{path}: no such bag')
-    reader = AnyReader(paths, default_typestore=TYPESTORE)
     try:
+        reader = AnyReader(paths, default_typestore=TYPESTORE)
         reader.open()
     except Exception as err:  # rosbags raises many kinds for damaged files
         raise BagError(f'{paths[0]}: cannot open bag: {err}') from err
@@ -207,11 +207,10 @@ def read_messages(reader: AnyReader, topics: Topics):
             msg = reader.deserialize(raw, connection.msgtype)
             last_ns = time_ns
             yield connection.topic, connection.msgtype, time_ns, msg
-    except BagError:
-        raise
     except Exception as err:  # truncated chunk, bad CDR, sqlite or mcap damage
         where = f'after t={last_ns} ns' if last_ns is not None else 'before the first message'
-        raise BagError(f'bag damaged {where}: {type(err).__name__}: {err}') from err
+        kind = '' if isinstance(err, BagError) else f'{type(err).__name__}: '
+        raise BagError(f'bag damaged {where}: {kind}{err}') from err
 
 
 def describe(reader: AnyReader) -> list[dict]:

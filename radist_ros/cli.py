@@ -91,9 +91,12 @@ def _replay(args) -> int:
 
 def _inspect(args) -> int:
     from . import bagio
+    from .replay import open_any
 
-    reader = bagio.open_reader([Path(args.bag)])
+    reader, salvage_note = open_any(Path(args.bag))
     try:
+        if salvage_note:
+            print(f'damaged bag: {salvage_note}')
         rows = bagio.describe(reader)
         duration = (reader.end_time - reader.start_time) / 1e9
         print(f'{args.bag}: {duration:.1f} s, {sum(r["count"] for r in rows)} messages')

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from . import bagio
+from .bagsalvage import open_salvage
 from .chaining import chain_corrected
 from .conventions import corner_distortion_px, polynomial_profile_px, radial_profile_px
 from .params import Params
@@ -270,6 +271,17 @@ def _progress(reader, topics: bagio.Topics, label: str, quiet: bool):
                 mininterval=0.5, leave=False)
 
 
+def open_any(bag: Path):
+    """(reader, salvage note): rosbags' reader, or for a bag it refuses (cut-off mcap or
+    sqlite3) the salvage reader and a note saying so; BagError when neither can read it."""
+    try:
+        return bagio.open_reader([bag]), ''
+    except bagio.BagError as err:
+        reader = open_salvage(bag, str(err))
+        return reader, (f'rosbags could not open the bag ({err}); read in file order up to '
+                        f'the damage ({reader.damage or "none found"})')
+
+
 def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None = None,
                pose_topic: str | None = None, camera_info_topic: str | None = None,
                write_bag: Path | None = None, quiet: bool = True, report: bool = True) -> dict:
@@ -282,7 +294,7 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
     """
     if write_bag is not None and write_bag.exists():
         raise bagio.BagError(f'{write_bag} exists already (results bag)')
-    reader = bagio.open_reader([bag])
+    reader, salvage_note = open_any(bag)
     try:
         topics = bagio.find_topics(reader, image_topic, pose_topic, camera_info_topic)
         run = Replay(bag, params)
@@ -302,6 +314,8 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
     finally:
         reader.close()
     summary = run.summary()
+    if salvage_note:
+        summary['salvage'] = salvage_note
     truth = _truth_kappa1(bag)
     if truth is not None:
         summary['truth_kappa1'] = truth

@@ -30,18 +30,53 @@ def test_missing_bag(tmp_path):
     assert code == 1 and err.strip().count('\n') == 0 and 'no such bag' in err
 
 
+def interleaved_bag(path, flight, storage):
+    """The flight as a recorder writes it: poses and images interleaved in time."""
+    from radist_ros.simulate import write_flight_bag
+
+    write_flight_bag(flight, path, storage)
+    return path
+
+
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
-def test_truncated_bag_is_one_line(tmp_path, small_flight, storage):
-    bag = write_custom_bag(tmp_path / 'bag', small_flight, storage=storage)
+def test_truncated_bag_keeps_what_came_before(tmp_path, small_flight, storage):
+    """A recording cut off at 80 %: one line and exit 1, yet the estimate from the first part
+    is written (summary marked partial, table, report)."""
+    bag = interleaved_bag(tmp_path / 'bag', small_flight, storage)
     db = next(bag.glob('*.mcap' if storage == 'mcap' else '*.db3'))
     data = db.read_bytes()
-    db.write_bytes(data[:int(len(data) * 0.7)])
+    db.write_bytes(data[:int(len(data) * 0.8)])
     code, err = run_cli('replay', str(bag), '--out', str(tmp_path / 'out'))
     assert code == 1 and err.strip().count('\n') == 0, err
-    assert 'radist: error:' in err
-    if (tmp_path / 'out' / 'summary.json').exists():  # damage found part-way: partial kept
-        summary = summary_of(tmp_path / 'out')
-        assert summary['partial'] is True and summary['frames_received'] > 0
+    assert 'radist: error: bag damaged after t=' in err and 'partial results' in err
+    summary = summary_of(tmp_path / 'out')
+    assert summary['partial'] is True and 'rosbags could not open' in summary['salvage']
+    assert 5 <= summary['frames_received'] < len(small_flight.image_times_s)
+    assert summary['pairs'] >= 2
+    assert summary['kappa1'] == pytest.approx(small_flight.kappa1, rel=0.25)
+    assert (tmp_path / 'out' / 'report.html').exists()
+    assert (tmp_path / 'out' / 'estimates.csv').read_text().count('\n') == summary['pairs'] + 1
+    code, err = run_cli('inspect', str(bag))
+    assert code == 0
+
+
+def test_recording_without_metadata_yaml(tmp_path, small_flight):
+    """The recorder died before writing metadata.yaml: the storage file alone is read."""
+    bag = interleaved_bag(tmp_path / 'bag', small_flight, 'mcap')
+    (bag / 'metadata.yaml').unlink()
+    code, err = run_cli('replay', str(bag), '--out', str(tmp_path / 'out'))
+    assert code == 0, err
+    summary = summary_of(tmp_path / 'out')
+    assert summary['partial'] is False and 'metadata' in summary['salvage']
+    assert summary['frames_received'] == len(small_flight.image_times_s)
+
+
+def test_garbage_storage_file_is_one_line(tmp_path):
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    (bag / 'bag_0.mcap').write_bytes(b'\x89MCAP0\r\n' + b'\x00' * 64)
+    code, err = run_cli('replay', str(bag))
+    assert code == 1 and err.strip().count('\n') == 0 and 'salvage' in err, err
 
 
 def test_garbage_file_is_not_a_bag(tmp_path):
