@@ -42,6 +42,8 @@ test: $(ROS_STAMP) $(CHROMIUM)
 bench: $(STAMP)
 	$(BIN)/python scripts/bench_accuracy.py
 	$(BIN)/python scripts/bench_latency.py
+	$(BIN)/python scripts/bench_throughput.py
+	$(BIN)/python scripts/bench_brighton.py
 
 clean:
 	rm -rf build out $(VENV)

@@ -1,0 +1,69 @@
+"""Throughput benchmark: frames per second of ``radist replay`` on a 300-frame simulated bag,
+with one job and with two jobs (two bags in parallel processes).
+
+The bag is a 10-strip lawnmower (25 images per strip, 301 images in all with the turns),
+1280x960 mono8 at 85 % forward overlap, in mcap. Each run is the real command line in a
+subprocess (``python -m radist_ros.cli replay ... --quiet``), timed from start to exit, so it
+includes reading, decoding, the pipeline, the per-strip and flight estimates and the report.
+
+    python scripts/bench_throughput.py
+
+Writes the throughput section of docs/benchmarks.md.
+"""
+
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_accuracy import update_benchmarks_md  # noqa: E402
+from bench_common import machine  # noqa: E402
+
+from radist_ros.simulate import Flight, FlightSpec, write_flight_bag  # noqa: E402
+
+SPEC = FlightSpec(corner_px=15.0, seed=3, strips=10, frames=25)
+
+
+def replay(bags: list[Path], out: Path, jobs: int) -> float:
+    """Wall time (s) of one ``radist replay`` over ``bags``."""
+    started = time.perf_counter()
+    subprocess.run([sys.executable, '-m', 'radist_ros.cli', 'replay', *map(str, bags),
+                    '--jobs', str(jobs), '--out', str(out), '--quiet'], check=True,
+                   stdout=subprocess.DEVNULL)
+    return time.perf_counter() - started
+
+
+def main():
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        flight = Flight(SPEC)
+        frames = len(flight.image_times_s)
+        bag = root / 'survey'
+        write_flight_bag(flight, bag)
+        shutil.copytree(bag, root / 'survey_copy')
+        size_mb = sum(f.stat().st_size for f in bag.iterdir()) / 1e6
+        runs = [('1 bag, --jobs 1', [bag], 1),
+                ('2 bags, --jobs 1', [bag, root / 'survey_copy'], 1),
+                ('2 bags, --jobs 2', [bag, root / 'survey_copy'], 2)]
+        rows = ['| run | frames | wall time, s | frames / s |', '|---|---|---|---|']
+        for i, (label, bags, jobs) in enumerate(runs):
+            seconds = replay(bags, root / f'out{i}', jobs)
+            total = frames * len(bags)
+            rows.append(f'| {label} | {total} | {seconds:.1f} | {total / seconds:.1f} |')
+            print(rows[-1], flush=True)
+    section = '\n'.join([
+        '## Replay throughput', '',
+        'Command: `python scripts/bench_throughput.py`. A simulated 10-strip lawnmower, '
+        f'{frames} images 1280x960 mono8 ({size_mb:.0f} MB mcap), 85 % forward overlap (the '
+        'monitor keeps about every other image); `radist replay` as a subprocess, wall time '
+        'including start-up, the per-strip and whole-flight estimates and the report. OpenCV '
+        'threads left at their default.', f'Machine: {machine()}.', '', *rows, ''])
+    update_benchmarks_md(section + '\n', 'throughput')
+    print(section)
+
+
+if __name__ == '__main__':
+    main()
