@@ -144,6 +144,33 @@ def test_all_poses_nan_gives_one_line_error(tmp_path, small_flight):
     assert summary['poses_rejected']['bad_pose'] == len(list(small_flight.poses()))
 
 
+def test_only_tilted_frames_gives_one_line_error(tmp_path, small_flight):
+    """An oblique camera (12 deg off nadir throughout): every frame rejected as tilt, the
+    reason on one line, the summary and report still written."""
+    from scipy.spatial.transform import Rotation
+
+    tilt = Rotation.from_euler('x', 12.0, degrees=True).as_matrix()
+
+    def pose(i, stamp, position, rot):
+        return bagio.pose_msg(stamp, position, tilt @ rot)
+
+    bag = write_custom_bag(tmp_path / 'bag', small_flight, pose_msg=pose)
+    code, err = run_cli('replay', str(bag), '--out', str(tmp_path / 'out'))
+    assert code == 1 and err.strip().count('\n') == 0
+    assert 'no estimate: 0 keyframes' in err and "'tilt': 13" in err
+    summary = summary_of(tmp_path / 'out')
+    assert summary['frames_rejected'] == {'tilt': 13} and summary['detected'] is False
+    assert (tmp_path / 'out' / 'report.html').exists()
+
+
+def test_empty_bag_is_one_line(tmp_path):
+    bag = tmp_path / 'empty'
+    with bagio.BagWriter(bag, 'mcap'):
+        pass
+    code, err = run_cli('replay', str(bag))
+    assert code == 1 and err.strip().count('\n') == 0 and 'no sensor_msgs/Image' in err, err
+
+
 def test_bad_params_file(tmp_path, small_flight):
     params = tmp_path / 'p.yaml'
     params.write_text('/**:\n  ros__parameters:\n    max_tilt_deg: 99.0\n')
