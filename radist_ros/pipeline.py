@@ -15,7 +15,7 @@ from .chaining import StripState, scale_transfer
 from .conventions import (
     corner_distortion_px, kappa1_from_corner_px, kappa1_from_opencv_k1, norm_from_px,
     opencv_k1_from_kappa1, phi_omega_kappa_from_rotation, photo_relative_rotation,
-    rotation_about_z)
+    rotation_about_z, tilt_from_nadir_rad)
 from .estimation import (
     Hysteresis, decide_attitude_reference, detection_test, fit_kappa1_bz, fit_kappa1_phi)
 from .features import FeatureMatcher, Features
@@ -29,10 +29,12 @@ from .refinement import PairData, image_scale_baseline, orient_pair, refine
 MAX_PENDING_FRAMES = 8
 POSE_SPAN_S = 30.0
 NEGLIGIBLE_CORNER_PX = 0.5
-# A pair of near-vertical images cannot turn by more than both tilts together, nor climb or
-# crab by more than half its forward base: beyond these it is a false orientation (moving
-# water, repeated texture) and would bend the strip's trend.
+# A pair cannot tilt one optical axis against the other by more than the two tilts from nadir
+# together (triangle inequality on the sphere), nor climb or crab by more than half its forward
+# base. Beyond these the orientation is false - the mirror solution of near-planar ground, or
+# matches on moving water - and would bend the strip's trend.
 MAX_BASE_RATIO = 0.5
+ATTITUDE_SLACK_SIGMAS = 3.0
 
 
 @dataclass(frozen=True)
@@ -240,10 +242,7 @@ class Pipeline:
         orient_pair(pair, kappa_c, self.camera.K[0, 0], p.robust_scale_px)
         if not pair.ro.converged or pair.ro.inliers < p.min_matches // 2:
             return [self._reject(keyframe.stamp_ns, 'orientation_failed')]
-        max_turn_rad = np.radians(2.0 * (p.max_tilt_deg + self.tilt_margin_deg))
-        ro = pair.ro
-        if max(abs(ro.phi_rad), abs(ro.omega_rad)) > max_turn_rad or \
-                max(abs(ro.by), abs(ro.bz)) > MAX_BASE_RATIO * abs(ro.bx):
+        if not self._plausible(pair.ro, prev.pose, keyframe.pose):
             return [self._reject(keyframe.stamp_ns, 'implausible_orientation')]
         strip.angle_rad = angle
         if strip.last_pair is not None:
@@ -265,6 +264,21 @@ class Pipeline:
                             float(strip.state.centre[0]), float(strip.state.centre[2]), phi_n)
         estimate = self._estimate(keyframe.stamp_ns)
         return [record, estimate]
+
+    def _plausible(self, ro, left: CameraPose, right: CameraPose) -> bool:
+        """The pair's relative tilt ``arccos(cos phi cos omega)`` is within the two cameras'
+        tilts from nadir plus three attitude sigmas each - or within the tilt gate, whichever
+        is larger, so that a gimbal publishing its commanded angle (tilt ~0) cannot starve the
+        strip - and ``|b_y|, |b_z| <= 0.5 b_x``."""
+        p = self.params
+        slack_rad = 2.0 * np.radians(ATTITUDE_SLACK_SIGMAS * p.attitude_accuracy_deg
+                                     + self.tilt_margin_deg)
+        bound_rad = max(tilt_from_nadir_rad(left.map_from_optical)
+                        + tilt_from_nadir_rad(right.map_from_optical) + slack_rad,
+                        np.radians(p.max_tilt_deg + self.tilt_margin_deg))
+        relative_tilt = np.arccos(np.clip(np.cos(ro.phi_rad) * np.cos(ro.omega_rad), -1, 1))
+        return bool(relative_tilt <= bound_rad and
+                    max(abs(ro.by), abs(ro.bz)) <= MAX_BASE_RATIO * abs(ro.bx))
 
     def _estimate(self, stamp_ns: int) -> Estimate:
         estimate = self.fit_pairs(list(self.window), stamp_ns, update_state=True)

@@ -75,3 +75,29 @@ def test_bad_attitude_is_dropped_with_reason(tmp_path, small_flight):
     assert summary['method'] == 'phi_trend/straight_flight'
     assert 'disagrees' in summary['last_estimate']['attitude_reason']
     assert summary['kappa1'] == pytest.approx(flight.kappa1, rel=0.1)
+
+
+def test_false_orientation_of_a_pair_is_rejected():
+    """Seed 30, heading 45, 1 deg wander: one pair solves to the mirror orientation of the
+    near-planar ground (9.9 deg relative tilt where the cameras tilt ~4 deg together). Kept,
+    it sank the attitude check and put kappa1 55 % off; rejected, the estimate is within 10 %."""
+    from radist_ros.params import make_params
+    from radist_ros.pipeline import Camera, Pipeline
+    from radist_ros.records import Estimate, Rejection
+    from radist_ros.conventions import quaternion_xyzw_from_matrix
+
+    spec = FlightSpec(corner_px=10.0, heading_deg=45.0, attitude_noise_deg=1.0,
+                      attitude_error_deg=0.05, seed=30)
+    flight = Flight(spec)
+    pipe = Pipeline(make_params(), Camera(spec.width, spec.height, spec.K))
+    events = []
+    for stamp, position, rot in flight.poses():
+        events += pipe.add_pose(stamp, position, quaternion_xyzw_from_matrix(rot))
+    for stamp, gray in flight.images():
+        events += pipe.add_image(stamp, gray)
+    events += pipe.flush()
+    rejected = [e.reason for e in events if isinstance(e, Rejection)]
+    assert rejected == ['implausible_orientation']
+    last = [e for e in events if isinstance(e, Estimate)][-1]
+    assert last.kappa1 == pytest.approx(flight.kappa1, rel=0.1)
+    assert last.method == 'phi_trend/attitude_reference' and last.detected
