@@ -143,10 +143,10 @@ def write_odometry_bag(path, flight):
 def bags(tmp_path_factory):
     root = tmp_path_factory.mktemp('node_bags')
     out = {}
-    for name, corner, compressed in (('raw15', 15.0, False), ('jpeg15', 15.0, True),
-                                     ('raw0', 0.0, False)):
+    for name, corner, encoding in (('raw15', 15.0, 'mono8'), ('jpeg15', 15.0, 'jpeg'),
+                                   ('raw0', 0.0, 'mono8')):
         flight = Flight(FlightSpec(corner_px=corner, seed=31))
-        write_flight_bag(flight, root / name, compressed=compressed)
+        write_flight_bag(flight, root / name, encoding=encoding)
         out[name] = (root / name, flight.kappa1)
     flight = Flight(FlightSpec(corner_px=15.0, seed=32))
     out['odom15'] = (write_odometry_bag(root / 'odom15', flight), flight.kappa1)
