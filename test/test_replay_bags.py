@@ -3,6 +3,7 @@
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from rosbags.highlevel import AnyReader
@@ -101,3 +102,42 @@ def test_false_orientation_of_a_pair_is_rejected():
     last = [e for e in events if isinstance(e, Estimate)][-1]
     assert last.kappa1 == pytest.approx(flight.kappa1, rel=0.1)
     assert last.method == 'phi_trend/attitude_reference' and last.detected
+
+
+@pytest.mark.parametrize('pose_type', ['geometry_msgs/msg/PoseWithCovarianceStamped',
+                                       'nav_msgs/msg/Odometry'])
+def test_replay_body_pose_types_with_the_px4_mount(tmp_path, small_flight, pose_type):
+    """base_link poses (FLU in ENU) with the README's PX4 nadir mount in the parameter file give
+    the same estimate as the camera-frame PoseStamped bag of the same flight."""
+    from conftest import write_custom_bag
+    from radist_ros.conventions import matrix_from_quaternion_xyzw
+
+    mount = [0.70710678, -0.70710678, 0.0, 0.0]
+    body_from_optical = matrix_from_quaternion_xyzw(mount)
+    t = bagio.TYPESTORE.types
+
+    def body_pose(i, stamp, position, rot):
+        pose = bagio.pose_msg(stamp, position, rot @ body_from_optical.T)
+        cov = t['geometry_msgs/msg/PoseWithCovariance'](pose=pose.pose, covariance=np.zeros(36))
+        if pose_type.endswith('PoseWithCovarianceStamped'):
+            return t[pose_type](header=pose.header, pose=cov)
+        zero = t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)
+        return t[pose_type](header=pose.header, child_frame_id='base_link', pose=cov,
+                            twist=t['geometry_msgs/msg/TwistWithCovariance'](
+                                twist=t['geometry_msgs/msg/Twist'](linear=zero, angular=zero),
+                                covariance=np.zeros(36)))
+
+    reference = write_custom_bag(tmp_path / 'camera_pose', small_flight)
+    bag = write_custom_bag(tmp_path / 'body_pose', small_flight, pose_msg=body_pose,
+                           pose_type=pose_type)
+    params = tmp_path / 'px4.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    mount_xyzw: [0.70710678, -0.70710678, 0.0, '
+                      '0.0]\n')
+    assert main(['replay', str(reference), '--out', str(tmp_path / 'ref'), '--quiet']) == 0
+    assert main(['replay', str(bag), '--params', str(params), '--out', str(tmp_path / 'out'),
+                 '--quiet']) == 0
+    ref = json.loads((tmp_path / 'ref' / 'summary.json').read_text())
+    got = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    assert got['kappa1'] == pytest.approx(ref['kappa1'], rel=1e-6)
+    assert got['kappa1'] == pytest.approx(small_flight.kappa1, rel=0.1)
+    assert got['method'] == ref['method'] and got['frames_used'] == ref['frames_used']
