@@ -123,13 +123,62 @@ def test_cli_lists_match_the_bag_module():
     assert cli.COMPRESSED_FORMATS == bagio.COMPRESSED_FORMATS
 
 
-def test_progress_bar_only_on_request(replayed, tmp_path):
-    """Not a terminal: no bar on stderr (tqdm's own check), whatever --quiet says."""
+def _replay_stderr(bag, out, *extra, tty=False):
+    """stderr of a real ``radist replay``; on a pseudo-terminal when ``tty``."""
+    import os
+    import pty
+
+    args = [sys.executable, '-m', 'radist_ros.cli', 'replay', str(bag), '--out', str(out),
+            *extra]
+    if not tty:
+        run = subprocess.run(args, capture_output=True, text=True)
+        assert run.returncode == 0, run.stderr
+        return run.stderr
+    import fcntl
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    # a pseudo-terminal starts 0 columns wide, where tqdm draws nothing: give it 24 x 100
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack('HHHH', 24, 100, 0, 0))
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=slave)
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:  # EIO once the child has closed the terminal
+            break
+        if not chunk:
+            break
+        chunks.append(chunk)
+    os.close(master)
+    assert proc.wait() == 0
+    return b''.join(chunks).decode(errors='replace')
+
+
+def test_progress_bar_on_a_terminal_only(replayed, tmp_path):
     root, _ = replayed
-    run = subprocess.run([sys.executable, '-m', 'radist_ros.cli', 'replay', str(root / 'flight'),
-                          '--out', str(tmp_path / 'o')], capture_output=True, text=True)
-    assert run.returncode == 0, run.stderr
-    assert run.stderr == '' and 'kappa1 =' in run.stdout
+    bar = _replay_stderr(root / 'flight', tmp_path / 'a', tty=True)
+    assert 'flight:' in bar and 'msg' in bar and 'frames=' in bar and 'strips=' in bar
+    assert _replay_stderr(root / 'flight', tmp_path / 'b', '--quiet', tty=True) == ''
+    assert _replay_stderr(root / 'flight', tmp_path / 'c') == ''  # stderr not a terminal
+
+
+def test_interrupted_write_leaves_the_old_file(tmp_path, monkeypatch):
+    from radist_ros import replay
+
+    path = tmp_path / 'summary.json'
+    replay.write_atomic(path, '{"old": 1}')
+
+    def interrupted(src, dst):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(replay.os, 'replace', interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        replay.write_atomic(path, '{"new": 2}')
+    assert path.read_text() == '{"old": 1}'
+    assert [p.name for p in tmp_path.iterdir()] == ['summary.json']  # no temp file left
 
 
 def test_lawnmower_turn_rejected_strips_combined(tmp_path):
