@@ -104,6 +104,8 @@ class Replay:
         self.first_ns: int | None = None
         self.last_ns: int | None = None
         self.error = ''
+        self.strip_estimates: list[dict] = []
+        self.flight_estimate: Estimate | None = None
 
     def feed(self, topic: str, msgtype: str, time_ns: int, msg, topics: bagio.Topics) -> None:
         """Convert one bag message and hand it to the pipeline."""
@@ -319,16 +321,25 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
     truth = _truth_kappa1(bag)
     if truth is not None:
         summary['truth_kappa1'] = truth
-    outputs = ['summary.json', 'estimates.csv']
+    summary['outputs'] = ['summary.json', 'estimates.csv']
+
+    def write_summary():
+        write_atomic(out_dir / 'summary.json', json.dumps(summary, indent=1, default=float))
+
+    write_summary()  # first, so that nothing below can lose the numbers
     write_atomic(out_dir / 'estimates.csv', estimates_csv(run.pairs, run.estimates))
-    if report:
-        write_report(run.report_data(summary, truth), out_dir, write_atomic)
-        outputs.append('report.html')
-    if write_bag is not None:
-        bagio.write_results_bag(write_bag, run.pairs, run.estimates)
-        summary['results_bag'] = str(write_bag)
-    summary['outputs'] = outputs
-    write_atomic(out_dir / 'summary.json', json.dumps(summary, indent=1, default=float))
+    try:
+        if report:
+            write_report(run.report_data(summary, truth), out_dir, write_atomic)
+            summary['outputs'].append('report.html')
+        if write_bag is not None:
+            bagio.write_results_bag(write_bag, run.pairs, run.estimates)
+            summary['results_bag'] = str(write_bag)
+    except Exception as err:  # a failing report or bag must not cost the summary
+        failure = f'writing the outputs failed: {type(err).__name__}: {err}'
+        run.error = f'{run.error}; {failure}' if run.error else failure
+        summary['partial'], summary['error'] = True, run.error
+    write_summary()
     if run.error:
         raise bagio.BagError(f'{run.error} (partial results in {out_dir})')
     if not run.estimates:

@@ -165,6 +165,24 @@ def test_progress_bar_on_a_terminal_only(replayed, tmp_path):
     assert _replay_stderr(root / 'flight', tmp_path / 'c') == ''  # stderr not a terminal
 
 
+def test_failing_report_keeps_the_summary(replayed, tmp_path, monkeypatch):
+    from radist_ros import replay
+    from radist_ros.params import make_params
+
+    def broken(*args):
+        raise RuntimeError('no fonts')
+
+    monkeypatch.setattr(replay, 'write_report', broken)
+    root, flight = replayed
+    out = tmp_path / 'out'
+    with pytest.raises(bagio.BagError, match='writing the outputs failed: RuntimeError'):
+        replay.replay_bag(root / 'flight', make_params(), out)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['partial'] is True
+    assert summary['kappa1'] == pytest.approx(flight.kappa1, rel=0.1)
+    assert (out / 'estimates.csv').exists() and not (out / 'report.html').exists()
+
+
 def test_interrupted_write_leaves_the_old_file(tmp_path, monkeypatch):
     from radist_ros import replay
 
