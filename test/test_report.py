@@ -160,7 +160,9 @@ def _replay_stderr(bag, out, *extra, tty=False):
 def test_progress_bar_on_a_terminal_only(replayed, tmp_path):
     root, _ = replayed
     bar = _replay_stderr(root / 'flight', tmp_path / 'a', tty=True)
-    assert 'flight:' in bar and 'msg' in bar and 'frames=' in bar and 'strips=' in bar
+    # the bar is drawn (its frames / strips postfix shows from the first refresh, 0.5 s in,
+    # which a run this short may not reach) and cleared at the end
+    assert 'flight:' in bar and '/677' in bar and 'msg/s' in bar
     assert _replay_stderr(root / 'flight', tmp_path / 'b', '--quiet', tty=True) == ''
     assert _replay_stderr(root / 'flight', tmp_path / 'c') == ''  # stderr not a terminal
 
