@@ -3,19 +3,22 @@
 Errors from the storage layers are translated into :class:`BagError` with what and where.
 """
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
-from rosbags.convert.converter import migrate_message
+from rosbags.convert.converter import default_message, migrate_message
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from .conventions import quaternion_xyzw_from_matrix
-from .rosconv import CAMERA_INFO_TYPE, COMPRESSED_TYPE, IMAGE_TYPE, POSE_TYPES
+from .rosconv import (
+    CAMERA_INFO_TYPE, COMPRESSED_TYPE, IMAGE_TYPE, POSE_TYPES, fill_estimate_msg,
+    fill_relative_orientation_msg)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 ROS1_TYPESTORE = get_typestore(Stores.ROS1_NOETIC)
@@ -83,8 +86,15 @@ def compressed_msg(stamp_ns: int, gray: np.ndarray, frame_id: str = 'camera_opti
     ok, buf = cv2.imencode(ext, gray, options)
     if not ok:
         raise ValueError(f'{image_format} encoding failed')
+    return encoded_image_msg(stamp_ns, buf.tobytes(), image_format, frame_id)
+
+
+def encoded_image_msg(stamp_ns: int, data: bytes, image_format: str = 'jpeg',
+                      frame_id: str = 'camera_optical'):
+    """sensor_msgs/CompressedImage around already encoded bytes (e.g. a camera's JPEG file)."""
     return TYPESTORE.types[COMPRESSED_TYPE](header=header_msg(stamp_ns, frame_id),
-                                            format=image_format, data=buf.reshape(-1))
+                                            format=image_format,
+                                            data=np.frombuffer(data, np.uint8))
 
 
 def camera_info_msg(stamp_ns: int, width: int, height: int, K: np.ndarray,
@@ -236,8 +246,6 @@ RESULT_TOPICS = {
 def msg_defs_dir() -> Path:
     """The ``.msg`` files of radist_msgs: the source tree's ``msg_defs/msg`` or, installed,
     ``share/radist_ros/msg_defs/msg`` (setup.py data_files)."""
-    import sys
-
     candidates = [Path(__file__).resolve().parent.parent / 'msg_defs' / 'msg',
                   Path(sys.prefix) / 'share' / 'radist_ros' / 'msg_defs' / 'msg']
     for path in candidates:
@@ -250,8 +258,6 @@ def msg_defs_dir() -> Path:
 def results_typestore():
     """The Jazzy typestore with the radist_msgs types registered from the ``.msg`` files
     (one source of truth: the same files colcon builds the interface package from)."""
-    from rosbags.typesys import get_types_from_msg
-
     store = get_typestore(Stores.ROS2_JAZZY)
     types = {}
     for path in sorted(msg_defs_dir().glob('*.msg')):
@@ -264,10 +270,6 @@ def write_results_bag(path: Path, pairs, estimates, storage: str = 'mcap') -> No
     """Write the replay's results as a bag: ``/radist/estimate`` (DistortionEstimate),
     ``/radist/relative_orientation`` (RelativeOrientation) and ``/radist/detected``
     (std_msgs/Bool, on every change), each stamped with its keyframe's image stamp."""
-    from rosbags.convert.converter import default_message
-
-    from .rosconv import fill_estimate_msg, fill_relative_orientation_msg
-
     store = results_typestore()
     messages = []
     for rec in pairs:

@@ -14,6 +14,7 @@ with the Jazzy typestore. The reader mimics the parts of rosbags' AnyReader that
 :mod:`radist_ros.bagio` uses.
 """
 
+import shutil
 import sqlite3
 import struct
 import tempfile
@@ -62,15 +63,19 @@ class _McapFile:
 
 class _SqliteFile:
     def __init__(self, path: Path, workdir: Path):
-        data = bytearray(path.read_bytes())
-        if len(data) < 100 or not data.startswith(b'SQLite format 3\x00'):
+        with open(path, 'rb') as f:
+            header = f.read(100)
+        if len(header) < 100 or not header.startswith(b'SQLite format 3\x00'):
             raise BagError(f'{path}: not an sqlite3 file')
-        page = struct.unpack('>H', data[16:18])[0]
+        page = struct.unpack('>H', header[16:18])[0]
         page = 65536 if page == 1 else page
-        pages = len(data) // page
-        data[28:32] = struct.pack('>I', pages)
-        self.copy = workdir / path.name
-        self.copy.write_bytes(bytes(data[:pages * page]))
+        pages = path.stat().st_size // page
+        self.copy = workdir / path.name  # copied file by file, never held in memory
+        shutil.copyfile(path, self.copy)
+        with open(self.copy, 'r+b') as f:
+            f.truncate(pages * page)
+            f.seek(28)
+            f.write(struct.pack('>I', pages))
 
     def records(self):
         try:

@@ -213,6 +213,14 @@ def _positive(text: str) -> float:
     return value
 
 
+def _topic_options(parser: argparse.ArgumentParser) -> None:
+    """--image-topic, --pose-topic, --camera-info-topic: needed only when a bag has several."""
+    parser.add_argument('--image-topic', help='sensor_msgs/Image or CompressedImage topic')
+    parser.add_argument('--pose-topic', help='PoseStamped, PoseWithCovarianceStamped or '
+                        'Odometry topic')
+    parser.add_argument('--camera-info-topic', help='sensor_msgs/CameraInfo topic')
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='radist', description='Monitor a UAV camera\'s radial '
                                      'lens distortion from its image strips. ' + CONVENTION_HELP)
@@ -258,9 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
                          'OUT/index.json. Exit status 1 when a bag failed (the others are '
                          'still written). ' + CONVENTION_HELP)
     rep.add_argument('bags', nargs='+', metavar='BAG')
-    rep.add_argument('--image-topic')
-    rep.add_argument('--pose-topic')
-    rep.add_argument('--camera-info-topic')
+    _topic_options(rep)
     rep.add_argument('--params', help='ROS 2 parameter file (config/monitor.yaml layout)')
     rep.add_argument('--out', help='output folder (default out/<bag name>; with several bags '
                      'the root of one folder per bag, default out)')
@@ -275,9 +281,7 @@ def build_parser() -> argparse.ArgumentParser:
                          description='List the topics of a bag with types, counts and rates, '
                          'and say which image, pose and camera_info topics replay would use.')
     ins.add_argument('bag')
-    ins.add_argument('--image-topic')
-    ins.add_argument('--pose-topic')
-    ins.add_argument('--camera-info-topic')
+    _topic_options(ins)
     ins.set_defaults(func=_inspect)
 
     tab = sub.add_parser('from-orientation', help='kappa1 from an existing continuous relative '

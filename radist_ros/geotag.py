@@ -4,7 +4,7 @@ What a drone writes into each JPEG, and how it is read here:
 
 - EXIF GPS latitude / longitude (WGS84) and altitude; DateTimeOriginal (+ SubSecTimeOriginal),
   a local clock without a time zone, taken as UTC; FocalLength (mm), FocalPlaneXResolution when
-  the camera writes it, FocalLengthIn35mmFilm, Model.
+  the camera writes it, Model.
 - DJI XMP ``drone-dji:`` GimbalYaw/Pitch/RollDegree (the camera's own attitude: yaw clockwise
   from north, pitch -90 = nadir, roll about the viewing direction), Flight*Degree (the airframe)
   and RelativeAltitude (m above the take-off point). senseFly XMP ``Camera:Yaw/Pitch/Roll`` is
@@ -63,19 +63,14 @@ class PhotoTags:
     alt_m: float
     relative_alt_m: float | None
     focal_mm: float | None
-    focal_35mm: float | None
     focal_plane_px_per_mm: float | None
     model: str
     attitude_deg: tuple[float, float, float] | None  # yaw, pitch, roll of the camera
     attitude_source: str
 
 
-def _rational(value) -> float:
-    return float(value)
-
-
 def _dms(values, ref: str) -> float:
-    deg = _rational(values[0]) + _rational(values[1]) / 60.0 + _rational(values[2]) / 3600.0
+    deg = float(values[0]) + float(values[1]) / 60.0 + float(values[2]) / 3600.0
     return -deg if ref in ('S', 'W') else deg
 
 
@@ -123,18 +118,17 @@ def read_tags(path: Path) -> PhotoTags:
     subsec = str(sub.get(0x9291, '') or '').strip()
     stamp_ns = int(stamp.timestamp()) * 10**9 + (
         int(float('0.' + subsec) * 1e9) if subsec.isdigit() else 0)
-    alt = _rational(gps.get(6, 0.0)) * (-1.0 if gps.get(5, 0) in (1, b'\x01') else 1.0)
+    alt = float(gps.get(6, 0.0)) * (-1.0 if gps.get(5, 0) in (1, b'\x01') else 1.0)
     plane = None
     if 0xA20E in sub and sub.get(0xA210) in (2, 3, 4):  # px per inch / cm / mm
-        plane = _rational(sub[0xA20E]) / {2: 25.4, 3: 10.0, 4: 1.0}[sub[0xA210]]
+        plane = float(sub[0xA20E]) / {2: 25.4, 3: 10.0, 4: 1.0}[sub[0xA210]]
     xmp = _xmp(path.read_bytes()[:200_000])
     attitude, source = _attitude(xmp)
     return PhotoTags(
         path=path, width_px=width, height_px=height, stamp_ns=stamp_ns,
         lat_deg=_dms(gps[2], gps.get(1, 'N')), lon_deg=_dms(gps[4], gps.get(3, 'E')), alt_m=alt,
         relative_alt_m=xmp.get('drone-dji:RelativeAltitude'),
-        focal_mm=_rational(sub[0x920A]) if 0x920A in sub else None,
-        focal_35mm=float(sub[0xA405]) if sub.get(0xA405) else None,
+        focal_mm=float(sub[0x920A]) if 0x920A in sub else None,
         focal_plane_px_per_mm=plane, model=str(exif.get(0x0110, '')).strip('\x00 '),
         attitude_deg=attitude, attitude_source=source)
 
@@ -245,10 +239,8 @@ def import_images(folder: Path, out: Path, width_px: int | None = None,
                          bagio.camera_info_msg(stamp, w, h, K))
             writer.write(TOPICS['pose'], bagio.POSE_TYPES[0], stamp,
                          bagio.pose_msg(stamp, position, rotation))
-            msg = bagio.TYPESTORE.types[bagio.COMPRESSED_TYPE](
-                header=bagio.header_msg(stamp, 'camera_optical'), format='jpeg',
-                data=np.frombuffer(bytes(data), np.uint8))
-            writer.write(TOPICS['image'], bagio.COMPRESSED_TYPE, stamp, msg)
+            writer.write(TOPICS['image'], bagio.COMPRESSED_TYPE, stamp,
+                         bagio.encoded_image_msg(stamp, bytes(data)))
             imported.append({'file': tags.path.name, 'stamp_ns': stamp,
                              'enu_m': [round(float(v), 3) for v in position],
                              'attitude_deg': list(tags.attitude_deg),

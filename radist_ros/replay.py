@@ -26,7 +26,8 @@ import numpy as np
 from . import bagio
 from .bagsalvage import open_salvage
 from .chaining import chain_corrected
-from .conventions import corner_distortion_px, polynomial_profile_px, radial_profile_px
+from .conventions import (
+    corner_distortion_px, corner_radius_norm, polynomial_profile_px, radial_profile_px)
 from .params import Params
 from .pipeline import Pipeline
 from .records import Estimate, PairRecord, Rejection
@@ -234,9 +235,7 @@ class Replay:
             data.trends.append(StripTrend(
                 strip_id, chain_corrected(pairs, 0.0, f, p.robust_scale_px),
                 chain_corrected(pairs, best.kappa1, f, p.robust_scale_px)))
-        corner_px = np.hypot(max(cam.K[0, 2], cam.width - 1 - cam.K[0, 2]),
-                             max(cam.K[1, 2], cam.height - 1 - cam.K[1, 2]))
-        radii = np.linspace(0.0, corner_px, 200)
+        radii = np.linspace(0.0, corner_radius_norm(cam.width, cam.height, cam.K) * f, 200)
         prior = np.asarray(cam.D, float)[[0, 1, 4]]
         data.profiles.append(Profile(
             f'estimate{" (CameraInfo calibration + residual)" if cam.has_prior else ""}, '

@@ -67,6 +67,17 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
+def _finish(fig, ax, xlabel: str, ylabel: str, title: str, zero_line: bool = True) -> bytes:
+    """Label the axes, draw y = 0 when asked, and return the figure as PNG bytes."""
+    if zero_line:
+        ax.axhline(0.0, color='grey', linewidth=0.6)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    fig.tight_layout()
+    return _png(fig)
+
+
 def _empty(fig, ax, text: str) -> None:
     ax.text(0.5, 0.5, text, ha='center', va='center', transform=ax.transAxes)
     ax.set_xticks([])
@@ -85,14 +96,10 @@ def _trend_plot(data: ReportData, column: int, scale: float, ylabel: str, title:
             ax.plot(rows[:, 0], rows[:, column] * scale, marker=marker, color=colour,
                     markerfacecolor=fill, linestyle='--' if label == 'before' else '-',
                     label=f'strip {trend.strip_id} {label} correction')
-    ax.axhline(0.0, color='grey', linewidth=0.6)
-    ax.set_xlabel('cumulative baseline (b_x)_n, image scale (base / height of the first pair)')
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
     if data.trends:
         ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    return _png(fig)
+    return _finish(fig, ax, 'cumulative baseline (b_x)_n, image scale (base / height of the '
+                   'first pair)', ylabel, title)
 
 
 def _kappa_plot(data: ReportData) -> bytes:
@@ -109,18 +116,15 @@ def _kappa_plot(data: ReportData) -> bytes:
                 label='distortion detected')
         if data.truth_kappa1 is not None:
             ax.axhline(data.truth_kappa1, color='k', linestyle=':', label='truth')
-        ax.axhline(0.0, color='grey', linewidth=0.6)
         if np.isfinite(data.kappa1_to_corner_px) and data.kappa1_to_corner_px != 0:
             factor = data.kappa1_to_corner_px
             second = ax.secondary_yaxis('right', functions=(lambda x: x * factor,
                                                             lambda y: y / factor))
             second.set_ylabel('corner correction, px (+ = barrel)')
         ax.legend(fontsize=7)
-    ax.set_xlabel('time since the first message, s')
-    ax.set_ylabel('kappa1 (paper convention, normalized)')
-    ax.set_title('kappa1 over the flight')
-    fig.tight_layout()
-    return _png(fig)
+    return _finish(fig, ax, 'time since the first message, s',
+                   'kappa1 (paper convention, normalized)', 'kappa1 over the flight',
+                   zero_line=len(t) > 0)
 
 
 def _profile_plot(data: ReportData) -> bytes:
@@ -134,12 +138,9 @@ def _profile_plot(data: ReportData) -> bytes:
         _empty(fig, ax, 'no estimate')
     else:
         ax.legend(fontsize=7)
-    ax.axhline(0.0, color='grey', linewidth=0.6)
-    ax.set_xlabel('distorted radius from the principal point, px')
-    ax.set_ylabel('radial correction r_ideal - r_dist, px\n(+ = barrel, - = pincushion)')
-    ax.set_title('radial distortion profile')
-    fig.tight_layout()
-    return _png(fig)
+    return _finish(fig, ax, 'distorted radius from the principal point, px',
+                   'radial correction r_ideal - r_dist, px\n(+ = barrel, - = pincushion)',
+                   'radial distortion profile')
 
 
 def _map_plot(data: ReportData) -> bytes:
@@ -157,11 +158,9 @@ def _map_plot(data: ReportData) -> bytes:
     else:
         ax.legend(fontsize=7)
         ax.set_aspect('equal', adjustable='datalim')
-    ax.set_xlabel('east, m (pose frame)')
-    ax.set_ylabel('north, m (pose frame)')
-    ax.set_title('image centres: keyframes and why other frames were not used')
-    fig.tight_layout()
-    return _png(fig)
+    return _finish(fig, ax, 'east, m (pose frame)', 'north, m (pose frame)',
+                   'image centres: keyframes and why other frames were not used',
+                   zero_line=False)
 
 
 def render_plots(data: ReportData) -> dict[str, bytes]:

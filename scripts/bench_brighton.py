@@ -44,8 +44,8 @@ def run(data: Path, work: Path) -> dict:
     imported = import_images(data / 'images', bag, WIDTH_PX)
     results = {'import': {k: imported[k] for k in ('images', 'width_px', 'height_px',
                                                    'focal_px', 'focal_source')}}
-    for label, params in CONFIGS.items():
-        summary = replay_bag(bag, load_params_file(params), work / label.split()[0][:20])
+    for i, (label, params) in enumerate(CONFIGS.items()):
+        summary = replay_bag(bag, load_params_file(params), work / f'replay{i}')
         results[label] = summary
     return results
 
