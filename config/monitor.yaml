@@ -23,6 +23,8 @@
     attitude_accuracy_deg: 0.1
     straight_flight_sigma_deg: 0.2
     attitude_check_factor: 3.0
+    model_error_rel: 0.01
+    model_error_corner_px: 0.25
     detect_p_value: 0.01
     detect_min_r2: 0.5
     detect_min_corner_px: 2.5

@@ -140,7 +140,8 @@ def _import_images(args) -> int:
 def _print_summary(summary: dict, out: Path) -> None:
     rejected = ', '.join(f'{k} {v}' for k, v in sorted(summary['frames_rejected'].items()))
     print(f'kappa1 = {summary["kappa1"]:.6g} +- {summary["kappa1_std"]:.2g} (paper convention; '
-          f'from phi {summary["kappa1_phi"]:.6g}, from b_z {summary["kappa1_bz"]:.6g}), '
+          f'from phi {summary["kappa1_phi"]:.6g} +- {summary["kappa1_phi_std"]:.2g}, from b_z '
+          f'{summary["kappa1_bz"]:.6g} +- {summary["kappa1_bz_std"]:.2g}), '
           f'k1_opencv = {summary["k1_opencv"]:.6g}, corner {summary["corner_distortion_px"]:.2f}'
           f' px, detected: {summary["detected"]}')
     print(f'method {summary["method"]}; {summary["frames_used"]} keyframes in '

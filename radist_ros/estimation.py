@@ -9,14 +9,23 @@ The live estimator fits the *per-pair increments* (independent errors; the cumul
 a random walk, whose generalised least squares is exactly this increment fit), each pair solved
 after correcting its points with ``kappa_c`` (eq. 2), so the residual ``phi_j = -2 b_j (kappa1 -
 kappa_c)`` is small and the second-order bias of the linear formula vanishes (see
-:mod:`radist_ros.refinement`). A reference attitude ``phi_ref`` (from the pose topic) is
-subtracted when it is trusted; otherwise straight, vertical flight is assumed (``phi_ref = 0``).
+:mod:`radist_ros.refinement`).
+
+The two trends see the real attitude differently. In the phi trend a real rotation looks
+exactly like distortion, so a reference attitude ``phi_ref`` (from the pose topic) is subtracted
+when it is trusted, and otherwise straight, vertical flight is assumed (``phi_ref = 0``) and the
+wander is noise. In the chained b_z the real rotations cancel (the baseline of each pair is
+carried through the same rotations the images measured), leaving one tilt per strip; its noise
+is the orientation noise and departures from level flight. The best estimate is the
+inverse-variance mean of the two, and the detection test is applied to it.
 """
 
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import stats
+
+from .conventions import rotation_from_phi_omega_kappa
 
 
 @dataclass
@@ -35,6 +44,7 @@ class PairObservation:
     pose_phi_rad: float | None = None     # same angles from the pose topic, if any
     pose_omega_rad: float | None = None
     pose_kappa_rad: float | None = None
+    by: float = 0.0          # relative b_y, same units as bz
 
 
 @dataclass
@@ -96,40 +106,109 @@ def fit_kappa1_phi(pairs: list[PairObservation], reference_sigma_rad: float,
     return TrendFit(kappa1, std, chi2_red, r2, dof)
 
 
-def fit_kappa1_bz(pairs: list[PairObservation], use_reference: bool) -> TrendFit:
-    """Fit the parabola of the relative flight height from per-pair increments.
+def fit_kappa1_bz(pairs: list[PairObservation]) -> TrendFit:
+    """Fit the parabola of the relative flight height, free of the real attitude changes.
 
-    In pair j's own units the chained height gains ``e_j = b_zj + b_j Phi_(j-1)``, with
-    ``Phi`` the strip's cumulative phi since the window start (rotated baseline, Duan Fig. 4).
-    Its model is ``e_j = -kappa1 a_j + c_j`` with ``a_j = b_j^2 + 2 b_j sum_(i<j) b_i`` and
-    ``c_j`` the same sums weighted by each pair's correction ``kappa_c``.
+    Each pair's baseline ``B_j = (b_j, b_yj, b_zj)`` is carried into the first camera frame of
+    its strip by the product of the image rotations before it (as in
+    :mod:`radist_ros.chaining`), so the height gain ``e_j = [R_1 ... R_(j-1) B_j]_z`` contains
+    the real attitude changes exactly and they cancel: over level flight only the tilt
+    ``theta_s`` of the strip's first camera along the baseline is left, ``e_j = -theta_s b_j``.
+    Radial distortion adds ``-kappa1 a_j + c_j`` with ``a_j = b_j^2 + 2 b_j sum_(i<j) b_i``
+    (Duan eq. 10-11 per increment) and ``c_j`` the same sums weighted by each pair's correction
+    ``kappa_c``. kappa1 and one ``theta_s`` per strip are fitted by weighted least squares.
+    Strips of a single pair carry no information and are left out; with no degree of freedom
+    left the fit is not made (NaN). The standard error is inflated by the Birge ratio. Unlike
+    the phi trend, this needs no attitude reference: the attitude wander of a strip does not
+    reach it, only departures from level flight do (a steady climb looks like the tilt).
     """
-    a_list, y_list, var_list = [], [], []
-    strip = None
+    rows: list[tuple[int, float, float, float, float]] = []  # strip, a, b, y, variance
+    strip, counts = None, {}
     for p in pairs:
         if p.strip_id != strip:
-            strip, phi_cum, phi_var_cum, b_cum, bkc_cum = p.strip_id, 0.0, 0.0, 0.0, 0.0
-        ref = (p.pose_phi_rad or 0.0) if use_reference else 0.0
-        e = p.bz + p.b * phi_cum
+            strip, rotation = p.strip_id, np.eye(3)
+            phi_var_cum, b_cum, bkc_cum = 0.0, 0.0, 0.0
+        e = float((rotation @ np.array([p.b, p.by, p.bz]))[2])
         a = p.b**2 + 2.0 * p.b * b_cum
         c = p.kappa_c * p.b**2 + 2.0 * p.b * bkc_cum
-        a_list.append(a)
-        y_list.append(c - e)
-        var_list.append(p.bz_std**2 + p.b**2 * phi_var_cum)
-        phi_cum += p.phi_rad - ref
+        rows.append((p.strip_id, a, p.b, c - e, p.bz_std**2 + p.b**2 * phi_var_cum))
+        counts[p.strip_id] = counts.get(p.strip_id, 0) + 1
+        rotation = rotation @ rotation_from_phi_omega_kappa(p.phi_rad, p.omega_rad, p.kappa_rad)
         phi_var_cum += p.phi_std_rad**2
         b_cum += p.b
         bkc_cum += p.b * p.kappa_c
-    a, y = np.array(a_list), np.array(y_list)
-    w = 1.0 / np.maximum(np.array(var_list), 1e-18)
-    kappa1 = float(np.sum(w * a * y) / np.sum(w * a * a))
-    dof = len(pairs) - 1
-    chi2 = float(np.sum(w * (y - kappa1 * a)**2))
-    chi2_red = chi2 / dof if dof > 0 else 1.0
-    std = float(np.sqrt(max(1.0, chi2_red) / np.sum(w * a * a)))
-    total = float(np.sum(w * y * y))
-    r2 = 1.0 - chi2 / total if total > 0 else 0.0
-    return TrendFit(kappa1, std, chi2_red, r2, dof)
+    strips = sorted(s for s, n in counts.items() if n > 1)
+    rows = [r for r in rows if r[0] in strips]
+    dof = len(rows) - 1 - len(strips)
+    if dof < 1:  # no scatter to check the fit against
+        return TrendFit(float('nan'), float('inf'), float('nan'), 0.0, 0)
+    sqrt_w = 1.0 / np.sqrt(np.maximum([r[4] for r in rows], 1e-18))
+    tilt_columns = np.array([[r[2] if r[0] == s else 0.0 for s in strips] for r in rows])
+    design = np.column_stack([[r[1] for r in rows], tilt_columns]) * sqrt_w[:, None]
+    y = np.array([r[3] for r in rows]) * sqrt_w
+    solution, *_ = np.linalg.lstsq(design, y, rcond=None)
+    chi2 = float(np.sum((y - design @ solution)**2))
+    tilt_only, *_ = np.linalg.lstsq(design[:, 1:], y, rcond=None)
+    chi2_tilt_only = float(np.sum((y - design[:, 1:] @ tilt_only)**2))
+    chi2_red = chi2 / dof
+    cov = np.linalg.pinv(design.T @ design)
+    std = float(np.sqrt(max(1.0, chi2_red) * cov[0, 0]))
+    r2 = 1.0 - chi2 / chi2_tilt_only if chi2_tilt_only > 0 else 0.0
+    return TrendFit(float(solution[0]), std, chi2_red, r2, dof)
+
+
+def combine_trends(phi_fit: TrendFit, bz_fit: TrendFit, model_error_rel: float = 0.0,
+                   model_error_kappa1: float = 0.0) -> TrendFit:
+    """Inverse-variance mean of the phi and b_z estimates, the best kappa1 of a window.
+
+    The two are nearly independent: the phi trend's error is the attitude reference's (or the
+    real wander under the straight-flight assumption), the b_z trend's is the orientation noise
+    and any departure from level flight. When they disagree beyond their errors the standard
+    error is inflated by the Birge ratio. Then the model's own (type B) uncertainty is added in
+    quadrature, ``model_error_rel * |kappa1|`` and ``model_error_kappa1``: what no scatter
+    shows, such as the image-scale baseline's common scale error or the residual the
+    refinement tolerance leaves to the linear formula. R^2 is the same weighted mean; the
+    degrees of freedom are those of the fit that carries more weight.
+    """
+    fits = [f for f in (phi_fit, bz_fit) if np.isfinite(f.kappa1) and 0 < f.std < np.inf]
+    if not fits:
+        return phi_fit
+    w = np.array([1.0 / f.std**2 for f in fits])
+    k = np.array([f.kappa1 for f in fits])
+    kappa1 = float(np.sum(w * k) / np.sum(w))
+    chi2_red = float(np.sum(w * (k - kappa1)**2)) / (len(fits) - 1) if len(fits) > 1 else 1.0
+    std = float(np.sqrt(max(1.0, chi2_red) / np.sum(w) + (model_error_rel * kappa1)**2
+                        + model_error_kappa1**2))
+    r2 = float(np.sum(w * [f.r2 for f in fits]) / np.sum(w))
+    return TrendFit(kappa1, std, chi2_red, r2, fits[int(np.argmax(w))].dof)
+
+
+@dataclass
+class TrendFits:
+    """The phi and b_z fits of one window and their combination, ``best``."""
+
+    phi: TrendFit
+    bz: TrendFit
+    best: TrendFit
+
+    @property
+    def kappa1(self) -> float:
+        return self.best.kappa1
+
+    @property
+    def names(self) -> str:
+        """Which trends the best estimate uses, e.g. ``phi_trend+bz_trend``."""
+        return '+'.join(name for name, f in (('phi_trend', self.phi), ('bz_trend', self.bz))
+                        if np.isfinite(f.kappa1) and 0 < f.std < np.inf) or 'phi_trend'
+
+
+def fit_trends(pairs: list[PairObservation], reference_sigma_rad: float, use_reference: bool,
+               model_error_rel: float = 0.0, model_error_kappa1: float = 0.0) -> TrendFits:
+    """Both trend fits of ``pairs`` and their combination (see :func:`combine_trends`)."""
+    phi_fit = fit_kappa1_phi(pairs, reference_sigma_rad, use_reference)
+    bz_fit = fit_kappa1_bz(pairs)
+    return TrendFits(phi_fit, bz_fit, combine_trends(phi_fit, bz_fit, model_error_rel,
+                                                     model_error_kappa1))
 
 
 def endpoint_kappa1(phi_n: float, bz_n: float, steps: int, f: float, b: float
@@ -173,34 +252,47 @@ def decide_attitude_reference(pairs: list[PairObservation], attitude_accuracy_de
                                   f'{rms_deg:.3f} deg)', rms_deg)
 
 
-def detection_test(phi_fit: TrendFit, bz_fit: TrendFit, corner_px: float, p_max: float,
-                   r2_min: float, corner_min_px: float, min_pairs: int,
-                   n_pairs: int) -> DetectionTest:
-    """The trend test: significant, linear phi trend; b_z curvature of the same sign; big enough.
+def trends_agree(phi_fit: TrendFit, bz_fit: TrendFit) -> bool:
+    """The b_z curvature does not contradict the phi trend.
 
-    - the phi slope differs from zero: two-sided t-test, ``p < p_max`` (dof = pairs - 1);
-    - the trend is linear: ``R^2 >= r2_min`` of the increments about the fitted line;
-    - the b_z parabola bends the same way (sign of kappa1 from b_z equals that from phi);
+    They agree in sign, or one of them is within ``2 sigma`` of zero (then its sign says
+    nothing). Without a standard error for b_z (a table from other software) only the signs
+    are compared, as in the paper.
+    """
+    if np.sign(bz_fit.kappa1) == np.sign(phi_fit.kappa1):
+        return True
+    t = [abs(f.kappa1) / f.std for f in (phi_fit, bz_fit) if np.isfinite(f.std) and f.std > 0]
+    return len(t) == 2 and min(t) < 2.0
+
+
+def detection_test(best: TrendFit, phi_fit: TrendFit, bz_fit: TrendFit, corner_px: float,
+                   p_max: float, r2_min: float, corner_min_px: float, min_pairs: int,
+                   n_pairs: int) -> DetectionTest:
+    """The trend test on the best estimate ``best`` (see :func:`combine_trends`).
+
+    - kappa1 differs from zero: two-sided t-test, ``p < p_max`` (dof of ``best``);
+    - the trends explain the data: ``R^2 >= r2_min``;
+    - the b_z parabola does not contradict the phi trend (:func:`trends_agree`);
     - the implied corner distortion ``|kappa1 r^3 f|`` is at least ``corner_min_px``.
     """
     failed = []
     if n_pairs < min_pairs:
         failed.append(f'{n_pairs} pairs < {min_pairs}')
-    if phi_fit.std > 0 and np.isfinite(phi_fit.std):
-        t = phi_fit.kappa1 / phi_fit.std
-        p_value = float(2.0 * stats.t.sf(abs(t), max(phi_fit.dof, 1)))
+    if best.std > 0 and np.isfinite(best.std) and np.isfinite(best.kappa1):
+        t = best.kappa1 / best.std
+        p_value = float(2.0 * stats.t.sf(abs(t), max(best.dof, 1)))
     else:
         p_value = 1.0
     if not p_value < p_max:
         failed.append(f'p {p_value:.3g} >= {p_max:g}')
-    if phi_fit.r2 < r2_min:
-        failed.append(f'R2 {phi_fit.r2:.2f} < {r2_min:g}')
-    bz_agrees = bool(np.sign(bz_fit.kappa1) == np.sign(phi_fit.kappa1))
+    if best.r2 < r2_min:
+        failed.append(f'R2 {best.r2:.2f} < {r2_min:g}')
+    bz_agrees = trends_agree(phi_fit, bz_fit)
     if not bz_agrees:
-        failed.append('b_z curvature disagrees in sign')
-    if abs(corner_px) < corner_min_px:
+        failed.append('b_z curvature contradicts the phi trend')
+    if not abs(corner_px) >= corner_min_px:
         failed.append(f'corner {abs(corner_px):.2f} px < {corner_min_px:g} px')
-    return DetectionTest(not failed, p_value, phi_fit.r2, bz_agrees, corner_px, failed)
+    return DetectionTest(not failed, p_value, best.r2, bz_agrees, corner_px, failed)
 
 
 class Hysteresis:

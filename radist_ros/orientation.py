@@ -14,6 +14,9 @@ from scipy.optimize import least_squares
 from .conventions import rotation_about_z, rotation_from_phi_omega_kappa
 
 
+GROSS_ERROR_SIGMAS = 5.0
+
+
 @dataclass(frozen=True)
 class RelativeOrientation:
     """Result of one pair: baseline in normalized units (base / height), angles in radians."""
@@ -87,20 +90,34 @@ def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
     :param bx: fixed baseline component, normalized (the image-scale baseline).
     :param focal_px: focal length in pixels; residuals and the robust scale are in pixels.
     :param robust_scale_px: soft-L1 scale; residuals well above it are down-weighted.
-    :param inlier_threshold_px: |residual| below it counts as an inlier (reporting only).
+    :param inlier_threshold_px: after a first robust solve, points whose residual exceeds
+        ``max(inlier_threshold_px, GROSS_ERROR_SIGMAS * MAD scale)`` are dropped and the
+        orientation solved again on the rest (the inliers).
     :param initial: starting (by, bz, phi, omega, kappa); zeros (vertical photography) if None.
     """
     _check_pairs(left, right)
     if left.shape[0] < 6:
         raise ValueError(f'relative orientation needs at least 6 points, got {left.shape[0]}')
     x0 = np.zeros(5) if initial is None else np.asarray(initial, float)
-    result = least_squares(coplanarity_residuals_px, x0, args=(bx, left, right, focal_px),
-                           loss='soft_l1', f_scale=robust_scale_px, method='trf',
-                           x_scale=np.full(5, 1e-2), xtol=1e-14, ftol=1e-14, gtol=1e-14,
-                           max_nfev=200)
-    residuals = result.fun
-    inliers = np.abs(residuals) < inlier_threshold_px
-    rms = float(np.sqrt(np.mean(residuals[inliers]**2))) if inliers.any() else float('inf')
+
+    def solve(start, keep):
+        return least_squares(coplanarity_residuals_px, start,
+                             args=(bx, left[keep], right[keep], focal_px), loss='soft_l1',
+                             f_scale=robust_scale_px, method='trf', x_scale=np.full(5, 1e-2),
+                             xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
+
+    everything = np.ones(left.shape[0], bool)
+    result = solve(x0, everything)
+    # soft-L1 bounds an outlier's pull but does not remove it: one false match hundreds of
+    # pixels off (planar ground lets them through the loose F-RANSAC) still tilts phi by tenths
+    # of a degree, so solve again without the points beyond the gross-error bound
+    sigma_px = 1.4826 * float(np.median(np.abs(result.fun - np.median(result.fun))))
+    bound_px = max(inlier_threshold_px, GROSS_ERROR_SIGMAS * sigma_px)
+    inliers = np.abs(coplanarity_residuals_px(result.x, bx, left, right, focal_px)) < bound_px
+    if 6 <= inliers.sum() < inliers.size:
+        result = solve(result.x, inliers)
+    residuals = coplanarity_residuals_px(result.x, bx, left, right, focal_px)[inliers]
+    rms = float(np.sqrt(np.mean(residuals**2))) if inliers.any() else float('inf')
     # robust residual scale (MAD) for the covariance; (J^T J)^-1 of the loss-weighted Jacobian
     sigma_px = 1.4826 * float(np.median(np.abs(residuals - np.median(residuals))))
     sigma_px = max(sigma_px, 1e-12)

@@ -68,11 +68,18 @@ SPECS: dict[str, ParamSpec] = {
                                            0.001, 10.0),
     'attitude_check_factor': ParamSpec(3.0, 'Drop the attitude when image and pose rotations '
                                        'differ by more than this many stated sigmas.', 1.0, 100.0),
+    'model_error_rel': ParamSpec(0.01, 'Type-B uncertainty added to kappa1_std, as a fraction '
+                                 'of kappa1 (image-scale baseline, refinement tolerance).',
+                                 0.0, 1.0),
+    'model_error_corner_px': ParamSpec(0.25, 'Type-B uncertainty added to kappa1_std, as a '
+                                       'corner shift (px): residual coupling of rotation and '
+                                       'distortion.', 0.0, 100.0),
     # detection
-    'detect_p_value': ParamSpec(0.01, 'The phi slope must be significant below this p-value.',
+    'detect_p_value': ParamSpec(0.01, 'kappa1 (phi and b_z trends combined) must differ from '
+                                'zero below this p-value (two-sided t-test).',
                                 1e-9, 0.5),
-    'detect_min_r2': ParamSpec(0.5, 'The phi trend must explain this fraction of the per-pair '
-                               'phi variation.', 0.0, 1.0),
+    'detect_min_r2': ParamSpec(0.5, 'The trends must explain this fraction of the per-pair '
+                               'variation.', 0.0, 1.0),
     'detect_min_corner_px': ParamSpec(2.5, 'Smallest corner distortion that counts (px).',
                                       0.0, 1000.0),
     'detect_min_pairs': ParamSpec(3, 'Fewest pairs in the window before a verdict.', 1, 500),
@@ -114,6 +121,8 @@ class Params:
     attitude_accuracy_deg: float
     straight_flight_sigma_deg: float
     attitude_check_factor: float
+    model_error_rel: float
+    model_error_corner_px: float
     detect_p_value: float
     detect_min_r2: float
     detect_min_corner_px: float

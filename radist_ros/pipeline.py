@@ -17,7 +17,7 @@ from .conventions import (
     opencv_k1_from_kappa1, phi_omega_kappa_from_rotation, photo_relative_rotation,
     rotation_about_z, tilt_from_nadir_rad)
 from .estimation import (
-    Hysteresis, decide_attitude_reference, detection_test, fit_kappa1_bz, fit_kappa1_phi)
+    Hysteresis, decide_attitude_reference, detection_test, fit_trends)
 from .features import FeatureMatcher, Features
 from .keyframes import KeyframeSelector
 from .orientation import align_points, baseline_angle_rad
@@ -305,30 +305,36 @@ class Pipeline:
         sigma_ref = np.radians(np.sqrt(2.0) * p.attitude_accuracy_deg if decision.used
                                else p.straight_flight_sigma_deg)
 
+        model_floor = kappa1_from_corner_px(p.model_error_corner_px, cam.width, cam.height,
+                                            cam.K)
+
         def estimate(window):
-            return fit_kappa1_phi([q.observation() for q in window], sigma_ref, decision.used)
+            return fit_trends([q.observation() for q in window], sigma_ref, decision.used,
+                              p.model_error_rel, model_floor)
 
         floor = kappa1_from_corner_px(NEGLIGIBLE_CORNER_PX, cam.width, cam.height, cam.K)
-        phi_fit, _ = refine(pairs, estimate, cam.K[0, 0], p.robust_scale_px, p.refine_tolerance,
-                            floor, p.refine_max_iterations)
-        bz_fit = fit_kappa1_bz([q.observation() for q in pairs], decision.used)
-        corner = corner_distortion_px(phi_fit.kappa1, cam.width, cam.height, cam.K)
-        corner_std = abs(corner_distortion_px(phi_fit.std, cam.width, cam.height, cam.K))
-        test = detection_test(phi_fit, bz_fit, corner, p.detect_p_value, p.detect_min_r2,
-                              p.detect_min_corner_px, p.detect_min_pairs, len(pairs))
+        fits, _ = refine(pairs, estimate, cam.K[0, 0], p.robust_scale_px, p.refine_tolerance,
+                         floor, p.refine_max_iterations)
+        best = fits.best
+        corner = corner_distortion_px(best.kappa1, cam.width, cam.height, cam.K)
+        corner_std = abs(corner_distortion_px(best.std, cam.width, cam.height, cam.K))
+        test = detection_test(best, fits.phi, fits.bz, corner, p.detect_p_value,
+                              p.detect_min_r2, p.detect_min_corner_px, p.detect_min_pairs,
+                              len(pairs))
         detected = self.hysteresis.update(test.passed) if update_state else test.passed
         prior = cam.prior_kappa1()
-        total = prior + phi_fit.kappa1
+        total = prior + best.kappa1
         strips = len({q.strip_id for q in pairs})
         return Estimate(
-            stamp_ns=stamp_ns, kappa1=phi_fit.kappa1, kappa1_std=phi_fit.std,
-            kappa1_phi=phi_fit.kappa1, kappa1_phi_std=phi_fit.std, kappa1_bz=bz_fit.kappa1,
-            kappa1_bz_std=bz_fit.std,
+            stamp_ns=stamp_ns, kappa1=best.kappa1, kappa1_std=best.std,
+            kappa1_phi=fits.phi.kappa1, kappa1_phi_std=fits.phi.std, kappa1_bz=fits.bz.kappa1,
+            kappa1_bz_std=fits.bz.std,
             k1_opencv=opencv_k1_from_kappa1(total, cam.width, cam.height, cam.K),
             corner_distortion_px=corner, corner_distortion_std_px=corner_std,
-            method='phi_trend/' + ('attitude_reference' if decision.used else 'straight_flight'),
+            method=fits.names + '/' + ('attitude_reference' if decision.used
+                                       else 'straight_flight'),
             attitude_reason=decision.reason, pairs_in_window=len(pairs),
-            frames_in_window=len(pairs) + strips, phi_slope=-2.0 * phi_fit.kappa1,
-            phi_slope_p=test.p_value, trend_r2=test.trend_r2, bz_agrees=test.bz_agrees,
+            frames_in_window=len(pairs) + strips, phi_slope=-2.0 * fits.phi.kappa1,
+            p_value=test.p_value, trend_r2=test.trend_r2, bz_agrees=test.bz_agrees,
             test_passed=test.passed, test_failed=tuple(test.failed), detected=detected,
             prior_kappa1=prior, total_kappa1=total)

@@ -63,7 +63,7 @@ class Estimate:
     pairs_in_window: int
     frames_in_window: int
     phi_slope: float
-    phi_slope_p: float
+    p_value: float
     trend_r2: float
     bz_agrees: bool
     test_passed: bool

@@ -44,7 +44,7 @@ class PairData:
             strip_id=self.strip_id, b=self.ro.bx, phi_rad=self.ro.phi_rad,
             phi_std_rad=self.ro.phi_std_rad, bz=self.ro.bz, bz_std=self.ro.bz_std,
             omega_rad=self.ro.omega_rad, kappa_rad=self.ro.kappa_rad, kappa_c=self.kappa_c,
-            pose_phi_rad=pose[0], pose_omega_rad=pose[1], pose_kappa_rad=pose[2])
+            pose_phi_rad=pose[0], pose_omega_rad=pose[1], pose_kappa_rad=pose[2], by=self.ro.by)
 
 
 def image_scale_baseline(left: np.ndarray, right: np.ndarray) -> float:

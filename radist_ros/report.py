@@ -178,7 +178,8 @@ def render_plots(data: ReportData) -> dict[str, bytes]:
 
 def _table(summary: dict) -> str:
     keys = ('bag', 'partial', 'error', 'duration_s', 'kappa1', 'kappa1_std', 'kappa1_phi',
-            'kappa1_bz', 'k1_opencv', 'corner_distortion_px', 'detected', 'method',
+            'kappa1_phi_std', 'kappa1_bz', 'kappa1_bz_std', 'k1_opencv', 'corner_distortion_px',
+            'detected', 'method',
             'frames_received', 'frames_used', 'frames_skipped_overlap', 'frames_rejected',
             'poses_rejected', 'pairs', 'strips')
     rows = ''.join(f'<tr><th>{html.escape(k)}</th><td>{html.escape(_fmt(summary.get(k)))}</td>'

@@ -113,12 +113,13 @@ def fill_estimate_msg(msg, est) -> None:
     """radist_msgs/DistortionEstimate from a :class:`~radist_ros.records.Estimate`."""
     set_stamp(msg.header.stamp, est.stamp_ns)
     msg.kappa1, msg.kappa1_std = est.kappa1, est.kappa1_std
-    msg.kappa1_phi, msg.kappa1_bz = est.kappa1_phi, est.kappa1_bz
+    msg.kappa1_phi, msg.kappa1_phi_std = est.kappa1_phi, est.kappa1_phi_std
+    msg.kappa1_bz, msg.kappa1_bz_std = est.kappa1_bz, est.kappa1_bz_std
     msg.kappa1_total, msg.k1_opencv = est.total_kappa1, est.k1_opencv
     msg.corner_distortion_px = est.corner_distortion_px
     msg.method, msg.attitude_reason = est.method, est.attitude_reason
     msg.frames_in_window, msg.pairs_in_window = est.frames_in_window, est.pairs_in_window
-    msg.phi_slope, msg.phi_slope_p_value = est.phi_slope, est.phi_slope_p
+    msg.phi_slope, msg.p_value = est.phi_slope, est.p_value
     msg.trend_r2, msg.bz_agrees, msg.detected = est.trend_r2, est.bz_agrees, est.detected
 
 

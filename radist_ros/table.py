@@ -68,7 +68,7 @@ def table_estimates(table: np.ndarray, focal: float, baseline: float, params: Pa
         bz_fit = TrendFit(kappa_bz, float('nan'), float('nan'), float('nan'), steps - 1)
         use_corner = corner_radius is not None and pixel_size is not None
         corner_px = phi_fit.kappa1 * corner_radius**3 / pixel_size if use_corner else np.inf
-        test = detection_test(phi_fit, bz_fit, corner_px, params.detect_p_value,
+        test = detection_test(phi_fit, phi_fit, bz_fit, corner_px, params.detect_p_value,
                               params.detect_min_r2, params.detect_min_corner_px if use_corner
                               else 0.0, params.detect_min_pairs, steps)
         out.append({'n': n, 'kappa1_bz': kappa_bz, 'kappa1_phi': kappa_phi,

@@ -4,9 +4,10 @@ Grid: corner distortion 0, 5, 10, 20, 40 px x heading 0, 45, 90 deg x attitude w
 x published attitude error 0.05, 3 deg (default 25-frame strip, 1280x960, f = 1100 px).
 Each strip runs the same Pipeline as `radist replay`, fed in memory (no bag I/O). The paper's
 endpoint estimator is eq. (11) on the window's pairs re-oriented without correction.
-Writes docs/benchmark_accuracy.json and the accuracy section of docs/benchmarks.md.
+Writes docs/benchmark_accuracy.json and the accuracy section of docs/benchmarks.md; with
+--seed-offset N, a fresh set of strips (seeds N..N+59) to docs/benchmark_accuracy_seedN.json.
 
-    python scripts/bench_accuracy.py [--jobs 2] [--quick]
+    python scripts/bench_accuracy.py [--jobs 2] [--quick] [--seed-offset N]
 """
 
 import argparse
@@ -54,7 +55,9 @@ def run_strip(case):
     end_phi, end_bz = endpoint_kappa1(rows[-1, 3], rows[-1, 2], steps, 1.0, b_mean)
     return {'seed': seed, 'corner_px': corner, 'heading_deg': heading,
             'attitude_noise_deg': noise, 'attitude_error_deg': error, 'truth': flight.kappa1,
-            'kappa1': est.kappa1, 'kappa1_std': est.kappa1_std, 'kappa1_bz': est.kappa1_bz,
+            'kappa1': est.kappa1, 'kappa1_std': est.kappa1_std, 'kappa1_phi': est.kappa1_phi,
+            'kappa1_phi_std': est.kappa1_phi_std, 'kappa1_bz': est.kappa1_bz,
+            'kappa1_bz_std': est.kappa1_bz_std,
             'detected': est.detected, 'method': est.method, 'pairs': est.pairs_in_window,
             'endpoint_phi': end_phi, 'endpoint_bz': end_bz}
 
@@ -79,21 +82,23 @@ def report(results, quick):
     five_up_good = [r for r in five_up if not (r['attitude_noise_deg'] == 1.0 and
                                                r['attitude_error_deg'] == 3.0)]
     z_hard = [abs(r['kappa1'] - r['truth']) / r['kappa1_std'] for r in hard]
+    z_all = np.array([abs(r['kappa1'] - r['truth']) / r['kappa1_std'] for r in results])
     lines = [
         f'### Accuracy ({len(results)} strips{", quick subset" if quick else ""})', '',
         f'Machine: {machine()}.', '',
         'Command: `python scripts/bench_accuracy.py` (raw numbers in '
         '`docs/benchmark_accuracy.json`). Median / 90th percentile of |kappa1 error| / kappa1:',
         '',
-        '| strips | n | monitor (phi trend, refined) | monitor b_z | Duan eq. 11 (phi)_n | '
-        'Duan eq. 11 (b_z)_n |',
-        '|---|---|---|---|---|---|',
+        '| strips | n | monitor kappa1 (best) | monitor phi trend | monitor b_z trend | '
+        'Duan eq. 11 (phi)_n | Duan eq. 11 (b_z)_n |',
+        '|---|---|---|---|---|---|---|',
     ]
     for name, rows in (('>= 10 px, attitude steady (0.1 deg) or published well (0.05 deg)',
                         good), ('>= 10 px, wander 1 deg and published error 3 deg', hard)):
         if rows:
             lines.append(f'| {name} | {len(rows)} | {describe(rows, "kappa1")} | '
-                         f'{describe(rows, "kappa1_bz")} | {describe(rows, "endpoint_phi")} | '
+                         f'{describe(rows, "kappa1_phi")} | {describe(rows, "kappa1_bz")} | '
+                         f'{describe(rows, "endpoint_phi")} | '
                          f'{describe(rows, "endpoint_bz")} |')
     lines += ['', f'- 0 px strips without detection: {sum(not r["detected"] for r in zero)} of '
               f'{len(zero)}.',
@@ -104,10 +109,17 @@ def report(results, quick):
         lines.append(f'- 1 deg / 3 deg regime: |error| / published std median '
                      f'{np.median(z_hard):.2f}, max {np.max(z_hard):.2f}; within 2 std: '
                      f'{sum(z < 2 for z in z_hard)} of {len(z_hard)}.')
+    lines.append(f'- All strips: |error| / published std median {np.median(z_all):.2f}, '
+                 f'90th percentile {np.percentile(z_all, 90):.2f}, max {np.max(z_all):.2f}; '
+                 f'within 2 std: {int(np.sum(z_all < 2))} of {len(z_all)}.')
     used = sum(r['method'].endswith('attitude_reference') for r in results)
     lines.append(f'- Attitude reference used in {used} of {len(results)} strips (dropped where '
                  'the published attitude disagreed with the image rotations).')
-    missed = [r for r in five_up_good if not r['detected']]
+    for r in zero:
+        if r['detected']:
+            lines.append(f'  - false detection: heading {r["heading_deg"]:g}, wander '
+                         f'{r["attitude_noise_deg"]:g}, error {r["attitude_error_deg"]:g}')
+    missed = [r for r in five_up if not r['detected']]
     for r in missed:
         lines.append(f'  - missed: {r["corner_px"]:g} px, heading {r["heading_deg"]:g}, wander '
                      f'{r["attitude_noise_deg"]:g}, error {r["attitude_error_deg"]:g}')
@@ -130,9 +142,13 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
     parser.add_argument('--quick', action='store_true', help='heading 0 only (20 strips)')
+    parser.add_argument('--seed-offset', type=int, default=0,
+                        help='add to every seed: a fresh set of strips, to check the figures '
+                             'out of sample (writes docs/benchmark_accuracy_seedN.json only)')
     args = parser.parse_args()
     headings = HEADINGS[:1] if args.quick else HEADINGS
-    cases = [(i, *c) for i, c in enumerate(itertools.product(CORNERS, headings, NOISES, ERRORS))]
+    cases = [(args.seed_offset + i, *c)
+             for i, c in enumerate(itertools.product(CORNERS, headings, NOISES, ERRORS))]
     with Pool(args.jobs) as pool:
         results = []
         for r in pool.imap_unordered(run_strip, cases):
@@ -144,9 +160,13 @@ def main():
                   f'{r["method"]}', flush=True)
     results.sort(key=lambda r: r['seed'])
     (ROOT / 'docs').mkdir(exist_ok=True)
-    (ROOT / 'docs' / 'benchmark_accuracy.json').write_text(json.dumps(results, indent=1))
     section = report(results, args.quick)
-    update_benchmarks_md(section, 'accuracy')
+    if args.seed_offset:
+        name = f'benchmark_accuracy_seed{args.seed_offset}.json'
+        (ROOT / 'docs' / name).write_text(json.dumps(results, indent=1))
+    else:
+        (ROOT / 'docs' / 'benchmark_accuracy.json').write_text(json.dumps(results, indent=1))
+        update_benchmarks_md(section, 'accuracy')
     print(section)
 
 

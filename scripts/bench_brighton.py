@@ -72,7 +72,12 @@ def main():
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     ax.plot(radii, ref, 'k-', label='COLMAP reference (18 images, f 1123 px)')
     lines = ['| configuration | strips | pairs | corner correction, px (+-1 sigma) | '
-             'per strip, px | detected |', '|---|---|---|---|---|---|']
+             'phi trend alone, px | b_z trend alone, px | per strip, px | detected |',
+             '|---|---|---|---|---|---|---|---|']
+
+    def corner_px(kappa1):
+        return radial_profile_px(kappa1, np.array([corner]), f)[0]
+
     for i, (label, s) in enumerate(results.items()):
         est = s['flight_estimate']
         prof = radial_profile_px(est['kappa1'], radii, f)
@@ -83,7 +88,10 @@ def main():
                            for e in s['strip_estimates'])
         lines.append(f'| {label} | {s["strips"]} | {s["pairs"]} | '
                      f'{est["corner_distortion_px"]:.1f} +- {est["corner_distortion_std_px"]:.1f}'
-                     f' | {strips} | {s["detected"]} |')
+                     f' | {corner_px(est["kappa1_phi"]):.1f} +- '
+                     f'{abs(corner_px(est["kappa1_phi_std"])):.1f} | '
+                     f'{corner_px(est["kappa1_bz"]):.1f} +- '
+                     f'{abs(corner_px(est["kappa1_bz_std"])):.1f} | {strips} | {s["detected"]} |')
     ax.axhline(0, color='grey', linewidth=0.6)
     ax.set_xlabel(f'distorted radius, px (image {imp["width_px"]}x{imp["height_px"]})')
     ax.set_ylabel('r_ideal - r_dist, px (- = pincushion)')

@@ -37,6 +37,22 @@ def test_recovers_parameters_exactly_without_distortion():
     assert np.all(lam > 0.9) and np.all(mu > 0.9)
 
 
+def test_gross_false_matches_are_dropped_and_solved_without():
+    """Soft-L1 alone leaves a bounded pull: two false matches hundreds of pixels off moved phi
+    by tenths of a degree on simulated 45 deg strips. The re-solve without them is exact."""
+    rng = np.random.default_rng(1)
+    bx = 0.3
+    truth = np.array([0.004, -0.006, 0.01, -0.008, 0.02])
+    left, right = project_pair(random_ground(rng, 300, bx), bx, truth)
+    right[[10, 200]] += [[0.3, -0.45], [-0.2, 0.3]]   # 330-500 px of vertical parallax
+    soft_only = solve_relative_orientation(left, right, bx, focal_px=1100.0,
+                                           inlier_threshold_px=1e6)
+    ro = solve_relative_orientation(left, right, bx, focal_px=1100.0)
+    assert abs(soft_only.phi_rad - truth[2]) > 1e-4
+    assert np.allclose(ro.params, truth, atol=1e-6)
+    assert ro.inliers == 298 and ro.residual_rms_px < 1e-6
+
+
 def six_standard_points(b, d):
     return np.array([[0, 0], [b, 0], [0, d], [b, d], [0, -d], [b, -d]], float)
 

@@ -10,7 +10,13 @@ from rosbags.highlevel import AnyReader
 
 from radist_ros import bagio
 from radist_ros.cli import main
+from radist_ros.conventions import kappa1_from_corner_px, quaternion_xyzw_from_matrix
+from radist_ros.params import make_params
+from radist_ros.pipeline import Camera, Pipeline
+from radist_ros.records import Estimate, Rejection
 from radist_ros.simulate import Flight, FlightSpec, write_flight_bag
+
+from conftest import SMALL
 
 
 @pytest.fixture(scope='module')
@@ -73,22 +79,13 @@ def test_bad_attitude_is_dropped_with_reason(tmp_path, small_flight):
     write_flight_bag(flight, tmp_path / 'bag')
     assert main(['replay', str(tmp_path / 'bag'), '--out', str(tmp_path / 'out')]) == 0
     summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
-    assert summary['method'] == 'phi_trend/straight_flight'
+    assert summary['method'] == 'phi_trend+bz_trend/straight_flight'
     assert 'disagrees' in summary['last_estimate']['attitude_reason']
     assert summary['kappa1'] == pytest.approx(flight.kappa1, rel=0.1)
 
 
-def test_false_orientation_of_a_pair_is_rejected():
-    """Seed 30, heading 45, 1 deg wander: one pair solves to the mirror orientation of the
-    near-planar ground (9.9 deg relative tilt where the cameras tilt ~4 deg together). Kept,
-    it sank the attitude check and put kappa1 55 % off; rejected, the estimate is within 10 %."""
-    from radist_ros.params import make_params
-    from radist_ros.pipeline import Camera, Pipeline
-    from radist_ros.records import Estimate, Rejection
-    from radist_ros.conventions import quaternion_xyzw_from_matrix
-
-    spec = FlightSpec(corner_px=10.0, heading_deg=45.0, attitude_noise_deg=1.0,
-                      attitude_error_deg=0.05, seed=30)
+def run_in_memory(spec):
+    """Feed a simulated flight to a default Pipeline without a bag: (flight, events)."""
     flight = Flight(spec)
     pipe = Pipeline(make_params(), Camera(spec.width, spec.height, spec.K))
     events = []
@@ -96,12 +93,41 @@ def test_false_orientation_of_a_pair_is_rejected():
         events += pipe.add_pose(stamp, position, quaternion_xyzw_from_matrix(rot))
     for stamp, gray in flight.images():
         events += pipe.add_image(stamp, gray)
-    events += pipe.flush()
+    return flight, events + pipe.flush()
+
+
+def test_false_orientation_of_a_pair_is_rejected():
+    """Seed 30, heading 45, 1 deg wander: one pair solves to the mirror orientation of the
+    near-planar ground (9.9 deg relative tilt where the cameras tilt ~4 deg together). Kept,
+    it sank the attitude check and put kappa1 55 % off; rejected, the estimate is within 10 %."""
+    flight, events = run_in_memory(FlightSpec(corner_px=10.0, heading_deg=45.0,
+                                              attitude_noise_deg=1.0, attitude_error_deg=0.05,
+                                              seed=30))
     rejected = [e.reason for e in events if isinstance(e, Rejection)]
     assert rejected == ['implausible_orientation']
     last = [e for e in events if isinstance(e, Estimate)][-1]
     assert last.kappa1 == pytest.approx(flight.kappa1, rel=0.1)
-    assert last.method == 'phi_trend/attitude_reference' and last.detected
+    assert last.method == 'phi_trend+bz_trend/attitude_reference' and last.detected
+
+
+@pytest.mark.parametrize('corner_px,seed', [(5.0, 41), (5.0, 42), (0.0, 43)])
+def test_wandering_badly_published_attitude(corner_px, seed):
+    """1 deg of real wander, published 3 deg off: the attitude is dropped and the phi trend
+    drowns in the wander (std 30-80 % of a 5 px signal), but the chained b_z
+    cancels the real rotations, so 5 px is found within 5 % and 0 px is not flagged."""
+    spec = FlightSpec(corner_px=corner_px, attitude_noise_deg=1.0, attitude_error_deg=3.0,
+                      seed=seed, **dict(SMALL, frames=17))   # 6-7 pairs
+    flight, events = run_in_memory(spec)
+    last = [e for e in events if isinstance(e, Estimate)][-1]
+    assert last.method == 'phi_trend+bz_trend/straight_flight'
+    five_px = kappa1_from_corner_px(5.0, spec.width, spec.height, spec.K)
+    assert last.kappa1_phi_std > 0.2 * five_px
+    assert last.kappa1_bz_std < 0.05 * five_px
+    assert abs(last.kappa1 - flight.kappa1) < 2 * last.kappa1_std
+    if corner_px:
+        assert last.kappa1 == pytest.approx(flight.kappa1, rel=0.05) and last.detected
+    else:
+        assert abs(last.corner_distortion_px) < 0.5 and not last.detected
 
 
 @pytest.mark.parametrize('pose_type', ['geometry_msgs/msg/PoseWithCovarianceStamped',

@@ -7,19 +7,26 @@
 #   least-squares fitted to the total kappa1 over the image (roughly -kappa1).
 
 std_msgs/Header header
-float64 kappa1                      # best estimate (residual to the CameraInfo calibration)
+float64 kappa1                      # best estimate (residual to the CameraInfo calibration):
+                                    #   inverse-variance mean of kappa1_phi and kappa1_bz
 float64 kappa1_std                  # 1-sigma standard error
 float64 kappa1_phi                  # from the phi trend (eq. 10-11)
-float64 kappa1_bz                   # from the b_z parabola (eq. 10-11)
+float64 kappa1_phi_std
+float64 kappa1_bz                   # from the chained b_z parabola (eq. 10-11), NaN if no strip
+                                    #   of the window has two pairs
+float64 kappa1_bz_std
 float64 kappa1_total                # prior calibration + residual, paper convention
 float64 k1_opencv
 float64 corner_distortion_px        # kappa1 r^3 f at the farthest image corner, px
-string method                       # e.g. phi_trend/attitude_reference, phi_trend/straight_flight
+string method                       # trends used / phi reference, e.g.
+                                    #   phi_trend+bz_trend/attitude_reference,
+                                    #   phi_trend+bz_trend/straight_flight
 string attitude_reason              # why the attitude reference was or was not used
 uint32 frames_in_window
 uint32 pairs_in_window
-float64 phi_slope                   # d(phi)_n / dB_n, rad per normalized baseline (= -2 kappa1)
-float64 phi_slope_p_value           # two-sided t-test of the slope against zero
-float64 trend_r2                    # share of the per-pair phi variation the trend explains
-bool bz_agrees                      # b_z curvature has the sign of the phi trend
+float64 phi_slope                   # d(phi)_n / dB_n, rad per normalized baseline (= -2 kappa1_phi)
+float64 p_value                     # two-sided t-test of kappa1 (the best estimate) against 0
+float64 trend_r2                    # share of the per-pair variation the trends explain
+bool bz_agrees                      # b_z curvature does not contradict the phi trend: same
+                                    #   sign, or one of them within 2 sigma of zero
 bool detected                       # debounced verdict (hysteresis)
