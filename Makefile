@@ -43,6 +43,7 @@ bench: $(STAMP)
 	$(BIN)/python scripts/bench_accuracy.py
 	$(BIN)/python scripts/bench_latency.py
 	$(BIN)/python scripts/bench_throughput.py
+	$(BIN)/python scripts/bench_r5_lens.py
 	$(BIN)/python scripts/bench_brighton.py
 
 clean:

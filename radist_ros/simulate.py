@@ -5,7 +5,8 @@ gimbal in that mode), so ``heading_deg`` (compass: 0 north, 90 east) sets the di
 in the image: 0 deg flies along image -y, 90 deg along +x, 45 deg diagonally.
 
 Distortion follows the paper's convention: a pixel at distorted normalized position ``x_d`` shows
-the ground along the ideal ray ``x_d (1 + kappa1 r_d^2)``, so rendering needs no inversion.
+the ground along the ideal ray ``x_d (1 + kappa1 r_d^2 + kappa2 r_d^4)`` (``kappa2`` 0 unless
+set), so rendering needs no inversion.
 The true attitude wanders (smooth random process, ``attitude_noise_deg`` 1-sigma per axis); the
 published attitude is the true one times an error rotation (``attitude_error_deg`` per axis).
 
@@ -25,7 +26,8 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from .conventions import (
-    camera_matrix, corner_distortion_px, kappa1_from_corner_px, opencv_k1_from_kappa1)
+    camera_matrix, corner_distortion_px, corner_radius_norm, kappa1_from_corner_px,
+    opencv_k1_from_kappa1)
 from .keyframes import chord_norm
 
 NADIR_NORTH_UP = np.diag([1.0, -1.0, -1.0])  # map_from_optical: x east, y south, z down
@@ -38,6 +40,9 @@ class FlightSpec:
 
     kappa1: float | None = None
     corner_px: float | None = 15.0
+    # r^4 term of the same correction model, x_ideal = x_d (1 + kappa1 r^2 + kappa2 r^4):
+    # 0 is the kappa1 lens the method assumes; set it to try a lens it does not model
+    kappa2: float = 0.0
     frames: int = 25
     heading_deg: float = 0.0
     attitude_noise_deg: float = 0.1
@@ -205,7 +210,8 @@ class Flight:
                            np.arange(spec.height, dtype=np.float64))
         x = (u - spec.K[0, 2]) / spec.focal_px
         y = (v - spec.K[1, 2]) / spec.focal_px
-        scale = 1.0 + self.kappa1 * (x**2 + y**2)
+        r2 = x**2 + y**2
+        scale = 1.0 + self.kappa1 * r2 + spec.kappa2 * r2**2
         self._rays = np.stack([x * scale, y * scale, np.ones_like(x)], axis=-1).reshape(-1, 3)
 
     def _ground_height(self, east: np.ndarray, north: np.ndarray) -> np.ndarray:
@@ -255,8 +261,11 @@ class Flight:
             'kappa1': self.kappa1,
             'kappa1_convention': 'paper correction model x_ideal = x_dist (1 + kappa1 r_dist^2), '
                                  'normalized coordinates, positive = barrel',
+            'kappa2': spec.kappa2,
             'corner_distortion_px': corner_distortion_px(self.kappa1, spec.width, spec.height,
-                                                         spec.K),
+                                                         spec.K)
+            + spec.kappa2 * corner_radius_norm(spec.width, spec.height, spec.K)**5
+            * spec.focal_px,
             'k1_opencv': opencv_k1_from_kappa1(self.kappa1, spec.width, spec.height, spec.K),
             'camera': {'width': spec.width, 'height': spec.height, 'K': spec.K.tolist()},
             'speed_mps': self.speed_mps,

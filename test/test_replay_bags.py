@@ -10,7 +10,8 @@ from rosbags.highlevel import AnyReader
 
 from radist_ros import bagio
 from radist_ros.cli import main
-from radist_ros.conventions import kappa1_from_corner_px, quaternion_xyzw_from_matrix
+from radist_ros.conventions import (
+    corner_radius_norm, kappa1_from_corner_px, quaternion_xyzw_from_matrix)
 from radist_ros.params import make_params
 from radist_ros.pipeline import Camera, Pipeline
 from radist_ros.records import Estimate, Rejection
@@ -128,6 +129,22 @@ def test_wandering_badly_published_attitude(corner_px, seed):
         assert last.kappa1 == pytest.approx(flight.kappa1, rel=0.05) and last.detected
     else:
         assert abs(last.corner_distortion_px) < 0.5 and not last.detected
+
+
+def test_lens_of_r5_only_keeps_the_trends_together():
+    """A 15 px corner made wholly of an r^5 term, which the kappa1 model lacks: the phi and b_z
+    trends still agree (so the Brighton disagreement is not explained by the lens shape) and
+    the corner comes out within 10 %."""
+    base = FlightSpec(seed=44, **dict(SMALL, frames=17))
+    r_c = corner_radius_norm(base.width, base.height, base.K)
+    spec = FlightSpec(seed=44, kappa1=0.0, kappa2=15.0 / base.focal_px / r_c**5,
+                      **dict(SMALL, frames=17))
+    flight, events = run_in_memory(spec)
+    assert flight.truth()['corner_distortion_px'] == pytest.approx(15.0)
+    last = [e for e in events if isinstance(e, Estimate)][-1]
+    assert abs(last.kappa1_phi - last.kappa1_bz) < 3 * np.hypot(last.kappa1_phi_std,
+                                                                last.kappa1_bz_std)
+    assert last.corner_distortion_px == pytest.approx(15.0, rel=0.1) and last.detected
 
 
 @pytest.mark.parametrize('pose_type', ['geometry_msgs/msg/PoseWithCovarianceStamped',
