@@ -57,6 +57,11 @@ class TrendFit:
     r2: float
     dof: int
 
+    @property
+    def usable(self) -> bool:
+        """A finite estimate with a finite, non-zero standard error."""
+        return bool(np.isfinite(self.kappa1) and 0 < self.std < np.inf)
+
 
 @dataclass
 class AttitudeDecision:
@@ -170,7 +175,7 @@ def combine_trends(phi_fit: TrendFit, bz_fit: TrendFit, model_error_rel: float =
     refinement tolerance leaves to the linear formula. R^2 is the same weighted mean; the
     degrees of freedom are those of the fit that carries more weight.
     """
-    fits = [f for f in (phi_fit, bz_fit) if np.isfinite(f.kappa1) and 0 < f.std < np.inf]
+    fits = [f for f in (phi_fit, bz_fit) if f.usable]
     if not fits:
         return phi_fit
     w = np.array([1.0 / f.std**2 for f in fits])
@@ -199,7 +204,7 @@ class TrendFits:
     def names(self) -> str:
         """Which trends the best estimate uses, e.g. ``phi_trend+bz_trend``."""
         return '+'.join(name for name, f in (('phi_trend', self.phi), ('bz_trend', self.bz))
-                        if np.isfinite(f.kappa1) and 0 < f.std < np.inf) or 'phi_trend'
+                        if f.usable) or 'phi_trend'
 
 
 def fit_trends(pairs: list[PairObservation], reference_sigma_rad: float, use_reference: bool,
@@ -261,7 +266,7 @@ def trends_agree(phi_fit: TrendFit, bz_fit: TrendFit) -> bool:
     """
     if np.sign(bz_fit.kappa1) == np.sign(phi_fit.kappa1):
         return True
-    t = [abs(f.kappa1) / f.std for f in (phi_fit, bz_fit) if np.isfinite(f.std) and f.std > 0]
+    t = [abs(f.kappa1) / f.std for f in (phi_fit, bz_fit) if f.usable]
     return len(t) == 2 and min(t) < 2.0
 
 
@@ -278,7 +283,7 @@ def detection_test(best: TrendFit, phi_fit: TrendFit, bz_fit: TrendFit, corner_p
     failed = []
     if n_pairs < min_pairs:
         failed.append(f'{n_pairs} pairs < {min_pairs}')
-    if best.std > 0 and np.isfinite(best.std) and np.isfinite(best.kappa1):
+    if best.usable:
         t = best.kappa1 / best.std
         p_value = float(2.0 * stats.t.sf(abs(t), max(best.dof, 1)))
     else:

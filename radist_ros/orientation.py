@@ -106,17 +106,18 @@ def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
                              f_scale=robust_scale_px, method='trf', x_scale=np.full(5, 1e-2),
                              xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
 
-    everything = np.ones(left.shape[0], bool)
-    result = solve(x0, everything)
+    result = solve(x0, np.ones(left.shape[0], bool))
     # soft-L1 bounds an outlier's pull but does not remove it: one false match hundreds of
     # pixels off (planar ground lets them through the loose F-RANSAC) still tilts phi by tenths
     # of a degree, so solve again without the points beyond the gross-error bound
     sigma_px = 1.4826 * float(np.median(np.abs(result.fun - np.median(result.fun))))
     bound_px = max(inlier_threshold_px, GROSS_ERROR_SIGMAS * sigma_px)
-    inliers = np.abs(coplanarity_residuals_px(result.x, bx, left, right, focal_px)) < bound_px
+    inliers = np.abs(result.fun) < bound_px
     if 6 <= inliers.sum() < inliers.size:
         result = solve(result.x, inliers)
-    residuals = coplanarity_residuals_px(result.x, bx, left, right, focal_px)[inliers]
+        residuals = result.fun
+    else:
+        residuals = result.fun[inliers]
     rms = float(np.sqrt(np.mean(residuals**2))) if inliers.any() else float('inf')
     # robust residual scale (MAD) for the covariance; (J^T J)^-1 of the loss-weighted Jacobian
     sigma_px = 1.4826 * float(np.median(np.abs(residuals - np.median(residuals))))
