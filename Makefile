@@ -1,5 +1,6 @@
 # make demo: simulate a strip, replay it through the monitor, print kappa1 against the truth.
-# make test: the whole test suite.  Both create .venv on first use.
+# make test: the whole test suite (CI).  make check: lint and the unit tests, under a minute.
+# make coverage: the whole suite with line coverage of radist_ros.  All create .venv first.
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
@@ -8,7 +9,7 @@ ROS := build/ros
 ROS_STAMP := $(ROS)/.built
 DEMO := build/demo
 
-.PHONY: demo test bench clean
+.PHONY: demo test check coverage bench clean
 
 $(STAMP): requirements.txt setup.py
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -37,7 +38,16 @@ $(CHROMIUM):
 		(apt-get update -q >/dev/null && apt-get install -y -q chromium >/dev/null)
 
 test: $(ROS_STAMP) $(CHROMIUM)
+	$(BIN)/ruff check .
 	. $(ROS)/env.sh && $(BIN)/python -m pytest -q test
+
+# markers (pyproject.toml): slow = end-to-end strips, ros = rclpy and radist_msgs, browser
+check: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q test -m 'not slow and not ros and not browser'
+
+coverage: $(ROS_STAMP) $(CHROMIUM)
+	. $(ROS)/env.sh && $(BIN)/python -m pytest -q test --cov=radist_ros --cov-report=term
 
 bench: $(STAMP)
 	$(BIN)/python scripts/bench_accuracy.py

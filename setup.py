@@ -1,14 +1,18 @@
 """ament_python package radist_ros: `colcon build` on a ROS 2 install, `pip install -e .` here."""
 
 from glob import glob
+from xml.etree import ElementTree
 
 from setuptools import find_packages, setup
 
 PACKAGE = 'radist_ros'
+# the version lives in package.xml (ROS tools read it there); radist_ros.__version__ reads the
+# installed metadata
+VERSION = ElementTree.parse('package.xml').getroot().findtext('version')
 
 setup(
     name=PACKAGE,
-    version='0.1.0',
+    version=VERSION,
     packages=find_packages(exclude=['test']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
@@ -29,7 +33,7 @@ setup(
     entry_points={
         'console_scripts': [
             'radist = radist_ros.cli:main',
-            'monitor = radist_ros.node:main',
+            'monitor = radist_ros.ros.node:main',
         ],
     },
 )

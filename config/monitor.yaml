@@ -1,6 +1,6 @@
 # Parameters of the radist_ros monitor node (ROS 2 --params-file layout).
 # `radist replay --params config/monitor.yaml` reads the same file, so node and replay agree.
-# Units are in the names; descriptions, ranges: radist_ros/params.py or `ros2 param describe`.
+# Units are in the names; descriptions, ranges: radist_ros/core/params.py or `ros2 param describe`.
 /**:
   ros__parameters:
     max_tilt_deg: 5.0
@@ -9,6 +9,7 @@
     max_heading_change_deg: 10.0
     ground_altitude_m: 0.0
     max_pose_gap_s: 0.5
+    max_pending_frames: 8
     feature_method: 'sift'
     max_features: 800
     feature_scale: 0.0

@@ -10,22 +10,18 @@ import math
 import sys
 from pathlib import Path
 
-# plain tuples, so that --help does not import the bag libraries
-STORAGES = ('mcap', 'sqlite3', 'ros1')
-IMAGE_ENCODINGS = ('mono8', 'mono16', 'rgb8', 'bgr8', 'rgba8', 'bgra8', 'bayer_rggb8',
-                   'bayer_bggr8', 'bayer_gbrg8', 'bayer_grbg8')
-COMPRESSED_FORMATS = ('jpeg', 'png')
+from .bags import io as bagio
+from .bags.messages import COMPRESSED_FORMATS, IMAGE_ENCODINGS
+from .core.conventions import CONVENTIONS
+from .core.params import ParamsError, load_params_file, make_params
 
-CONVENTION_HELP = (
-    'Conventions: kappa1 is the paper\'s (Duan et al. 2017) correction model '
-    'x_ideal = x_dist (1 + kappa1 r_dist^2) in normalized coordinates (f = 1, origin at the '
-    'principal point), dimensionless, positive = barrel. k1_opencv is the OpenCV/ROS plumb_bob '
-    'forward model x_dist = x_ideal (1 + k1 r^2), fitted over the image (about -kappa1). '
-    'Corner distortion is kappa1 r^3 f in px at the farthest corner.')
+CONVENTION_HELP = ('Conventions: kappa1 is the ' + CONVENTIONS['kappa1'] + '. k1_opencv is the '
+                   + CONVENTIONS['k1_opencv'] + '. Corner distortion is '
+                   + CONVENTIONS['corner_distortion_px'] + '.')
 
 
 def _simulate(args) -> int:
-    from .simulate import Flight, FlightSpec, write_flight_bag
+    from .offline.simulate import Flight, FlightSpec, truth_path, write_flight_bag
 
     if args.kappa1 is not None and args.corner_px is not None:
         raise UserError('give --kappa1 or --corner-px, not both')
@@ -47,22 +43,20 @@ def _simulate(args) -> int:
     if out.exists():
         raise UserError(f'{out} exists already')
     flight = Flight(spec)
-    truth_path = write_flight_bag(flight, out, args.storage, encoding)
+    write_flight_bag(flight, out, args.storage, encoding)
     truth = flight.truth()
     print(f'wrote {out} ({len(flight.image_times_s)} frames in {spec.strips} strip(s), '
-          f'{args.storage}, {encoding}); truth in {truth_path}: '
+          f'{args.storage}, {encoding}); truth in {truth_path(out)}: '
           f'kappa1 = {truth["kappa1"]:.6g}, corner {truth["corner_distortion_px"]:.2f} px')
     return 0
 
 
 def _load_params(path: str | None):
-    from .params import load_params_file, make_params
-
     return load_params_file(path) if path else make_params()
 
 
 def _replay(args) -> int:
-    from .replay import replay_bag, replay_many
+    from .offline.replay import replay_bag, replay_many
 
     params = _load_params(args.params)
     bags = [Path(b) for b in args.bags]
@@ -90,8 +84,7 @@ def _replay(args) -> int:
 
 
 def _inspect(args) -> int:
-    from . import bagio
-    from .replay import open_any
+    from .offline.replay import open_any
 
     reader, salvage_note = open_any(Path(args.bag))
     try:
@@ -118,7 +111,7 @@ def _inspect(args) -> int:
 
 
 def _import_images(args) -> int:
-    from .geotag import GeotagError, import_images
+    from .offline.geotag import GeotagError, import_images
 
     out = Path(args.out)
     if out.exists():
@@ -160,7 +153,7 @@ def _print_summary(summary: dict, out: Path) -> None:
 
 
 def _from_orientation(args) -> int:
-    from .table import read_table, table_estimates
+    from .offline.table import read_table, table_estimates
 
     params = _load_params(args.params)
     names, table = read_table(args.table)
@@ -178,27 +171,14 @@ def _from_orientation(args) -> int:
 
 
 def _play(args) -> int:
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from .ros.play import main as play_main
 
-    from .play import play
-
-    rclpy.init(args=['radist_play', *args.ros_args])
-    node = rclpy.create_node('radist_play')
-    try:
-        sent = play(node, Path(args.bag), args.rate, args.topics, args.loop,
-                    should_stop=lambda: not rclpy.ok(), wait_for_subscribers_s=args.wait_s)
-        print(f'played {sent} messages from {args.bag}')
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return play_main(Path(args.bag), args.rate, args.topics, args.loop, args.wait_s,
+                     args.ros_args)
 
 
 def _monitor(args) -> int:
-    from .node import main as node_main
+    from .ros.node import main as node_main
 
     return node_main(['radist_monitor', *args.ros_args])
 
@@ -250,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
                      'lawnmower, joined by banked half-circle turns (default 1)')
     sim.add_argument('--turn-bank-deg', type=float, default=25.0, help='bank of the camera in '
                      'the turns, deg (default 25)')
-    sim.add_argument('--storage', choices=STORAGES, default='mcap', help='rosbag2 mcap or '
+    sim.add_argument('--storage', choices=bagio.STORAGES, default='mcap', help='rosbag2 mcap or '
                      'sqlite3 folder, or a ROS 1 .bag file (default mcap)')
     sim.add_argument('--encoding', choices=IMAGE_ENCODINGS + COMPRESSED_FORMATS,
                      help='Image encoding on /camera/image_raw, or jpeg/png as CompressedImage '
@@ -319,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument('--ground-alt-m', type=float, help='ground altitude in the GPS altitude '
                      'reference, m (default: first photo altitude minus its DJI '
                      'RelativeAltitude)')
-    imp.add_argument('--storage', choices=STORAGES, default='mcap')
+    imp.add_argument('--storage', choices=bagio.STORAGES, default='mcap')
     imp.set_defaults(func=_import_images)
 
     mon = sub.add_parser('monitor', help='run the live monitor node (rclpy)',
@@ -346,9 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``radist``."""
-    from .bagio import BagError
-    from .params import ParamsError
-    from .table import TableError
+    from .offline.table import TableError
 
     argv = list(sys.argv[1:] if argv is None else argv)
     ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
@@ -356,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
     args.ros_args = ros_args
     try:
         return args.func(args)
-    except (UserError, BagError, ParamsError, TableError, OSError) as err:
+    except (UserError, bagio.BagError, ParamsError, TableError, OSError) as err:
         print(f'radist: error: {err}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -23,12 +23,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_common import feed_flight, machine  # noqa: E402
 
-from radist_ros.chaining import chain  # noqa: E402
-from radist_ros.estimation import endpoint_kappa1  # noqa: E402
-from radist_ros.params import make_params  # noqa: E402
-from radist_ros.pipeline import Camera, Pipeline  # noqa: E402
-from radist_ros.refinement import orient_pair  # noqa: E402
-from radist_ros.simulate import Flight, FlightSpec  # noqa: E402
+from radist_ros.core.chaining import chain  # noqa: E402
+from radist_ros.core.estimation import endpoint_kappa1  # noqa: E402
+from radist_ros.core.params import make_params  # noqa: E402
+from radist_ros.core.pipeline import Pipeline  # noqa: E402
+from radist_ros.core.records import Camera  # noqa: E402
+from radist_ros.core.refinement import orient_pair  # noqa: E402
+from radist_ros.offline.simulate import Flight, FlightSpec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CORNERS = (0.0, 5.0, 10.0, 20.0, 40.0)

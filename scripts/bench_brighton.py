@@ -19,10 +19,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_accuracy import update_benchmarks_md  # noqa: E402
 from bench_common import machine  # noqa: E402
 
-from radist_ros.conventions import polynomial_profile_px, radial_profile_px  # noqa: E402
-from radist_ros.geotag import import_images  # noqa: E402
-from radist_ros.params import load_params_file  # noqa: E402
-from radist_ros.replay import replay_bag  # noqa: E402
+from radist_ros.core.conventions import polynomial_profile_px, radial_profile_px  # noqa: E402
+from radist_ros.core.params import load_params_file  # noqa: E402
+from radist_ros.offline.geotag import import_images  # noqa: E402
+from radist_ros.offline.replay import replay_bag  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 WIDTH_PX = 1600

@@ -7,8 +7,8 @@ from datetime import date
 import cv2
 import numpy as np
 
-from radist_ros.conventions import quaternion_xyzw_from_matrix
-from radist_ros.records import Estimate
+from radist_ros.core.conventions import quaternion_xyzw_from_matrix
+from radist_ros.core.records import Estimate
 
 
 def machine() -> str:

@@ -24,13 +24,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_accuracy import update_benchmarks_md  # noqa: E402
 from bench_common import machine  # noqa: E402
 
-from radist_ros import bagio  # noqa: E402
-from radist_ros.conventions import quaternion_xyzw_from_matrix  # noqa: E402
-from radist_ros.features import FeatureMatcher  # noqa: E402
-from radist_ros.params import make_params  # noqa: E402
-from radist_ros.pipeline import Camera, Pipeline  # noqa: E402
-from radist_ros.rosconv import compressed_to_gray, image_to_gray  # noqa: E402
-from radist_ros.simulate import Flight, FlightSpec  # noqa: E402
+from radist_ros.bags import io as bagio  # noqa: E402
+from radist_ros.bags.messages import compressed_to_gray, image_to_gray  # noqa: E402
+from radist_ros.core.conventions import quaternion_xyzw_from_matrix  # noqa: E402
+from radist_ros.core.features import FeatureMatcher  # noqa: E402
+from radist_ros.core.params import make_params  # noqa: E402
+from radist_ros.core.pipeline import Pipeline  # noqa: E402
+from radist_ros.core.records import Camera  # noqa: E402
+from radist_ros.offline.simulate import Flight, FlightSpec  # noqa: E402
 
 
 def timed(fn, bucket):

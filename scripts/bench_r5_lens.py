@@ -19,10 +19,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_accuracy import update_benchmarks_md  # noqa: E402
 from bench_common import feed_flight, machine  # noqa: E402
 
-from radist_ros.conventions import corner_distortion_px, corner_radius_norm  # noqa: E402
-from radist_ros.params import make_params  # noqa: E402
-from radist_ros.pipeline import Camera, Pipeline  # noqa: E402
-from radist_ros.simulate import Flight, FlightSpec  # noqa: E402
+from radist_ros.core.conventions import corner_distortion_px, corner_radius_norm  # noqa: E402
+from radist_ros.core.params import make_params  # noqa: E402
+from radist_ros.core.pipeline import Pipeline  # noqa: E402
+from radist_ros.core.records import Camera  # noqa: E402
+from radist_ros.offline.simulate import Flight, FlightSpec  # noqa: E402
 
 CORNER_PX = 15.0
 R5_SHARES = (0.0, 0.7, 1.0)

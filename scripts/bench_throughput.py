@@ -3,7 +3,7 @@ with one job and with two jobs (two bags in parallel processes).
 
 The bag is a 10-strip lawnmower (25 images per strip, 301 images in all with the turns),
 1280x960 mono8 at 85 % forward overlap, in mcap. Each run is the real command line in a
-subprocess (``python -m radist_ros.cli replay ... --quiet``), timed from start to exit, so it
+subprocess (``python -m radist_ros replay ... --quiet``), timed from start to exit, so it
 includes reading, decoding, the pipeline, the per-strip and flight estimates and the report.
 
     python scripts/bench_throughput.py
@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_accuracy import update_benchmarks_md  # noqa: E402
 from bench_common import machine  # noqa: E402
 
-from radist_ros.simulate import Flight, FlightSpec, write_flight_bag  # noqa: E402
+from radist_ros.offline.simulate import Flight, FlightSpec, write_flight_bag  # noqa: E402
 
 SPEC = FlightSpec(corner_px=15.0, seed=3, strips=10, frames=25)
 
@@ -30,7 +30,7 @@ SPEC = FlightSpec(corner_px=15.0, seed=3, strips=10, frames=25)
 def replay(bags: list[Path], out: Path, jobs: int) -> float:
     """Wall time (s) of one ``radist replay`` over ``bags``."""
     started = time.perf_counter()
-    subprocess.run([sys.executable, '-m', 'radist_ros.cli', 'replay', *map(str, bags),
+    subprocess.run([sys.executable, '-m', 'radist_ros', 'replay', *map(str, bags),
                     '--jobs', str(jobs), '--out', str(out), '--quiet'], check=True,
                    stdout=subprocess.DEVNULL)
     return time.perf_counter() - started

@@ -2,7 +2,7 @@
 
 The wheels' exported CMake files name the interpreter of the machine that built them
 (/opt/python/cp311-cp311/...); they are rewritten to this interpreter's include directory and
-numpy's before configuring (NOTES.md). Writes BUILD/env.sh, which puts the built interfaces on
+numpy's before configuring (docs/facts.md). Writes BUILD/env.sh, which puts the built interfaces on
 PYTHONPATH, LD_LIBRARY_PATH and AMENT_PREFIX_PATH. On a real ROS 2 install use plain
 `colcon build` instead.
 

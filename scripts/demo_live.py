@@ -17,6 +17,7 @@ from pathlib import Path
 
 import rclpy
 from domain_coordinator import domain_id
+
 from radist_msgs.msg import DistortionEstimate
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -1,37 +1,58 @@
-"""Shared fixtures: simulated flights written as real rosbag2 files."""
+"""Shared fixtures and the one table of test tolerances.
+
+Bags are written by the product's own writer (:func:`radist_ros.offline.simulate.
+write_flight_bag`), real rosbag2 / ROS 1 files; tests that inject bad input pass it message
+hooks. Tests under ``test/ros/`` are marked ``ros``, the end-to-end ones ``slow``; ``make check``
+runs the rest.
+"""
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from radist_ros import bagio
-from radist_ros.simulate import CAMERA_INFO_TOPIC, IMAGE_TOPIC, POSE_TOPIC, Flight, FlightSpec
+from radist_ros.core.conventions import rotation_from_phi_omega_kappa
+from radist_ros.offline.simulate import Flight, FlightSpec
 
 SMALL = dict(width=640, height=480, focal_px=550.0, frames=13)
+ROOT = Path(__file__).resolve().parents[1]  # the repository
+DATA = ROOT.parent / 'shared' / 'data'  # real surveys beside it, absent on a bare clone
+
+# Tolerances, each with the claim it stands for. Relative errors are |kappa1 - truth| / truth.
+TOL = {
+    'strip_rel': 0.05,          # one default strip (replay or live) against the truth
+    'degraded_rel': 0.10,       # a strip the method is not made for: attitude dropped, r^5 lens
+    'gap_rel': 0.15,            # the small strip with a keyframe lost (blank, undecodable)
+    'truncated_rel': 0.25,      # the small strip cut off at 80 %: two or three pairs left
+    'wander_rel': 0.05,         # 5 px strip under 1 deg wander and 3 deg published error
+    'lawnmower_strip_rel': 0.10,  # one strip of the two-strip lawnmower on its own
+    'bag_round_trip': 1e-12,    # a float written into a results bag and read back
+    'sigma_cover': 2.0,         # the error lies within this many of the stated sigmas
+    'live_vs_replay': 1e-9,     # the node and a replay of the same frames agree (kappa1)
+    'mount_rel': 1e-6,          # body pose + mount == camera pose (kappa1)
+    'geometry': 1e-9,           # closed forms and round trips in normalized units
+    'orientation_exact': 1e-6,  # relative orientation of exact, distortion-free points
+    'eq9_rel': 0.05,            # phi' = -2 b kappa1, b_z = -b^2 kappa1 to first order
+    'table2_rel': 5e-4,         # Duan Table II to four significant digits
+    'bz_wander_rel': 0.01,      # the b_z fit over exact geometry with 1 deg of wander
+    'opencv_px': 0.05,          # fitted OpenCV k1 against cv2 over the image, px
+}
 
 
-def write_custom_bag(path, flight, image_msg=None, pose_msg=None, with_pose=True,
-                     with_images=True, storage='mcap', D=(0.0, 0.0, 0.0, 0.0, 0.0),
-                     pose_type=bagio.POSE_TYPES[0]):
-    """Write ``flight`` with optional per-message replacements (to inject bad input).
+def project_pair(ground, bx, params):
+    """Exact photogrammetric image points of ground points (left camera at origin, looking -z)."""
+    by, bz, phi, omega, kappa = params
+    left = ground[:, :2] / -ground[:, 2:3]
+    R = rotation_from_phi_omega_kappa(phi, omega, kappa)
+    local = (ground - np.array([bx, by, bz])) @ R  # R^T (X - B)
+    right = local[:, :2] / -local[:, 2:3]
+    return left, right
 
-    ``image_msg(i, stamp, gray)`` and ``pose_msg(i, stamp, position, rot)`` return a message;
-    ``D`` is the plumb_bob calibration written into every CameraInfo; ``pose_type`` the type
-    ``pose_msg`` returns.
-    """
-    spec = flight.spec
-    with bagio.BagWriter(path, storage) as writer:
-        if with_pose:
-            for i, (stamp, pos, rot) in enumerate(flight.poses()):
-                msg = pose_msg(i, stamp, pos, rot) if pose_msg else bagio.pose_msg(stamp, pos, rot)
-                writer.write(POSE_TOPIC, pose_type, stamp, msg)
-        if with_images:
-            for i, (stamp, gray) in enumerate(flight.images()):
-                writer.write(CAMERA_INFO_TOPIC, bagio.CAMERA_INFO_TYPE, stamp - 1,
-                             bagio.camera_info_msg(stamp - 1, spec.width, spec.height, spec.K,
-                                                   D))
-                msg = image_msg(i, stamp, gray) if image_msg else bagio.image_msg(stamp, gray)
-                writer.write(IMAGE_TOPIC, bagio.IMAGE_TYPE, stamp, msg)
-    return path
+
+def random_ground(rng, n, bx):
+    xy = rng.uniform([-0.5 + bx, -0.45], [0.5, 0.45], (n, 2))
+    z = -1.0 + rng.uniform(-0.05, 0.05, (n, 1))
+    return np.hstack([xy * -z, z])
 
 
 @pytest.fixture(scope='session')
@@ -40,6 +61,9 @@ def small_flight():
     return Flight(FlightSpec(corner_px=8.0, seed=5, **SMALL))
 
 
-@pytest.fixture(scope='session')
-def rng():
-    return np.random.default_rng(1234)
+def pytest_collection_modifyitems(items):
+    """Everything under ``test/ros/`` needs the ROS 2 wheels and radist_msgs: marked ``ros``."""
+    ros_dir = Path(__file__).parent / 'ros'
+    for item in items:
+        if ros_dir in Path(item.fspath).parents:
+            item.add_marker(pytest.mark.ros)

@@ -1,0 +1,300 @@
+"""Reading and writing bags with rosbags (ROS 1 .bag, ROS 2 sqlite3 and mcap), no ROS needed.
+
+Errors from the storage layers are translated into :class:`BagError` with what and where.
+"""
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from rosbags.convert.converter import default_message, migrate_message
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag1 import Writer as Writer1
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from ..core.conventions import quaternion_xyzw_from_matrix
+from .messages import (
+    CAMERA_INFO_TYPE,
+    COMPRESSED_TYPE,
+    IMAGE_ENCODINGS,
+    IMAGE_TYPE,
+    POSE_TYPES,
+    fill_estimate_msg,
+    fill_relative_orientation_msg,
+    sec_nanosec,
+)
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+ROS1_TYPESTORE = get_typestore(Stores.ROS1_NOETIC)
+STORAGES = ('mcap', 'sqlite3', 'ros1')
+
+
+class BagError(Exception):
+    """A bag that cannot be read (missing, corrupt, truncated) or lacks what is needed."""
+
+
+@dataclass(frozen=True)
+class Topics:
+    """The topics a replay reads and their message types."""
+
+    image: str
+    image_type: str
+    pose: str
+    pose_type: str
+    camera_info: str | None
+
+
+def header_msg(stamp_ns: int, frame_id: str):
+    """std_msgs/Header with an int-nanosecond stamp."""
+    t = TYPESTORE.types
+    sec, nanosec = sec_nanosec(stamp_ns)
+    return t['std_msgs/msg/Header'](stamp=t['builtin_interfaces/msg/Time'](sec=sec,
+                                                                            nanosec=nanosec),
+                                    frame_id=frame_id)
+
+
+def _pixels(gray: np.ndarray, encoding: str) -> tuple[np.ndarray, int]:
+    """``gray`` laid out in ``encoding`` (uint8 rows), and the bytes per pixel.
+
+    mono16 scales by 257 (full range); colour encodings repeat the grey value; the Bayer
+    encodings sample the grey image through the mosaic (every site carries the grey value).
+    """
+    if encoding == 'mono16':
+        return (gray.astype('<u2') * 257).view(np.uint8).reshape(gray.shape[0], -1), 2
+    if encoding in ('mono8',) or encoding.startswith('bayer_'):
+        return gray, 1
+    channels = 4 if encoding.endswith('a8') else 3
+    return np.repeat(gray[:, :, None], channels, axis=2).reshape(gray.shape[0], -1), channels
+
+
+def image_msg(stamp_ns: int, gray: np.ndarray, frame_id: str = 'camera_optical',
+              encoding: str = 'mono8'):
+    """sensor_msgs/Image of a grey image in any of :data:`IMAGE_ENCODINGS` (little endian)."""
+    if encoding not in IMAGE_ENCODINGS:
+        raise ValueError(f'encoding {encoding!r} not one of {", ".join(IMAGE_ENCODINGS)}')
+    h, w = gray.shape
+    rows, bytes_per_px = _pixels(gray, encoding)
+    return TYPESTORE.types[IMAGE_TYPE](header=header_msg(stamp_ns, frame_id), height=h, width=w,
+                                       encoding=encoding, is_bigendian=0, step=w * bytes_per_px,
+                                       data=np.ascontiguousarray(rows).reshape(-1))
+
+
+def compressed_msg(stamp_ns: int, gray: np.ndarray, frame_id: str = 'camera_optical',
+                   quality: int = 95, image_format: str = 'jpeg'):
+    """sensor_msgs/CompressedImage, jpeg (``quality`` 0-100) or png."""
+    ext, options = {'jpeg': ('.jpg', [cv2.IMWRITE_JPEG_QUALITY, quality]),
+                    'png': ('.png', [])}[image_format]
+    ok, buf = cv2.imencode(ext, gray, options)
+    if not ok:
+        raise ValueError(f'{image_format} encoding failed')
+    return encoded_image_msg(stamp_ns, buf.tobytes(), image_format, frame_id)
+
+
+def encoded_image_msg(stamp_ns: int, data: bytes, image_format: str = 'jpeg',
+                      frame_id: str = 'camera_optical'):
+    """sensor_msgs/CompressedImage around already encoded bytes (e.g. a camera's JPEG file)."""
+    return TYPESTORE.types[COMPRESSED_TYPE](header=header_msg(stamp_ns, frame_id),
+                                            format=image_format,
+                                            data=np.frombuffer(data, np.uint8))
+
+
+def camera_info_msg(stamp_ns: int, width: int, height: int, K: np.ndarray,
+                    D=(0.0, 0.0, 0.0, 0.0, 0.0), frame_id: str = 'camera_optical'):
+    """sensor_msgs/CameraInfo, plumb_bob, P = [K | 0]."""
+    t = TYPESTORE.types
+    P = np.hstack([K, np.zeros((3, 1))])
+    roi = t['sensor_msgs/msg/RegionOfInterest'](x_offset=0, y_offset=0, height=0, width=0,
+                                                do_rectify=False)
+    return t[CAMERA_INFO_TYPE](header=header_msg(stamp_ns, frame_id), height=height, width=width,
+                               distortion_model='plumb_bob', d=np.asarray(D, float),
+                               k=K.reshape(-1).astype(float), r=np.eye(3).reshape(-1),
+                               p=P.reshape(-1).astype(float), binning_x=0, binning_y=0, roi=roi)
+
+
+def pose_msg(stamp_ns: int, position_m: np.ndarray, map_from_optical: np.ndarray,
+             frame_id: str = 'map'):
+    """geometry_msgs/PoseStamped of the camera optical frame in ``frame_id``."""
+    t = TYPESTORE.types
+    q = quaternion_xyzw_from_matrix(map_from_optical)
+    pose = t['geometry_msgs/msg/Pose'](
+        position=t['geometry_msgs/msg/Point'](x=float(position_m[0]), y=float(position_m[1]),
+                                              z=float(position_m[2])),
+        orientation=t['geometry_msgs/msg/Quaternion'](x=float(q[0]), y=float(q[1]),
+                                                      z=float(q[2]), w=float(q[3])))
+    return t[POSE_TYPES[0]](header=header_msg(stamp_ns, frame_id), pose=pose)
+
+
+class BagWriter:
+    """A bag writer for a few topics: ``write(topic, msgtype, stamp_ns, msg)`` with ROS 2
+    (rosbags Jazzy) messages. ``storage`` is ``mcap`` or ``sqlite3`` (rosbag2 folder) or
+    ``ros1`` (a ROS 1 ``.bag`` file; messages are migrated to the Noetic definitions, e.g.
+    CameraInfo ``d``/``k`` become ``D``/``K`` and headers get ``seq``).
+    """
+
+    def __init__(self, path: str | Path, storage: str = 'mcap', typestore=TYPESTORE):
+        if storage not in STORAGES:
+            raise BagError(f'unknown storage {storage!r} ({", ".join(STORAGES)})')
+        if Path(path).exists():
+            raise BagError(f'{path} exists already')
+        self._ros1 = storage == 'ros1'
+        self._typestore = typestore
+        if self._ros1:
+            self._writer = Writer1(Path(path))
+        else:
+            plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
+            self._writer = Writer(Path(path), version=9, storage_plugin=plugin)
+        self._connections = {}
+        self._migration_cache: dict = {}
+
+    def __enter__(self) -> 'BagWriter':
+        self._writer.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._writer.close()
+
+    def write(self, topic: str, msgtype: str, stamp_ns: int, msg) -> None:
+        store = ROS1_TYPESTORE if self._ros1 else self._typestore
+        if topic not in self._connections:
+            self._connections[topic] = self._writer.add_connection(topic, msgtype,
+                                                                   typestore=store)
+        if self._ros1:
+            msg = migrate_message(self._typestore, store, msgtype, msgtype,
+                                  self._migration_cache, msg)
+            raw = store.serialize_ros1(msg, msgtype)
+        else:
+            raw = store.serialize_cdr(msg, msgtype)
+        self._writer.write(self._connections[topic], stamp_ns, raw)
+
+
+def _pick(reader: AnyReader, types: tuple[str, ...], wanted: str | None, what: str) -> str | None:
+    by_topic = {c.topic: c.msgtype for c in reader.connections}
+    if wanted is not None:
+        if wanted not in by_topic:
+            raise BagError(f'topic {wanted} not in bag (topics: {", ".join(sorted(by_topic))})')
+        if by_topic[wanted] not in types:
+            raise BagError(f'topic {wanted} has type {by_topic[wanted]}, expected {what}')
+        return wanted
+    found = sorted(t for t, m in by_topic.items() if m in types)
+    if len(found) > 1:
+        raise BagError(f'several {what} topics ({", ".join(found)}): choose one with an option')
+    return found[0] if found else None
+
+
+def find_topics(reader: AnyReader, image: str | None = None, pose: str | None = None,
+                camera_info: str | None = None) -> Topics:
+    """Resolve the image, pose and camera_info topics, automatically when unambiguous."""
+    image_topic = _pick(reader, (IMAGE_TYPE, COMPRESSED_TYPE), image, 'image')
+    if image_topic is None:
+        raise BagError('no sensor_msgs/Image or CompressedImage topic in bag')
+    pose_topic = _pick(reader, POSE_TYPES, pose, 'pose')
+    if pose_topic is None:
+        raise BagError('no pose topic (PoseStamped, PoseWithCovarianceStamped, Odometry) in bag')
+    info_topic = _pick(reader, (CAMERA_INFO_TYPE,), camera_info, 'camera_info')
+    types = {c.topic: c.msgtype for c in reader.connections}
+    return Topics(image_topic, types[image_topic], pose_topic, types[pose_topic], info_topic)
+
+
+def open_reader(paths: list[Path]) -> AnyReader:
+    """An opened AnyReader, or :class:`BagError` saying why the bag cannot be opened."""
+    for path in paths:
+        if not path.exists():
+            raise BagError(f'{path}: no such bag')
+    try:
+        reader = AnyReader(paths, default_typestore=TYPESTORE)
+        reader.open()
+    except Exception as err:  # rosbags raises many kinds for damaged files
+        raise BagError(f'{paths[0]}: cannot open bag: {err}') from err
+    return reader
+
+
+def read_messages(reader: AnyReader, topics: Topics):
+    """Yield (topic, msgtype, receive_time_ns, message) in time order; :class:`BagError` with
+    the last good timestamp when the bag turns out damaged part-way.
+    """
+    wanted = {topics.image, topics.pose} | ({topics.camera_info} if topics.camera_info else set())
+    connections = [c for c in reader.connections if c.topic in wanted]
+    last_ns = None
+    try:
+        for connection, time_ns, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, connection.msgtype)
+            last_ns = time_ns
+            yield connection.topic, connection.msgtype, time_ns, msg
+    except Exception as err:  # truncated chunk, bad CDR, sqlite or mcap damage
+        where = f'after t={last_ns} ns' if last_ns is not None else 'before the first message'
+        kind = '' if isinstance(err, BagError) else f'{type(err).__name__}: '
+        raise BagError(f'bag damaged {where}: {kind}{err}') from err
+
+
+def describe(reader: AnyReader) -> list[dict]:
+    """Per topic: type, message count and mean rate (Hz) over the bag's duration."""
+    duration_s = max((reader.end_time - reader.start_time) / 1e9, 1e-9)
+    counts: dict[str, dict] = {}
+    for c in reader.connections:
+        row = counts.setdefault(c.topic, {'topic': c.topic, 'type': c.msgtype, 'count': 0})
+        row['count'] += c.msgcount
+    for row in counts.values():
+        row['rate_hz'] = row['count'] / duration_s
+    return sorted(counts.values(), key=lambda r: r['topic'])
+
+
+RESULT_TOPICS = {
+    'estimate': ('/radist/estimate', 'radist_msgs/msg/DistortionEstimate'),
+    'relative_orientation': ('/radist/relative_orientation',
+                             'radist_msgs/msg/RelativeOrientation'),
+    'detected': ('/radist/detected', 'std_msgs/msg/Bool'),
+}
+
+
+def msg_defs_dir() -> Path:
+    """The ``.msg`` files of radist_msgs: the source tree's ``msg_defs/msg`` or, installed,
+    ``share/radist_ros/msg_defs/msg`` (setup.py data_files).
+    """
+    candidates = [Path(__file__).resolve().parents[2] / 'msg_defs' / 'msg',
+                  Path(sys.prefix) / 'share' / 'radist_ros' / 'msg_defs' / 'msg']
+    for path in candidates:
+        if any(path.glob('*.msg')):
+            return path
+    raise BagError('radist_msgs .msg files not found (looked in '
+                   + ', '.join(str(p) for p in candidates) + ')')
+
+
+def results_typestore():
+    """The Jazzy typestore with the radist_msgs types registered from the ``.msg`` files
+    (one source of truth: the same files colcon builds the interface package from).
+    """
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for path in sorted(msg_defs_dir().glob('*.msg')):
+        types.update(get_types_from_msg(path.read_text(), f'radist_msgs/msg/{path.stem}'))
+    store.register(types)
+    return store
+
+
+def write_results_bag(path: Path, pairs, estimates, storage: str = 'mcap') -> None:
+    """Write the replay's results as a bag: ``/radist/estimate`` (DistortionEstimate),
+    ``/radist/relative_orientation`` (RelativeOrientation) and ``/radist/detected``
+    (std_msgs/Bool, on every change), each stamped with its keyframe's image stamp.
+    """
+    store = results_typestore()
+    messages = []
+    for rec in pairs:
+        msg = default_message(store, RESULT_TOPICS['relative_orientation'][1])
+        fill_relative_orientation_msg(msg, rec)
+        messages.append((rec.stamp_right_ns, 0, 'relative_orientation', msg))
+    detected = None
+    for est in estimates:
+        msg = default_message(store, RESULT_TOPICS['estimate'][1])
+        fill_estimate_msg(msg, est)
+        messages.append((est.stamp_ns, 1, 'estimate', msg))
+        if est.detected != detected:
+            detected = est.detected
+            messages.append((est.stamp_ns, 2, 'detected',
+                             store.types['std_msgs/msg/Bool'](data=bool(detected))))
+    with BagWriter(path, storage, typestore=store) as writer:
+        for stamp, _, key, msg in sorted(messages, key=lambda m: (m[0], m[1])):
+            topic, msgtype = RESULT_TOPICS[key]
+            writer.write(topic, msgtype, stamp, msg)

@@ -1,0 +1,161 @@
+"""ROS message <-> numpy conversion, for rclpy messages and rosbags messages alike.
+
+Both libraries give messages the same field names, so these functions read and set attributes
+only (no ROS library is imported here); the one ROS 1 difference that matters (CameraInfo
+``D``/``K`` for ``d``/``k``) is handled here. Stamps become int nanoseconds; images become 8-bit
+grayscale (what the features use).
+"""
+
+import cv2
+import numpy as np
+
+from ..core.records import Camera
+
+NS_PER_S = 1_000_000_000
+
+IMAGE_TYPE = 'sensor_msgs/msg/Image'
+COMPRESSED_TYPE = 'sensor_msgs/msg/CompressedImage'
+CAMERA_INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
+POSE_TYPES = ('geometry_msgs/msg/PoseStamped', 'geometry_msgs/msg/PoseWithCovarianceStamped',
+              'nav_msgs/msg/Odometry')
+
+_BAYER = {
+    'bayer_rggb8': cv2.COLOR_BayerBG2GRAY, 'bayer_bggr8': cv2.COLOR_BayerRG2GRAY,
+    'bayer_gbrg8': cv2.COLOR_BayerGR2GRAY, 'bayer_grbg8': cv2.COLOR_BayerGB2GRAY,
+}
+_CHANNELS = {'mono8': 1, 'mono16': 1, 'rgb8': 3, 'bgr8': 3, 'rgba8': 4, 'bgra8': 4,
+             **{k: 1 for k in _BAYER}}
+_COLOUR = {'rgb8': cv2.COLOR_RGB2GRAY, 'bgr8': cv2.COLOR_BGR2GRAY,
+           'rgba8': cv2.COLOR_RGBA2GRAY, 'bgra8': cv2.COLOR_BGRA2GRAY}
+# sensor_msgs/Image encodings read here (and written by the simulator), and the
+# sensor_msgs/CompressedImage formats
+IMAGE_ENCODINGS = tuple(_CHANNELS)
+COMPRESSED_FORMATS = ('jpeg', 'png')
+
+
+class ImageError(ValueError):
+    """An image message that cannot be used; ``reason`` is the rejection key."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+def ns_from_time(time_msg) -> int:
+    """builtin_interfaces/Time as int nanoseconds."""
+    return int(time_msg.sec) * NS_PER_S + int(time_msg.nanosec)
+
+
+def stamp_ns(header) -> int:
+    """Header stamp as int nanoseconds."""
+    return ns_from_time(header.stamp)
+
+
+def sec_nanosec(stamp_ns_: int) -> tuple[int, int]:
+    """Int nanoseconds as the (sec, nanosec) of a builtin_interfaces/Time."""
+    return divmod(int(stamp_ns_), NS_PER_S)
+
+
+def image_to_gray(msg) -> np.ndarray:
+    """sensor_msgs/Image to uint8 grayscale; checks encoding and that step/size agree."""
+    enc = msg.encoding.lower()
+    if enc not in IMAGE_ENCODINGS:
+        raise ImageError('unsupported_encoding', f'unsupported image encoding {msg.encoding!r}')
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    bytes_per_px = 2 if enc == 'mono16' else _CHANNELS[enc]
+    data = np.frombuffer(bytes(msg.data) if not isinstance(msg.data, np.ndarray) else msg.data,
+                         dtype=np.uint8)
+    if width <= 0 or height <= 0 or step < width * bytes_per_px or data.size < step * height:
+        raise ImageError('size_mismatch', f'image {width}x{height} {enc} with step {step} and '
+                                          f'{data.size} bytes does not add up')
+    rows = data[:step * height].reshape(height, step)[:, :width * bytes_per_px]
+    if enc == 'mono16':
+        big = bool(msg.is_bigendian)
+        values = rows.copy().view('>u2' if big else '<u2').reshape(height, width)
+        return (values >> 8).astype(np.uint8)
+    pixels = np.ascontiguousarray(rows).reshape(height, width, bytes_per_px)
+    if enc == 'mono8':
+        return pixels[:, :, 0]
+    if enc in _BAYER:
+        return cv2.cvtColor(pixels[:, :, 0], _BAYER[enc])
+    return cv2.cvtColor(pixels, _COLOUR[enc])
+
+
+def compressed_to_gray(msg) -> np.ndarray:
+    """sensor_msgs/CompressedImage (jpeg, png) to uint8 grayscale."""
+    data = np.frombuffer(bytes(msg.data) if not isinstance(msg.data, np.ndarray) else msg.data,
+                         dtype=np.uint8)
+    gray = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    if gray is None:
+        raise ImageError('bad_compressed', f'compressed image ({msg.format!r}, {data.size} '
+                                           'bytes) does not decode')
+    return gray
+
+
+def camera_from_info(msg) -> Camera | None:
+    """Camera from sensor_msgs/CameraInfo; None when K is unset (all zero) or not usable."""
+    ros1 = hasattr(msg, 'K')  # ROS 1 sensor_msgs/CameraInfo spells them D, K
+    K = np.asarray(msg.K if ros1 else msg.k, float).reshape(3, 3)
+    if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or msg.width <= 0:
+        return None
+    D = np.zeros(5)
+    d = np.asarray(msg.D if ros1 else msg.d, float)
+    if msg.distortion_model in ('plumb_bob', 'rational_polynomial') and d.size:
+        if not np.all(np.isfinite(d)):
+            return None
+        D = d[:8] if msg.distortion_model == 'rational_polynomial' else d[:5]
+    return Camera(int(msg.width), int(msg.height), K, D)
+
+
+def pose_from_msg(msg, msgtype: str) -> tuple[int, np.ndarray, np.ndarray]:
+    """(stamp_ns, position_m, quaternion_xyzw) of PoseStamped, PoseWithCovarianceStamped or
+    Odometry (the pose of ``child_frame_id`` in ``header.frame_id``).
+    """
+    if msgtype == POSE_TYPES[0]:
+        pose = msg.pose
+    elif msgtype in POSE_TYPES[1:]:
+        pose = msg.pose.pose
+    else:
+        raise ValueError(f'not a pose type: {msgtype}')
+    p, q = pose.position, pose.orientation
+    return (stamp_ns(msg.header), np.array([p.x, p.y, p.z], float),
+            np.array([q.x, q.y, q.z, q.w], float))
+
+
+def set_stamp(time_msg, stamp_ns_: int) -> None:
+    """Write int nanoseconds into a builtin_interfaces/Time."""
+    time_msg.sec, time_msg.nanosec = sec_nanosec(stamp_ns_)
+
+
+def fill_estimate_msg(msg, est) -> None:
+    """radist_msgs/DistortionEstimate from a :class:`~radist_ros.core.records.Estimate`."""
+    set_stamp(msg.header.stamp, est.stamp_ns)
+    msg.kappa1, msg.kappa1_std = est.kappa1, est.kappa1_std
+    msg.kappa1_phi, msg.kappa1_phi_std = est.kappa1_phi, est.kappa1_phi_std
+    msg.kappa1_bz, msg.kappa1_bz_std = est.kappa1_bz, est.kappa1_bz_std
+    msg.kappa1_total, msg.k1_opencv = est.kappa1_total, est.k1_opencv
+    msg.corner_distortion_px = est.corner_distortion_px
+    msg.method, msg.attitude_reason = est.method, est.attitude_reason
+    msg.frames_in_window, msg.pairs_in_window = est.frames_in_window, est.pairs_in_window
+    msg.phi_slope, msg.p_value = est.phi_slope, est.p_value
+    msg.trend_r2, msg.bz_agrees, msg.detected = est.trend_r2, est.bz_agrees, est.detected
+
+
+def fill_relative_orientation_msg(msg, rec) -> None:
+    """radist_msgs/RelativeOrientation from a :class:`~radist_ros.core.records.PairRecord`."""
+    set_stamp(msg.header.stamp, rec.stamp_right_ns)
+    set_stamp(msg.stamp_left, rec.stamp_left_ns)
+    set_stamp(msg.stamp_right, rec.stamp_right_ns)
+    msg.strip_id, msg.index_in_strip = rec.strip_id, rec.index_in_strip
+    msg.b_x, msg.b_y, msg.b_z = rec.bx, rec.by, rec.bz
+    msg.phi, msg.omega, msg.kappa = rec.phi_rad, rec.omega_rad, rec.kappa_rad
+    msg.inliers, msg.residual_rms_px = rec.inliers, rec.residual_rms_px
+    msg.kappa1_applied = rec.kappa1_applied
+
+
+def corrected_distortion(d, k1_opencv: float) -> list[float]:
+    """plumb_bob D with k1 replaced by the estimate (the prior's other terms kept)."""
+    out = [float(v) for v in d][:5] if len(d) else []
+    out += [0.0] * (5 - len(out))
+    out[0] = float(k1_opencv)
+    return out

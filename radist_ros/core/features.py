@@ -1,0 +1,105 @@
+"""Feature extraction and matching between consecutive keyframes (OpenCV SIFT or ORB).
+
+Keypoints are detected on an optionally downscaled image (speed) and returned in full-resolution
+pixels. Matching keeps Lowe's ratio test, then a *loose* fundamental-matrix RANSAC that only
+removes gross outliers: a tight epipolar threshold would throw away the distorted corner points
+that carry the kappa1 signal and bias it towards zero (docs/facts.md). Remaining mild outliers are
+handled by the robust loss of the relative orientation.
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+RNG_SEED = 12345
+
+
+@dataclass
+class Features:
+    """Keypoints of one image: ``points_px`` (N, 2) full-resolution pixels and descriptors."""
+
+    points_px: np.ndarray
+    descriptors: np.ndarray | None
+
+
+@dataclass
+class Matches:
+    """Index pairs into two :class:`Features`; ``reason`` says why a match failed, if it did."""
+
+    idx_left: np.ndarray
+    idx_right: np.ndarray
+    reason: str = ''
+
+    @property
+    def ok(self) -> bool:
+        return not self.reason
+
+
+class FeatureMatcher:
+    """Detects, describes and matches keypoints; one instance per pipeline (not thread-safe)."""
+
+    # detection scale when none is given: SIFT doubles its input internally, so 0.35 keeps
+    # sub-pixel accuracy at a third of the cost; ORB keypoints are integer pixels of their
+    # pyramid level and lose accuracy (kappa1 biased low) when downscaled
+    DEFAULT_SCALE = {'sift': 0.35, 'orb': 1.0}
+
+    def __init__(self, method: str = 'sift', max_features: int = 800, scale: float = 0.0,
+                 ratio: float = 0.8, ransac_threshold_px: float = 6.0, min_matches: int = 30):
+        if method not in self.DEFAULT_SCALE:
+            raise ValueError(f'feature method must be one of {tuple(self.DEFAULT_SCALE)}, '
+                             f'got {method!r}')
+        scale = scale or self.DEFAULT_SCALE[method]
+        if not 0.1 <= scale <= 1.0:
+            raise ValueError(f'feature scale must be 0 (default) or in [0.1, 1], got {scale}')
+        self.method, self.scale, self.ratio = method, scale, ratio
+        self.ransac_threshold_px, self.min_matches = ransac_threshold_px, min_matches
+        if method == 'sift':
+            self._detector = cv2.SIFT_create(nfeatures=max_features)
+            self._matcher = cv2.FlannBasedMatcher({'algorithm': 1, 'trees': 4}, {'checks': 32})
+        else:
+            self._detector = cv2.ORB_create(nfeatures=max_features, fastThreshold=10)
+            self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
+
+    def extract(self, gray: np.ndarray) -> Features:
+        """Detect and describe keypoints of an 8-bit grayscale image."""
+        if gray.ndim != 2 or gray.dtype != np.uint8:
+            raise ValueError(f'expected a 2-D uint8 image, got {gray.dtype} {gray.shape}')
+        small = gray if self.scale == 1.0 else cv2.resize(
+            gray, None, fx=self.scale, fy=self.scale, interpolation=cv2.INTER_AREA)
+        keypoints, descriptors = self._detector.detectAndCompute(small, None)
+        if not keypoints:
+            return Features(np.empty((0, 2)), None)
+        pts = np.array([kp.pt for kp in keypoints], dtype=float)
+        # pixel-centre convention: a downscaled pixel centre p maps to (p + 0.5) / s - 0.5
+        points_px = (pts + 0.5) / self.scale - 0.5
+        return Features(points_px, descriptors)
+
+    def match(self, left: Features, right: Features) -> Matches:
+        """Ratio-test matches that survive a loose epipolar RANSAC."""
+        empty = np.empty(0, dtype=int)
+        n_min = self.min_matches
+        if left.descriptors is None or right.descriptors is None or \
+                len(left.points_px) < n_min or len(right.points_px) < n_min:
+            return Matches(empty, empty, 'textureless: too few keypoints')
+        # FLANN's randomised kd-trees and RANSAC draw from OpenCV's thread-local RNG: seed it so
+        # a pair matches the same in the node's worker thread as in a replay
+        cv2.setRNGSeed(RNG_SEED)
+        knn = self._matcher.knnMatch(left.descriptors, right.descriptors, k=2)
+        good = [m[0] for m in knn if len(m) == 2 and m[0].distance < self.ratio * m[1].distance]
+        if len(good) < n_min:
+            return Matches(empty, empty, f'too few matches: {len(good)} < {n_min}')
+        idx_left = np.array([m.queryIdx for m in good])
+        idx_right = np.array([m.trainIdx for m in good])
+        # one keypoint of the right image may be claimed twice: keep the first claim
+        _, first = np.unique(idx_right, return_index=True)
+        idx_left, idx_right = idx_left[np.sort(first)], idx_right[np.sort(first)]
+        _, mask = cv2.findFundamentalMat(left.points_px[idx_left], right.points_px[idx_right],
+                                         cv2.FM_RANSAC, self.ransac_threshold_px, 0.999,
+                                         maxIters=2000)
+        if mask is None:
+            return Matches(empty, empty, 'epipolar geometry failed')
+        keep = mask.ravel().astype(bool)
+        if keep.sum() < n_min:
+            return Matches(empty, empty, f'too few epipolar inliers: {keep.sum()} < {n_min}')
+        return Matches(idx_left[keep], idx_right[keep])

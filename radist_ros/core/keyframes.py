@@ -1,0 +1,112 @@
+"""Keyframe selection: near-vertical frames, spaced for a forward overlap, in straight strips.
+
+Overlap is predicted from the pose: the camera displacement since the last keyframe, expressed in
+that keyframe's optical frame and divided by the height above ground, is the image shift in
+normalized units; the footprint is the image's chord through the principal point along it.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .conventions import tilt_from_nadir_rad
+from .poses import CameraPose
+
+
+@dataclass(frozen=True)
+class KeyframeDecision:
+    """``action`` is 'keyframe', 'skip' (too close to the last one) or 'reject' (``reason``)."""
+
+    action: str
+    reason: str = ''
+    new_strip: bool = False
+    overlap: float = float('nan')
+
+
+def chord_norm(direction_xy: np.ndarray, width: int, height: int, K: np.ndarray) -> float:
+    """Length (normalized units) of the image's chord through the principal point along a
+    unit direction of the image plane (optical x right, y down).
+    """
+    dx, dy = np.abs(direction_xy)
+    half_w = min(K[0, 2], width - 1 - K[0, 2]) / K[0, 0]
+    half_h = min(K[1, 2], height - 1 - K[1, 2]) / K[1, 1]
+    along_x = half_w / dx if dx > 1e-12 else np.inf
+    along_y = half_h / dy if dy > 1e-12 else np.inf
+    return float(2.0 * min(along_x, along_y))
+
+
+def forward_overlap(displacement_m: np.ndarray, reference: CameraPose, height_m: float,
+                    width: int, height: int, K: np.ndarray) -> float:
+    """Predicted overlap (1 - shift / chord) of a camera displaced from ``reference``."""
+    d_cam = reference.map_from_optical.T @ displacement_m
+    shift = np.linalg.norm(d_cam[:2]) / height_m
+    if shift < 1e-12:
+        return 1.0
+    return 1.0 - shift / chord_norm(d_cam[:2] / np.linalg.norm(d_cam[:2]), width, height, K)
+
+
+def _yaw_axis(pose: CameraPose) -> np.ndarray:
+    x_axis = pose.map_from_optical[:2, 0]
+    return x_axis / max(np.linalg.norm(x_axis), 1e-12)
+
+
+def _angle_between(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip(np.dot(a, b), -1.0, 1.0))))
+
+
+class KeyframeSelector:
+    """Decides per frame; remembers the last keyframe and the direction of the current strip."""
+
+    def __init__(self, width: int, height: int, K: np.ndarray, max_tilt_deg: float,
+                 target_overlap: float, min_overlap: float, max_heading_change_deg: float,
+                 ground_altitude_m: float):
+        self.width, self.height, self.K = width, height, K
+        self.max_tilt_deg = max_tilt_deg
+        self.target_overlap, self.min_overlap = target_overlap, min_overlap
+        self.max_heading_change_deg = max_heading_change_deg
+        self.ground_altitude_m = ground_altitude_m
+        self.last: CameraPose | None = None
+        self._strip_first: CameraPose | None = None
+        self._strip_direction: np.ndarray | None = None
+
+    def decide(self, pose: CameraPose, tilt_margin_deg: float = 0.0) -> KeyframeDecision:
+        """Classify one frame by its pose; does not change state (see :meth:`accept`).
+
+        ``tilt_margin_deg`` widens the tilt gate by the pose attitude's own error, when the
+        images have shown it to be worse than stated (the published tilt is then that uncertain).
+        """
+        tilt_deg = np.degrees(tilt_from_nadir_rad(pose.map_from_optical))
+        if tilt_deg > self.max_tilt_deg + tilt_margin_deg:
+            return KeyframeDecision('reject', 'tilt')
+        height_m = pose.position_m[2] - self.ground_altitude_m
+        if height_m <= 0:
+            return KeyframeDecision('reject', 'below_ground')
+        if self.last is None:
+            return KeyframeDecision('keyframe', new_strip=True)
+        if _angle_between(_yaw_axis(pose), _yaw_axis(self._strip_first)) > \
+                self.max_heading_change_deg:
+            return KeyframeDecision('keyframe', 'heading', new_strip=True)
+        displacement = pose.position_m - self.last.position_m
+        overlap = forward_overlap(displacement, self.last, height_m, self.width, self.height,
+                                  self.K)
+        if overlap > self.target_overlap + 1e-3:
+            return KeyframeDecision('skip', 'overlap', overlap=overlap)
+        if overlap < self.min_overlap:
+            return KeyframeDecision('keyframe', 'gap', new_strip=True, overlap=overlap)
+        if self._strip_direction is not None:
+            travel = displacement[:2] / max(np.linalg.norm(displacement[:2]), 1e-12)
+            if _angle_between(travel, self._strip_direction) > self.max_heading_change_deg:
+                return KeyframeDecision('keyframe', 'heading', new_strip=True, overlap=overlap)
+        return KeyframeDecision('keyframe', overlap=overlap)
+
+    def accept(self, pose: CameraPose, new_strip: bool) -> None:
+        """Record ``pose`` as the newest keyframe (of a new strip if ``new_strip``)."""
+        if new_strip or self.last is None:
+            self._strip_first, self._strip_direction = pose, None
+        elif self._strip_direction is None:
+            travel = pose.position_m[:2] - self._strip_first.position_m[:2]
+            self._strip_direction = travel / max(np.linalg.norm(travel), 1e-12)
+        self.last = pose
+
+    def reset(self) -> None:
+        self.last = self._strip_first = self._strip_direction = None

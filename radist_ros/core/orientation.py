@@ -1,0 +1,165 @@
+"""Dependent relative orientation of one image pair (Duan et al. 2017, Sec. II-B and II-C).
+
+All points are in the *aligned photogrammetric* frame of the pair: normalized (f = 1), y up,
+rotated about the principal point so that the baseline runs along +x. The left camera is fixed
+(identity, origin); the right camera sits at ``B = (bx, by, bz)`` with rotation
+``R(phi, omega, kappa)`` (see :mod:`radist_ros.core.conventions`). ``bx`` is fixed, the others
+solved.
+"""
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .conventions import rotation_about_z, rotation_from_phi_omega_kappa
+from .records import RelativeOrientation
+
+GROSS_ERROR_SIGMAS = 5.0
+
+
+def mad_sigma(values: np.ndarray) -> float:
+    """Robust standard deviation of ``values``: 1.4826 x the median absolute deviation."""
+    return 1.4826 * float(np.median(np.abs(values - np.median(values))))
+
+
+def _check_pairs(left: np.ndarray, right: np.ndarray) -> None:
+    if left.ndim != 2 or left.shape[1] != 2 or left.shape != right.shape:
+        raise ValueError(f'left and right must both have shape (N, 2), got {left.shape} and '
+                         f'{right.shape}')
+
+
+def baseline_angle_rad(left_photo: np.ndarray, right_photo: np.ndarray) -> float:
+    """Direction of the baseline in the photogrammetric image plane, from the median parallax.
+
+    A ground point moves against the flight in the next image (``x' = x - b``), so the flight
+    direction is that of ``left - right``.
+    """
+    _check_pairs(left_photo, right_photo)
+    parallax = np.median(left_photo - right_photo, axis=0)
+    return float(np.arctan2(parallax[1], parallax[0]))
+
+
+def align_points(points_photo: np.ndarray, baseline_angle: float) -> np.ndarray:
+    """Rotate photogrammetric points by ``-baseline_angle`` so the baseline lies along +x."""
+    rot = rotation_about_z(-baseline_angle)[:2, :2]
+    return points_photo @ rot.T
+
+
+def coplanarity_residuals_px(params: np.ndarray, bx: float, left: np.ndarray, right: np.ndarray,
+                             focal_px: float = 1.0) -> np.ndarray:
+    """Coplanarity condition, Duan eq. (3), scaled to a vertical parallax in pixels.
+
+    ``F = B . (u x u')`` divided by ``bx`` is, for near-vertical images, ``y' - y``: the vertical
+    parallax ``-q`` of eq. (5). Multiplying by ``focal_px`` expresses it in pixels.
+    """
+    by, bz, phi, omega, kappa = params
+    rot = rotation_from_phi_omega_kappa(phi, omega, kappa)
+    ones = -np.ones((left.shape[0], 1))
+    rays_left = np.hstack([left, ones])
+    rays_right = np.hstack([right, ones]) @ rot.T
+    base = np.array([bx, by, bz])
+    triple = np.cross(rays_left, rays_right) @ base
+    return triple / bx * focal_px
+
+
+def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
+                               focal_px: float = 1.0, robust_scale_px: float = 1.0,
+                               inlier_threshold_px: float = 3.0,
+                               initial: np.ndarray | None = None) -> RelativeOrientation:
+    """Robust least squares relative orientation on all correspondences.
+
+    :param left: (N, 2) aligned photogrammetric points of the left image, N >= 6.
+    :param right: (N, 2) the same points in the right image.
+    :param bx: fixed baseline component, normalized (the image-scale baseline).
+    :param focal_px: focal length in pixels; residuals and the robust scale are in pixels.
+    :param robust_scale_px: soft-L1 scale; residuals well above it are down-weighted.
+    :param inlier_threshold_px: after a first robust solve, points whose residual exceeds
+        ``max(inlier_threshold_px, GROSS_ERROR_SIGMAS * MAD scale)`` are dropped and the
+        orientation solved again on the rest (the inliers).
+    :param initial: starting (by, bz, phi, omega, kappa); zeros (vertical photography) if None.
+    """
+    _check_pairs(left, right)
+    if left.shape[0] < 6:
+        raise ValueError(f'relative orientation needs at least 6 points, got {left.shape[0]}')
+    x0 = np.zeros(5) if initial is None else np.asarray(initial, float)
+
+    def solve(start, keep):
+        return least_squares(coplanarity_residuals_px, start,
+                             args=(bx, left[keep], right[keep], focal_px), loss='soft_l1',
+                             f_scale=robust_scale_px, method='trf', x_scale=np.full(5, 1e-2),
+                             xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
+
+    result = solve(x0, np.ones(left.shape[0], bool))
+    # soft-L1 bounds an outlier's pull but does not remove it: one false match hundreds of
+    # pixels off (planar ground lets them through the loose F-RANSAC) still tilts phi by tenths
+    # of a degree, so solve again without the points beyond the gross-error bound
+    sigma_px = mad_sigma(result.fun)
+    bound_px = max(inlier_threshold_px, GROSS_ERROR_SIGMAS * sigma_px)
+    inliers = np.abs(result.fun) < bound_px
+    if 6 <= inliers.sum() < inliers.size:
+        result = solve(result.x, inliers)
+        residuals = result.fun
+    else:
+        residuals = result.fun[inliers]
+    rms = float(np.sqrt(np.mean(residuals**2))) if inliers.any() else float('inf')
+    # robust residual scale (MAD) for the covariance; (J^T J)^-1 of the loss-weighted Jacobian
+    sigma_px = max(mad_sigma(residuals), 1e-12)
+    try:
+        cov = np.linalg.inv(result.jac.T @ result.jac) * sigma_px**2
+        stds = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        stds = np.full(5, np.inf)
+    by, bz, phi, omega, kappa = result.x
+    return RelativeOrientation(bx=float(bx), by=float(by), bz=float(bz), phi_rad=float(phi),
+                               omega_rad=float(omega), kappa_rad=float(kappa),
+                               inliers=int(inliers.sum()), residual_rms_px=rms,
+                               phi_std_rad=float(stds[2]), bz_std=float(stds[1]),
+                               converged=bool(result.success))
+
+
+def triangulate_depths(left: np.ndarray, right: np.ndarray, ro: RelativeOrientation
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Depths of each point below the left and the right camera, in the pair's model units.
+
+    Mid-point triangulation of ``lambda u - mu R u' = B`` with rays ``(x, y, -1)``, so lambda
+    and mu are the depths along each camera's -z axis.
+    """
+    _check_pairs(left, right)
+    rot = rotation_from_phi_omega_kappa(ro.phi_rad, ro.omega_rad, ro.kappa_rad)
+    ones = -np.ones((left.shape[0], 1))
+    u = np.hstack([left, ones])
+    v = np.hstack([right, ones]) @ rot.T
+    base = np.array([ro.bx, ro.by, ro.bz])
+    # normal equations of [u, -v] [lambda, mu]^T = B, per point
+    uu = np.sum(u * u, axis=1)
+    vv = np.sum(v * v, axis=1)
+    uv = np.sum(u * v, axis=1)
+    ub = u @ base
+    vb = v @ base
+    det = uu * vv - uv**2
+    with np.errstate(divide='ignore', invalid='ignore'):
+        lam = (vv * ub - uv * vb) / det
+        mu = (uv * ub - uu * vb) / det
+    return lam, mu
+
+
+def six_point_orientation(q: np.ndarray, b: float, d: float, f: float = 1.0) -> dict[str, float]:
+    """The classic six-point solution, Duan eq. (6), from the vertical parallaxes q1..q6.
+
+    Points (left image, Fig. 2): 1 at (0, 0), 2 at (b, 0), 3 at (0, d), 4 at (b, d),
+    5 at (0, -d), 6 at (b, -d). The linear model is eq. (5),
+    ``q = by + (y'/f) bz + (x' y'/f) phi + (f + y'^2/f) omega + x' kappa`` (the text's
+    ``(x + y'^2/f)`` coefficient of omega is a typesetting slip for ``(f + y'^2/f)``).
+    """
+    q = np.asarray(q, float)
+    if q.shape != (6,):
+        raise ValueError(f'q must hold six vertical parallaxes, got shape {q.shape}')
+    q1, q2, q3, q4, q5, q6 = q
+    by = (q1 * (6 * f**2 + 4 * d**2) + q2 * (6 * f**2 + 8 * d**2)
+          - (q3 + q5) * (3 * f**2 + 2 * d**2) - (q4 + q6) * (3 * f**2 - 2 * d**2)) / (12 * d**2)
+    return {
+        'by': float(by),
+        'bz': float(f / (2 * d) * (q4 - q6)),
+        'phi_rad': float(f / (2 * b * d) * (-q3 + q4 + q5 - q6)),
+        'omega_rad': float(f / (4 * d**2) * (-2 * q1 - 2 * q2 + q3 + q4 + q5 + q6)),
+        'kappa_rad': float((-q1 + q2 - q3 + q4 - q5 + q6) / (3 * b)),
+    }

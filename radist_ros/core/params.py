@@ -1,0 +1,169 @@
+"""The monitor's parameters: one table shared by the replay CLI and the ROS node.
+
+``config/monitor.yaml`` holds the same names in the ROS 2 ``--params-file`` layout
+(``<node>: ros__parameters: {...}``); :func:`load_params_file` reads it without ROS.
+"""
+
+from dataclasses import dataclass, make_dataclass
+from pathlib import Path
+
+import yaml
+
+
+class ParamsError(ValueError):
+    """A parameter file or value that cannot be used."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Default, allowed range (inclusive) or choices, and the text a user reads."""
+
+    default: object
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] | None = None
+
+
+SPECS: dict[str, ParamSpec] = {
+    # keyframe selection
+    'max_tilt_deg': ParamSpec(5.0, 'Largest tilt of the optical axis from nadir for a keyframe '
+                              '(deg).', 0.0, 30.0),
+    'target_overlap': ParamSpec(0.7, 'Forward overlap (0-1) at which the next keyframe is taken.',
+                                0.3, 0.95),
+    'min_overlap': ParamSpec(0.45, 'Below this overlap with the last keyframe the strip ends '
+                             '(0-1).', 0.1, 0.9),
+    'max_heading_change_deg': ParamSpec(10.0, 'Change of flight direction or camera yaw that '
+                                        'ends a strip (deg).', 1.0, 90.0),
+    'ground_altitude_m': ParamSpec(0.0, 'Ground height in the pose frame (m); height above '
+                                   'ground = pose z - this.', -10000.0, 10000.0),
+    'max_pose_gap_s': ParamSpec(0.5, 'Largest gap between the poses around an image stamp (s).',
+                                0.0, 10.0),
+    'max_pending_frames': ParamSpec(8, 'Frames held while their pose has not arrived yet; '
+                                    'beyond this the oldest is dropped. Must cover the pose '
+                                    'latency times the frame rate.', 1, 1000),
+    # features
+    'feature_method': ParamSpec('sift', 'Keypoint detector and descriptor.',
+                                choices=('sift', 'orb')),
+    'max_features': ParamSpec(800, 'Keypoints per keyframe.', 100, 20000),
+    'feature_scale': ParamSpec(0.0, 'Image scale for detection (1 = full resolution); 0 = the '
+                               "method's default: 0.35 for SIFT (it doubles the image "
+                               'internally), 1 for ORB (integer-pixel keypoints).', 0.0, 1.0),
+    'ratio_test': ParamSpec(0.8, "Lowe's ratio for descriptor matches.", 0.5, 0.99),
+    'ransac_threshold_px': ParamSpec(6.0, 'Epipolar RANSAC threshold (px, full resolution); '
+                                     'kept loose so distorted corners survive.', 0.5, 50.0),
+    'min_matches': ParamSpec(30, 'Fewest matches for a pair.', 6, 10000),
+    # relative orientation and window
+    'robust_scale_px': ParamSpec(1.0, 'Soft-L1 scale of the orientation residuals (px).',
+                                 0.1, 20.0),
+    'window_pairs': ParamSpec(16, 'Pairs kept in the estimation window (bounds memory).', 1, 500),
+    'refine_tolerance': ParamSpec(0.1, 'Re-orient a pair when the estimate moved by more than '
+                                  'this fraction of kappa1 since its points were corrected.',
+                                  0.001, 1.0),
+    'refine_max_iterations': ParamSpec(4, 'Re-correct / re-orient rounds per keyframe.', 0, 20),
+    # attitude reference
+    'use_attitude': ParamSpec(True, 'Use the pose attitude as the phi reference when it is '
+                              'accurate enough and agrees with the images.'),
+    'attitude_accuracy_deg': ParamSpec(0.1, 'Stated accuracy of the pose attitude per frame '
+                                       '(deg, 1 sigma).', 0.0001, 30.0),
+    'straight_flight_sigma_deg': ParamSpec(0.2, 'Attitude change between keyframes allowed by '
+                                           'the straight, vertical flight assumption (deg).',
+                                           0.001, 10.0),
+    'attitude_check_factor': ParamSpec(3.0, 'Drop the attitude when image and pose rotations '
+                                       'differ by more than this many stated sigmas.', 1.0, 100.0),
+    'model_error_rel': ParamSpec(0.01, 'Type-B uncertainty added to kappa1_std, as a fraction '
+                                 'of kappa1 (image-scale baseline, refinement tolerance).',
+                                 0.0, 1.0),
+    'model_error_corner_px': ParamSpec(0.25, 'Type-B uncertainty added to kappa1_std, as a '
+                                       'corner shift (px): residual coupling of rotation and '
+                                       'distortion.', 0.0, 100.0),
+    # detection
+    'detect_p_value': ParamSpec(0.01, 'kappa1 (phi and b_z trends combined) must differ from '
+                                'zero below this p-value (two-sided t-test).',
+                                1e-9, 0.5),
+    'detect_min_r2': ParamSpec(0.5, 'The trends must explain this fraction of the per-pair '
+                               'variation.', 0.0, 1.0),
+    'detect_min_corner_px': ParamSpec(2.5, 'Smallest corner distortion that counts (px).',
+                                      0.0, 1000.0),
+    'detect_min_pairs': ParamSpec(3, 'Fewest pairs in the window before a verdict.', 1, 500),
+    'hysteresis_on': ParamSpec(2, 'Consecutive passing keyframes that raise the flag.', 1, 100),
+    'hysteresis_off': ParamSpec(3, 'Consecutive failing keyframes that clear the flag.', 1, 100),
+    # intrinsics fallback when no CameraInfo arrives (0 = unset)
+    'fx': ParamSpec(0.0, 'Focal length x (px), used when camera_info never comes.', 0.0, 1e6),
+    'fy': ParamSpec(0.0, 'Focal length y (px).', 0.0, 1e6),
+    'cx': ParamSpec(0.0, 'Principal point x (px).', 0.0, 1e6),
+    'cy': ParamSpec(0.0, 'Principal point y (px).', 0.0, 1e6),
+    # camera mount: camera optical frame in the pose's child frame
+    'mount_xyzw': ParamSpec([0.0, 0.0, 0.0, 1.0], 'Rotation of the camera optical frame in the '
+                            'pose frame, quaternion x y z w (identity: the pose is the camera).'),
+    'mount_xyz_m': ParamSpec([0.0, 0.0, 0.0], 'Camera position in the pose frame (m).'),
+}
+
+
+Params = make_dataclass('Params', [(name, type(spec.default)) for name, spec in SPECS.items()],
+                        frozen=True)
+Params.__module__ = __name__  # so that it pickles into replay's worker processes
+Params.__doc__ = ('Validated parameter values: one field per entry of SPECS, in its order and of '
+                  'the type of its default. Build with make_params.')
+
+
+def check_value(name: str, value, specs: dict[str, ParamSpec] | None = None):
+    """Return ``value`` coerced to the type of the default, or raise :class:`ParamsError`."""
+    specs = SPECS if specs is None else specs
+    if name not in specs:
+        raise ParamsError(f'unknown parameter {name!r}')
+    spec = specs[name]
+    default = spec.default
+    try:
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise TypeError
+        elif isinstance(default, int):
+            if isinstance(value, bool) or float(value) != int(value):
+                raise TypeError
+            value = int(value)
+        elif isinstance(default, float):
+            if isinstance(value, bool):
+                raise TypeError
+            value = float(value)
+        elif isinstance(default, list):
+            value = [float(v) for v in value]
+            if len(value) != len(default):
+                raise TypeError
+        elif isinstance(default, str):
+            value = str(value)
+    except (TypeError, ValueError):
+        raise ParamsError(f'parameter {name} must be like {default!r}, got {value!r}') from None
+    if spec.choices is not None and value not in spec.choices:
+        raise ParamsError(f'parameter {name} must be one of {spec.choices}, got {value!r}')
+    if spec.low is not None and not spec.low <= value <= spec.high:
+        raise ParamsError(f'parameter {name} must be in [{spec.low}, {spec.high}], got {value}')
+    return value
+
+
+def make_params(overrides: dict | None = None) -> Params:
+    """Defaults with ``overrides`` applied and checked."""
+    values = {name: spec.default for name, spec in SPECS.items()}
+    for name, value in (overrides or {}).items():
+        values[name] = check_value(name, value)
+    if values['min_overlap'] >= values['target_overlap']:
+        raise ParamsError('min_overlap must be below target_overlap')
+    if 0.0 < values['feature_scale'] < 0.1:
+        raise ParamsError('feature_scale must be 0 (the method default) or in [0.1, 1]')
+    return Params(**values)
+
+
+def load_params_file(path: str | Path, node_name: str = 'monitor') -> Params:
+    """Read a ROS 2 parameter file: the ``ros__parameters`` of ``node_name`` or ``/**``."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise ParamsError(f'cannot read parameter file {path}: {err}') from err
+    if not isinstance(data, dict):
+        raise ParamsError(f'parameter file {path} is not a mapping')
+    for key in (node_name, '/' + node_name, '/**'):
+        section = data.get(key)
+        if isinstance(section, dict) and 'ros__parameters' in section:
+            return make_params(section['ros__parameters'] or {})
+    raise ParamsError(f'parameter file {path} has no ros__parameters for {node_name!r} or /**')
+

@@ -1,0 +1,284 @@
+"""The monitor pipeline: frames, poses and intrinsics in; pair records and estimates out.
+
+ROS-free and single-threaded: the rclpy node and the bag replay both feed one :class:`Pipeline`.
+A frame waits (in a short queue) until a pose at or after its stamp has arrived, so that the pose
+can be interpolated; :meth:`Pipeline.flush` processes what is left at the end of a bag.
+"""
+
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+
+from .chaining import StripState, scale_transfer
+from .conventions import (
+    camera_matrix,
+    norm_from_px,
+    phi_omega_kappa_from_rotation,
+    photo_relative_rotation,
+    rotation_about_z,
+    tilt_from_nadir_rad,
+)
+from .estimation import Hysteresis
+from .features import FeatureMatcher, Features
+from .keyframes import KeyframeSelector
+from .orientation import align_points, baseline_angle_rad
+from .params import Params
+from .poses import CameraPose, PoseBuffer
+from .records import Camera, Estimate, PairData, PairRecord, Rejection
+from .refinement import image_scale_baseline, orient_pair
+from .window import estimate_window
+
+# poses kept for interpolation: far more than a frame waits for its pose (max_pending_frames
+# frames) and than any gap max_pose_gap_s allows, while bounding memory on long flights
+POSE_SPAN_S = 30.0
+# A pair cannot tilt one optical axis against the other by more than the two tilts from nadir
+# together (triangle inequality on the sphere), nor climb or crab by more than half its forward
+# base. Beyond these the orientation is false - the mirror solution of near-planar ground, or
+# matches on moving water - and would bend the strip's trend.
+MAX_BASE_RATIO = 0.5
+ATTITUDE_SLACK_SIGMAS = 3.0
+
+
+@dataclass
+class _Keyframe:
+    stamp_ns: int
+    features: Features
+    pose: CameraPose
+
+
+@dataclass
+class _Strip:
+    strip_id: int
+    angle_rad: float | None = None
+    state: StripState = field(default_factory=StripState.start)
+    last_pair: PairData | None = None
+
+
+class Pipeline:
+    """Feed with :meth:`set_camera`, :meth:`add_pose`, :meth:`add_image`; each returns events
+    (:class:`Rejection`, :class:`PairRecord`, :class:`Estimate`).
+
+    ``on_pair`` is called with every pair the window takes, as the pipeline keeps it (its
+    orientation is refined in place later): a replay's post-flight analysis keeps them all.
+    """
+
+    def __init__(self, params: Params, camera: Camera | None = None,
+                 on_pair: Callable[[PairData], None] | None = None):
+        self.params = params
+        self._on_pair = on_pair
+        self.matcher = FeatureMatcher(params.feature_method, params.max_features,
+                                      params.feature_scale, params.ratio_test,
+                                      params.ransac_threshold_px, params.min_matches)
+        self.poses = PoseBuffer(POSE_SPAN_S, params.max_pose_gap_s, params.mount_xyzw,
+                                params.mount_xyz_m)
+        self.camera: Camera | None = None
+        self.selector: KeyframeSelector | None = None
+        self.window: deque[PairData] = deque(maxlen=params.window_pairs)
+        self.hysteresis = Hysteresis(params.hysteresis_on, params.hysteresis_off)
+        self.frames_received = 0
+        self.keyframes = 0
+        self.frames_skipped = 0
+        self.frames_dropped = 0
+        self.frames_rejected: Counter[str] = Counter()
+        self.poses_rejected: Counter[str] = Counter()
+        self.latest_estimate: Estimate | None = None
+        self.tilt_margin_deg = 0.0
+        self._pending: deque[tuple[int, np.ndarray]] = deque()
+        self._last_image_ns: int | None = None
+        self._previous: _Keyframe | None = None
+        self._strip: _Strip | None = None
+        self._strip_count = 0
+        if camera is not None:
+            self.set_camera(camera)
+
+    # -- inputs -------------------------------------------------------------------------------
+    def set_camera(self, camera: Camera) -> None:
+        """Set or update the intrinsics (a change of K or D restarts the window)."""
+        if self.camera is not None and np.array_equal(camera.K, self.camera.K) and \
+                np.array_equal(camera.D, self.camera.D) and \
+                (camera.width, camera.height) == (self.camera.width, self.camera.height):
+            return
+        if self.camera is not None:
+            self.reset()
+        p = self.params
+        self.camera = camera
+        self.selector = KeyframeSelector(camera.width, camera.height, camera.K, p.max_tilt_deg,
+                                         p.target_overlap, p.min_overlap,
+                                         p.max_heading_change_deg, p.ground_altitude_m)
+
+    def add_pose(self, stamp_ns: int, position_m, quaternion_xyzw) -> list:
+        """Buffer a pose of the pose frame (mount applied here); process frames it unblocks."""
+        reason = self.poses.add(stamp_ns, position_m, quaternion_xyzw)
+        if reason:
+            self.poses_rejected[reason] += 1
+        return self._drain(final=False)
+
+    def add_image(self, stamp_ns: int, gray: np.ndarray) -> list:
+        """Queue an 8-bit grayscale frame; it is processed once its pose can be interpolated."""
+        self.frames_received += 1
+        if self._last_image_ns is not None and stamp_ns <= self._last_image_ns:
+            return [self._reject(stamp_ns, 'out_of_order')]
+        self._last_image_ns = stamp_ns
+        self._pending.append((stamp_ns, gray))
+        while len(self._pending) > self.params.max_pending_frames:  # poses lag: oldest goes
+            self._pending.popleft()
+            self.frames_dropped += 1
+        return self._drain(final=False)
+
+    def reject_frame(self, stamp_ns: int, reason: str) -> Rejection:
+        """Count a frame an adapter could not decode (bad encoding, size mismatch...)."""
+        self.frames_received += 1
+        return self._reject(stamp_ns, reason)
+
+    def flush(self) -> list:
+        """Process every queued frame with the poses there are (end of a bag)."""
+        return self._drain(final=True)
+
+    def reset(self) -> None:
+        """Forget the window, the strips and the verdict (e.g. after a lens change)."""
+        self.window.clear()
+        self.hysteresis.reset()
+        self._pending.clear()
+        self._previous = None
+        self._strip = None
+        self.latest_estimate = None
+        self.tilt_margin_deg = 0.0
+        if self.selector is not None:
+            self.selector.reset()
+
+    # -- processing ---------------------------------------------------------------------------
+    def _reject(self, stamp_ns: int, reason: str) -> Rejection:
+        self.frames_rejected[reason] += 1
+        return Rejection(stamp_ns, reason)
+
+    def _drain(self, final: bool) -> list:
+        events = []
+        while self._pending and (final or self.poses.covers(self._pending[0][0])):
+            stamp_ns, gray = self._pending.popleft()
+            events += self._process(stamp_ns, gray)
+        return events
+
+    def _ensure_camera(self, gray: np.ndarray) -> bool:
+        p = self.params
+        if self.camera is None and p.fx > 0 and p.fy > 0:
+            self.set_camera(Camera(gray.shape[1], gray.shape[0],
+                                   camera_matrix(p.fx, p.fy, p.cx, p.cy)))
+        return self.camera is not None
+
+    def _photo(self, points_px: np.ndarray) -> np.ndarray:
+        """Pixels to photogrammetric normalized coordinates (y up), prior calibration removed."""
+        cam = self.camera
+        if cam.has_prior:
+            norm = cv2.undistortPoints(points_px.reshape(-1, 1, 2), cam.K,
+                                       np.asarray(cam.D, float)).reshape(-1, 2)
+        else:
+            norm = norm_from_px(points_px, cam.K)
+        return norm * np.array([1.0, -1.0])
+
+    def _process(self, stamp_ns: int, gray: np.ndarray) -> list:
+        if not self._ensure_camera(gray):
+            return [self._reject(stamp_ns, 'no_camera_info')]
+        if gray.shape != (self.camera.height, self.camera.width):
+            return [self._reject(stamp_ns, 'size_mismatch')]
+        pose = self.poses.at(stamp_ns)
+        if isinstance(pose, str):
+            return [self._reject(stamp_ns, pose)]
+        decision = self.selector.decide(pose, self.tilt_margin_deg)
+        if decision.action == 'reject':
+            return [self._reject(stamp_ns, decision.reason)]
+        if decision.action == 'skip':
+            self.frames_skipped += 1
+            return []
+        features = self.matcher.extract(gray)
+        if len(features.points_px) < self.params.min_matches:
+            return [self._reject(stamp_ns, 'textureless')]
+        keyframe = _Keyframe(stamp_ns, features, pose)
+        if decision.new_strip or self._previous is None or self._strip is None:
+            self._start_strip(keyframe)
+            return []
+        return self._add_pair(keyframe)
+
+    def _start_strip(self, keyframe: _Keyframe) -> None:
+        self._strip_count += 1
+        self._strip = _Strip(self._strip_count)
+        self._previous = keyframe
+        self.selector.accept(keyframe.pose, new_strip=True)
+        self.keyframes += 1
+
+    def _add_pair(self, keyframe: _Keyframe) -> list:
+        prev, strip, p = self._previous, self._strip, self.params
+        matches = self.matcher.match(prev.features, keyframe.features)
+        if not matches.ok:
+            key = 'textureless' if matches.reason.startswith('textureless') else 'few_matches'
+            return [self._reject(keyframe.stamp_ns, key)]
+        left = self._photo(prev.features.points_px[matches.idx_left])
+        right = self._photo(keyframe.features.points_px[matches.idx_right])
+        angle = baseline_angle_rad(left, right) if strip.angle_rad is None else strip.angle_rad
+        left, right = align_points(left, angle), align_points(right, angle)
+        if image_scale_baseline(left, right) < 1e-3:
+            return [self._reject(keyframe.stamp_ns, 'no_parallax')]
+        rz = rotation_about_z(angle)
+        relative = rz.T @ photo_relative_rotation(prev.pose.map_from_optical,
+                                                  keyframe.pose.map_from_optical) @ rz
+        pair = PairData(strip.strip_id, prev.stamp_ns, keyframe.stamp_ns, left, right,
+                        matches.idx_left, matches.idx_right,
+                        phi_omega_kappa_from_rotation(relative),
+                        index_in_strip=strip.state.pairs + 1)
+        kappa1_applied = self.latest_estimate.kappa1 if self.latest_estimate else 0.0
+        orient_pair(pair, kappa1_applied, self.camera.K[0, 0], p.robust_scale_px)
+        if not pair.ro.converged or pair.ro.inliers < p.min_matches // 2:
+            return [self._reject(keyframe.stamp_ns, 'orientation_failed')]
+        if not self._plausible(pair.ro, prev.pose, keyframe.pose):
+            return [self._reject(keyframe.stamp_ns, 'implausible_orientation')]
+        strip.angle_rad = angle
+        if strip.last_pair is not None:
+            s = scale_transfer(strip.last_pair, pair)
+            pair.scale = strip.last_pair.scale * (s if s is not None else 1.0)
+        strip.state.advance(pair)
+        strip.last_pair = pair
+        self.window.append(pair)
+        if self._on_pair is not None:
+            self._on_pair(pair)
+        self._previous = keyframe
+        self.selector.accept(keyframe.pose, new_strip=False)
+        self.keyframes += 1
+        ro = pair.ro
+        phi_n = strip.state.angles[0]
+        record = PairRecord(pair.stamp_left_ns, pair.stamp_right_ns, pair.strip_id,
+                            pair.index_in_strip, ro.bx, ro.by, ro.bz, ro.phi_rad, ro.omega_rad,
+                            ro.kappa_rad, ro.inliers, ro.residual_rms_px, pair.kappa1_applied,
+                            float(strip.state.centre[0]), float(strip.state.centre[2]), phi_n)
+        estimate = self._estimate(keyframe.stamp_ns)
+        return [record, estimate]
+
+    def _plausible(self, ro, left: CameraPose, right: CameraPose) -> bool:
+        """The pair's relative tilt ``arccos(cos phi cos omega)`` is within the two cameras'
+        tilts from nadir plus three attitude sigmas each - or within the tilt gate, whichever
+        is larger, so that a gimbal publishing its commanded angle (tilt ~0) cannot starve the
+        strip - and ``|b_y|, |b_z| <= 0.5 b_x``.
+        """
+        p = self.params
+        slack_rad = 2.0 * np.radians(ATTITUDE_SLACK_SIGMAS * p.attitude_accuracy_deg
+                                     + self.tilt_margin_deg)
+        bound_rad = max(tilt_from_nadir_rad(left.map_from_optical)
+                        + tilt_from_nadir_rad(right.map_from_optical) + slack_rad,
+                        np.radians(p.max_tilt_deg + self.tilt_margin_deg))
+        relative_tilt = np.arccos(np.clip(np.cos(ro.phi_rad) * np.cos(ro.omega_rad), -1, 1))
+        return bool(relative_tilt <= bound_rad and
+                    max(abs(ro.by), abs(ro.bz)) <= MAX_BASE_RATIO * abs(ro.bx))
+
+    def _estimate(self, stamp_ns: int) -> Estimate:
+        """The running window's estimate, with the debounced flag."""
+        result = estimate_window(list(self.window), self.camera, self.params, stamp_ns)
+        decision = result.attitude
+        # a pose attitude the images contradict cannot gate tilt to better than its own
+        # error: widen the gate by twice the per-frame error measured (relative RMS / sqrt 2)
+        measured = not decision.used and np.isfinite(decision.rms_deg)
+        self.tilt_margin_deg = 2.0 * decision.rms_deg / np.sqrt(2.0) if measured else 0.0
+        estimate = replace(result.estimate,
+                           detected=self.hysteresis.update(result.estimate.test_passed))
+        self.latest_estimate = estimate
+        return estimate

@@ -1,0 +1,61 @@
+"""Re-correct the points with the estimate (eq. 2) and re-orient until the trend is gone.
+
+Each pair keeps its matched points and remembers the ``kappa1_applied`` it was last corrected
+with. The estimator uses ``phi_j = -2 b_j (kappa1 - kappa1_applied_j)``, which is exact to first
+order in ``kappa1 - kappa1_applied``; re-orienting the pairs whose ``kappa1_applied`` lags the
+estimate removes the second-order shortfall of the linear formula (2-5 % at 8-21 px,
+docs/facts.md). Once the estimate has settled, only the newest pair is oriented per keyframe,
+which keeps the latency flat.
+"""
+
+import numpy as np
+
+from .conventions import correct_points
+from .orientation import solve_relative_orientation, triangulate_depths
+from .records import PairData
+
+
+def image_scale_baseline(left: np.ndarray, right: np.ndarray) -> float:
+    """Median x-parallax ``x - x'`` (normalized): base / height for the median ground point."""
+    return float(np.median(left[:, 0] - right[:, 0]))
+
+
+def orient_pair(pair: PairData, kappa1_applied: float, focal_px: float,
+                robust_scale_px: float) -> None:
+    """Correct the pair's points with ``kappa1_applied`` (paper convention) and solve its
+    relative orientation in place.
+    """
+    left = correct_points(pair.left, kappa1_applied)
+    right = correct_points(pair.right, kappa1_applied)
+    bx = image_scale_baseline(left, right)
+    initial = pair.ro.params if pair.ro is not None else None
+    pair.ro = solve_relative_orientation(left, right, bx, focal_px=focal_px,
+                                         robust_scale_px=robust_scale_px, initial=initial)
+    pair.kappa1_applied = kappa1_applied
+    pair.depth_left, pair.depth_right = triangulate_depths(left, right, pair.ro)
+
+
+def is_stale(pair: PairData, kappa1: float, tolerance: float, kappa_floor: float) -> bool:
+    """True when ``pair.kappa1_applied`` differs from ``kappa1`` by more than the tolerance.
+
+    ``kappa_floor`` (the kappa1 of a negligible corner shift) stops endless re-orienting of
+    distortion-free pairs whose estimate only wanders in the noise.
+    """
+    return abs(pair.kappa1_applied - kappa1) > tolerance * max(abs(kappa1), kappa_floor)
+
+
+def refine(pairs: list[PairData], estimate, focal_px: float, robust_scale_px: float,
+           tolerance: float, kappa_floor: float, max_iterations: int):
+    """Alternate ``estimate(pairs)`` and re-orientation of stale pairs; return (estimate, rounds).
+
+    ``estimate`` returns an object with a ``kappa1`` attribute.
+    """
+    result = estimate(pairs)
+    for rounds in range(max_iterations):
+        stale = [p for p in pairs if is_stale(p, result.kappa1, tolerance, kappa_floor)]
+        if not stale:
+            return result, rounds
+        for pair in stale:
+            orient_pair(pair, result.kappa1, focal_px, robust_scale_px)
+        result = estimate(pairs)
+    return result, max_iterations

@@ -1,0 +1,70 @@
+"""kappa1 of a window of oriented pairs: the phi reference, refinement, both trends, the test.
+
+:func:`estimate_window` serves the running pipeline (its sliding window, every keyframe) and the
+post-flight analysis (one strip, a whole flight) alike. It keeps no state: the debounced flag
+and the widened tilt gate belong to :class:`radist_ros.core.pipeline.Pipeline`.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .conventions import corner_distortion_px, kappa1_from_corner_px, opencv_k1_from_kappa1
+from .estimation import AttitudeDecision, decide_attitude_reference, detection_test, fit_trends
+from .params import Params
+from .records import Camera, Estimate, PairData
+from .refinement import refine
+
+# the kappa1 of this corner shift is the scale below which a pair's correction counts as
+# current however far the estimate wanders in the noise (see refinement.is_stale)
+NEGLIGIBLE_CORNER_PX = 0.5
+
+
+@dataclass(frozen=True)
+class WindowResult:
+    """The window's estimate (``detected`` = its own test result) and the phi reference used."""
+
+    estimate: Estimate
+    attitude: AttitudeDecision
+
+
+def estimate_window(pairs: list[PairData], camera: Camera, params: Params,
+                    stamp_ns: int) -> WindowResult:
+    """Estimate kappa1 from ``pairs`` (re-orienting the stale ones in place) and test it."""
+    p, cam = params, camera
+    decision = decide_attitude_reference([q.observation() for q in pairs],
+                                         p.attitude_accuracy_deg, p.straight_flight_sigma_deg,
+                                         p.attitude_check_factor, p.use_attitude)
+    sigma_ref = np.radians(np.sqrt(2.0) * p.attitude_accuracy_deg if decision.used
+                           else p.straight_flight_sigma_deg)
+    model_floor = kappa1_from_corner_px(p.model_error_corner_px, cam.width, cam.height, cam.K)
+
+    def estimate(window):
+        return fit_trends([q.observation() for q in window], sigma_ref, decision.used,
+                          p.model_error_rel, model_floor)
+
+    floor = kappa1_from_corner_px(NEGLIGIBLE_CORNER_PX, cam.width, cam.height, cam.K)
+    fits, _ = refine(pairs, estimate, cam.K[0, 0], p.robust_scale_px, p.refine_tolerance,
+                     floor, p.refine_max_iterations)
+    best = fits.best
+    corner = corner_distortion_px(best.kappa1, cam.width, cam.height, cam.K)
+    corner_std = abs(corner_distortion_px(best.std, cam.width, cam.height, cam.K))
+    test = detection_test(best, fits.phi, fits.bz, corner, p.detect_p_value, p.detect_min_r2,
+                          p.detect_min_corner_px, p.detect_min_pairs, len(pairs))
+    prior = cam.prior_kappa1()
+    total = prior + best.kappa1
+    strips = len({q.strip_id for q in pairs})
+    estimate = Estimate(
+        stamp_ns=stamp_ns, kappa1=best.kappa1, kappa1_std=best.std,
+        kappa1_phi=fits.phi.kappa1, kappa1_phi_std=fits.phi.std, kappa1_bz=fits.bz.kappa1,
+        kappa1_bz_std=fits.bz.std,
+        k1_opencv=opencv_k1_from_kappa1(total, cam.width, cam.height, cam.K),
+        corner_distortion_px=corner, corner_distortion_std_px=corner_std,
+        method=fits.names + '/' + ('attitude_reference' if decision.used
+                                   else 'straight_flight'),
+        attitude_reason=decision.reason, pairs_in_window=len(pairs),
+        frames_in_window=len(pairs) + strips, phi_slope=-2.0 * fits.phi.kappa1,
+        p_value=test.p_value, trend_r2=test.trend_r2, bz_agrees=test.bz_agrees,
+        test_passed=test.passed, test_failed=tuple(test.failed), detected=test.passed,
+        prior_kappa1=prior, kappa1_total=total)
+    return WindowResult(estimate, decision)

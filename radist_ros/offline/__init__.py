@@ -1,0 +1,14 @@
+"""After the flight, from files: replay of bags, its analysis and report, the simulator, photos.
+
+May import the core and :mod:`radist_ros.bags`, never rclpy. The public API is the modules
+below; none is imported until used (the report brings in matplotlib).
+"""
+
+__all__ = [
+    'replay',    # bags through the pipeline; summary, table, report, results bag; many bags
+    'analysis',  # post-flight: every pair kept, strips and flight estimated, report data
+    'report',    # renders the report (matplotlib PNGs, one self-contained HTML)
+    'simulate',  # a rendered strip with known distortion, written as a bag with its truth
+    'geotag',    # geotagged photos (EXIF, XMP) to intrinsics, ENU poses and a bag
+    'table',     # kappa1 from a continuous relative orientation table (Duan Table I)
+]

@@ -1,0 +1,217 @@
+"""Post-flight analysis of one replayed flight: what a report and a summary need after the run.
+
+A :class:`FlightAnalysis` is fed as the pipeline runs - its events (:meth:`collect`), every pair
+the window takes (:meth:`keep_pair`, the pipeline's ``on_pair``), the pose track and the frames
+seen - and afterwards estimates each strip and the whole flight on their own
+(:func:`~radist_ros.core.window.estimate_window`, no hysteresis), chains every strip before and
+after correction (Duan Fig. 8 and 9) and draws the radial profiles. It keeps every oriented pair
+(about 40 kB each), which a replay can afford and the live node does not do.
+:mod:`radist_ros.offline.report` renders the :class:`ReportData` it assembles.
+"""
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..core.chaining import chain, scale_transfer
+from ..core.conventions import (
+    corner_distortion_px,
+    corner_radius_norm,
+    polynomial_profile_px,
+    radial_profile_px,
+)
+from ..core.params import Params
+from ..core.records import Camera, Estimate, PairData, PairRecord, Rejection
+from ..core.refinement import orient_pair
+from ..core.window import estimate_window
+
+SKIPPED = 'skipped'  # status of a frame neither used nor rejected (overlap, or a lone strip start)
+KEYFRAME = 'keyframe'
+
+
+@dataclass(frozen=True)
+class StripTrend:
+    """One strip's continuous orientation (rows bx, by, bz, phi, omega, kappa per image,
+    against its first image, as :func:`radist_ros.core.chaining.chain`) before and after the
+    points are corrected with the estimate.
+    """
+
+    strip_id: int
+    before: np.ndarray
+    after: np.ndarray
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A radial profile curve: correction ``r_ideal - r_dist`` (px) at distorted radii (px)."""
+
+    label: str
+    radii_px: np.ndarray
+    correction_px: np.ndarray
+    std_px: np.ndarray | None = None
+    style: str = '-'
+
+
+@dataclass
+class ReportData:
+    """Everything the flight report draws (times in s from the first message)."""
+
+    title: str
+    summary: dict
+    estimate_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    estimate_kappa1: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    estimate_std: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    estimate_detected: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    kappa1_to_corner_px: float = float('nan')
+    truth_kappa1: float | None = None
+    trends: list[StripTrend] = field(default_factory=list)
+    profiles: list[Profile] = field(default_factory=list)
+    frames_east_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    frames_north_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    frames_status: list[str] = field(default_factory=list)
+
+
+def chain_corrected(pairs: list[PairData], kappa1_applied: float, focal_px: float,
+                    robust_scale_px: float) -> np.ndarray:
+    """:func:`~radist_ros.core.chaining.chain` of one strip's consecutive pairs re-oriented
+    with ``kappa1_applied`` (paper convention; 0 = the points as imaged), the scale transferred
+    again. The pairs themselves are left as they are (copies are oriented), so before/after
+    views of one strip agree on everything but the correction (Duan Fig. 8 and 9).
+    """
+    oriented: list[PairData] = []
+    for pair in pairs:
+        copy = replace(pair)
+        orient_pair(copy, kappa1_applied, focal_px, robust_scale_px)
+        s = scale_transfer(oriented[-1], copy) if oriented else None
+        copy.scale = oriented[-1].scale * (s if s is not None else 1.0) if oriented else 1.0
+        oriented.append(copy)
+    return chain(oriented)
+
+
+class FlightAnalysis:
+    """The replay's record of one flight and the estimates made from all of it."""
+
+    def __init__(self, params: Params):
+        self.params = params
+        self.pair_records: list[PairRecord] = []
+        self.estimates: list[Estimate] = []
+        self.frame_status: dict[int, str] = {}
+        self.pose_stamps: list[int] = []
+        self.pose_east_north: list[tuple[float, float]] = []
+        self._pairs: list[PairData] = []
+
+    # -- fed during the run -------------------------------------------------------------------
+    def keep_pair(self, pair: PairData) -> None:
+        """Keep a pair the pipeline's window took (pass as the pipeline's ``on_pair``)."""
+        self._pairs.append(pair)
+
+    def add_pose_position(self, stamp_ns: int, position_m: np.ndarray) -> None:
+        """A pose's position for the map of image centres (non-finite ones are left out)."""
+        if np.all(np.isfinite(position_m)):
+            self.pose_stamps.append(stamp_ns)
+            self.pose_east_north.append((float(position_m[0]), float(position_m[1])))
+
+    def saw_frame(self, stamp_ns: int) -> None:
+        """A frame arrived; it stays 'skipped' unless an event says otherwise."""
+        self.frame_status.setdefault(stamp_ns, SKIPPED)
+
+    def collect(self, events) -> None:
+        """Record the pipeline's events: pairs, estimates, rejections."""
+        for event in events:
+            if isinstance(event, PairRecord):
+                self.pair_records.append(event)
+                self.frame_status[event.stamp_left_ns] = KEYFRAME
+                self.frame_status[event.stamp_right_ns] = KEYFRAME
+            elif isinstance(event, Estimate):
+                self.estimates.append(event)
+            elif isinstance(event, Rejection) and \
+                    self.frame_status.get(event.stamp_ns) != KEYFRAME:
+                self.frame_status[event.stamp_ns] = event.reason
+
+    # -- after the run ------------------------------------------------------------------------
+    def strips(self) -> dict[int, list[PairData]]:
+        """Every kept pair, by strip id, in flight order."""
+        strips: dict[int, list[PairData]] = {}
+        for pair in self._pairs:
+            strips.setdefault(pair.strip_id, []).append(pair)
+        return strips
+
+    def combined_estimates(self, camera: Camera | None) -> tuple[list[dict], Estimate | None]:
+        """Each strip of two pairs or more on its own, then all pairs of the flight together
+        (the per-pair increments combine across strips, Duan eq. 10 summed over strips).
+        ``test_passed`` is each one's detection test, without hysteresis.
+        """
+        if camera is None or len(self._pairs) < 2:
+            return [], None
+        stamp = self._pairs[-1].stamp_right_ns
+        per_strip = []
+        for strip_id, pairs in sorted(self.strips().items()):
+            if len(pairs) < 2:
+                continue
+            est = estimate_window(pairs, camera, self.params, stamp).estimate
+            per_strip.append({'strip': strip_id, 'pairs': len(pairs), 'kappa1': est.kappa1,
+                              'kappa1_std': est.kappa1_std,
+                              'corner_distortion_px': est.corner_distortion_px,
+                              'test_passed': est.test_passed})
+        return per_strip, estimate_window(self._pairs, camera, self.params, stamp).estimate
+
+    def report_data(self, title: str, summary: dict, truth_kappa1: float | None,
+                    camera: Camera | None, best: Estimate | None, t0_ns: int) -> ReportData:
+        """What the report draws: the estimates over time, the map of frames by status, each
+        strip's trends before and after correction with ``best``, the radial profiles.
+        """
+        data = ReportData(title=title, summary=summary, truth_kappa1=truth_kappa1)
+        if self.estimates:
+            data.estimate_times_s = np.array([(e.stamp_ns - t0_ns) / 1e9
+                                              for e in self.estimates])
+            data.estimate_kappa1 = np.array([e.kappa1 for e in self.estimates])
+            data.estimate_std = np.array([e.kappa1_std for e in self.estimates])
+            data.estimate_detected = np.array([e.detected for e in self.estimates])
+        self._frame_map(data)
+        if camera is None or best is None:
+            return data
+        f = camera.K[0, 0]
+        data.kappa1_to_corner_px = corner_distortion_px(1.0, camera.width, camera.height,
+                                                        camera.K)
+        for strip_id, pairs in sorted(self.strips().items()):
+            data.trends.append(StripTrend(
+                strip_id, chain_corrected(pairs, 0.0, f, self.params.robust_scale_px),
+                chain_corrected(pairs, best.kappa1, f, self.params.robust_scale_px)))
+        data.profiles = radial_profiles(camera, best, truth_kappa1)
+        return data
+
+    def _frame_map(self, data: ReportData) -> None:
+        """Image centres interpolated from the pose track, with each frame's status."""
+        stamps = sorted(self.frame_status)
+        if not stamps or not self.pose_stamps:
+            return
+        en = np.array(self.pose_east_north)
+        t = np.array(self.pose_stamps, dtype=float)
+        order = np.argsort(t)
+        inside = (np.array(stamps) >= t[order[0]]) & (np.array(stamps) <= t[order[-1]])
+        data.frames_east_m = np.where(inside, np.interp(stamps, t[order], en[order, 0]), np.nan)
+        data.frames_north_m = np.where(inside, np.interp(stamps, t[order], en[order, 1]),
+                                       np.nan)
+        data.frames_status = [self.frame_status[s] for s in stamps]
+
+
+def radial_profiles(camera: Camera, best: Estimate, truth_kappa1: float | None
+                    ) -> list[Profile]:
+    """The estimate's radial profile (on top of the CameraInfo calibration) with its 1-sigma
+    band, the calibration's own, and the truth when known, from the centre to the corner.
+    """
+    f = camera.K[0, 0]
+    radii = np.linspace(0.0, corner_radius_norm(camera.width, camera.height, camera.K) * f, 200)
+    prior = np.asarray(camera.D, float)[[0, 1, 4]]
+    profiles = [
+        Profile(f'estimate{" (CameraInfo calibration + residual)" if camera.has_prior else ""}, '
+                f'kappa1 {best.kappa1:.4g} +- {best.kappa1_std:.2g}',
+                radii, polynomial_profile_px(prior, radii, f, best.kappa1),
+                np.abs(radial_profile_px(best.kappa1_std, radii, f))),
+        Profile('calibration in CameraInfo' + ('' if camera.has_prior else ' (none: D = 0)'),
+                radii, polynomial_profile_px(prior, radii, f), style='--'),
+    ]
+    if truth_kappa1 is not None:
+        profiles.append(Profile('truth (simulation)', radii,
+                                radial_profile_px(truth_kappa1, radii, f), style=':'))
+    return profiles

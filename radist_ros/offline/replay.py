@@ -1,0 +1,324 @@
+"""Replay recorded bags through the pipeline; write the summary, the table, the report.
+
+The bag adapter: it reads messages in time order, converts them
+(:mod:`radist_ros.bags.messages`) and feeds one :class:`~radist_ros.core.pipeline.Pipeline`,
+exactly as the live node does; a :class:`~radist_ros.offline.analysis.FlightAnalysis` keeps
+what the outputs need. Per bag it writes ``summary.json``, ``estimates.csv``, ``report.html``
+with its PNG plots and optionally a results bag; a bag damaged part-way still gets all of them
+for everything before the damage, the summary marked ``partial``. Several bags run in parallel
+processes, each into its own folder, with an ``index.json`` saying which succeeded and why the
+others failed.
+"""
+
+import csv
+import io
+import json
+import os
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from ..bags import io as bagio
+from ..bags.messages import (
+    COMPRESSED_TYPE,
+    ImageError,
+    camera_from_info,
+    compressed_to_gray,
+    image_to_gray,
+    pose_from_msg,
+    stamp_ns,
+)
+from ..bags.salvage import open_salvage
+from ..core.conventions import CONVENTIONS
+from ..core.params import Params
+from ..core.pipeline import Pipeline
+from ..core.records import Estimate, PairRecord
+from .analysis import FlightAnalysis, ReportData
+from .report import write_report
+from .simulate import truth_path
+
+CSV_COLUMNS = ('stamp_ns', 'strip', 'index_in_strip', 'bx', 'by', 'bz', 'phi_rad', 'omega_rad',
+               'kappa_rad', 'inliers', 'residual_rms_px', 'cum_bx', 'cum_phi_rad', 'cum_bz',
+               'kappa1', 'kappa1_std', 'detected')
+
+
+def write_atomic(path: Path, data: str | bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path`` and rename it into place, so an
+    interrupted run never leaves a half-written file.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix='.tmp')
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def estimates_csv(pairs: list[PairRecord], estimates: list[Estimate]) -> str:
+    """One row per keyframe pair: its orientation, the strip's cumulative values, and the
+    estimate made at that keyframe (kappa1 in the paper's convention).
+    """
+    by_stamp = {e.stamp_ns: e for e in estimates}
+    out = io.StringIO()
+    writer = csv.writer(out)
+    writer.writerow(CSV_COLUMNS)
+    for p in pairs:
+        e = by_stamp.get(p.stamp_right_ns)
+        writer.writerow([p.stamp_right_ns, p.strip_id, p.index_in_strip, p.bx, p.by, p.bz,
+                         p.phi_rad, p.omega_rad, p.kappa_rad, p.inliers, p.residual_rms_px,
+                         p.cum_bx, p.cum_phi_rad, p.cum_bz,
+                         e.kappa1 if e else '', e.kappa1_std if e else '',
+                         e.detected if e else ''])
+    return out.getvalue()
+
+
+class Replay:
+    """Feeds one bag's messages to a pipeline; its analysis keeps what the outputs need."""
+
+    def __init__(self, bag: Path, params: Params):
+        self.bag = bag
+        self.params = params
+        self.analysis = FlightAnalysis(params)
+        self.pipeline = Pipeline(params, on_pair=self.analysis.keep_pair)
+        self.first_ns: int | None = None
+        self.last_ns: int | None = None
+        self.error = ''
+        self.strip_estimates: list[dict] = []
+        self.flight_estimate: Estimate | None = None
+
+    @property
+    def pairs(self) -> list[PairRecord]:
+        return self.analysis.pair_records
+
+    @property
+    def estimates(self) -> list[Estimate]:
+        return self.analysis.estimates
+
+    def feed(self, topic: str, msgtype: str, time_ns: int, msg, topics: bagio.Topics) -> None:
+        """Convert one bag message and hand it to the pipeline."""
+        self.first_ns = time_ns if self.first_ns is None else self.first_ns
+        self.last_ns = time_ns
+        pipe, analysis = self.pipeline, self.analysis
+        if topic == topics.camera_info:
+            camera = camera_from_info(msg)
+            if camera is not None:
+                pipe.set_camera(camera)
+            return
+        if topic == topics.pose:
+            stamp, position, quaternion = pose_from_msg(msg, msgtype)
+            analysis.add_pose_position(stamp, position)
+            analysis.collect(pipe.add_pose(stamp, position, quaternion))
+            return
+        stamp = stamp_ns(msg.header)
+        analysis.saw_frame(stamp)
+        try:
+            gray = compressed_to_gray(msg) if msgtype == COMPRESSED_TYPE else image_to_gray(msg)
+        except ImageError as err:
+            analysis.collect([pipe.reject_frame(stamp, err.reason)])
+            return
+        analysis.collect(pipe.add_image(stamp, gray))
+
+    def finish(self) -> None:
+        self.analysis.collect(self.pipeline.flush())
+        self.strip_estimates, self.flight_estimate = self.analysis.combined_estimates(
+            self.pipeline.camera)
+
+    def summary(self) -> dict:
+        pipe = self.pipeline
+        last = self.estimates[-1] if self.estimates else None
+        nan = float('nan')
+        duration = (self.last_ns - self.first_ns) / 1e9 if self.first_ns is not None else 0.0
+        return {
+            'bag': str(self.bag),
+            'bag_name': self.bag.name,
+            'partial': bool(self.error),
+            'error': self.error,
+            'duration_s': duration,
+            'kappa1': last.kappa1 if last else nan,
+            'kappa1_std': last.kappa1_std if last else nan,
+            'kappa1_phi': last.kappa1_phi if last else nan,
+            'kappa1_phi_std': last.kappa1_phi_std if last else nan,
+            'kappa1_bz': last.kappa1_bz if last else nan,
+            'kappa1_bz_std': last.kappa1_bz_std if last else nan,
+            'k1_opencv': last.k1_opencv if last else nan,
+            'detected': bool(last.detected) if last else False,
+            'corner_distortion_px': last.corner_distortion_px if last else nan,
+            'method': last.method if last else 'none: no pair was oriented',
+            'frames_received': pipe.frames_received,
+            'frames_used': pipe.keyframes,
+            'frames_skipped_overlap': pipe.frames_skipped,
+            'frames_dropped': pipe.frames_dropped,
+            'frames_rejected': dict(pipe.frames_rejected),
+            'poses_rejected': dict(pipe.poses_rejected),
+            'pairs': len(self.pairs),
+            'strips': len({p.strip_id for p in self.pairs}),
+            'strip_estimates': self.strip_estimates,
+            'flight_estimate': self.flight_estimate.as_dict() if self.flight_estimate else None,
+            'conventions': CONVENTIONS,
+            'last_estimate': last.as_dict() if last else None,
+        }
+
+    def report_data(self, summary: dict, truth_kappa1: float | None) -> ReportData:
+        """Everything the report draws (see :mod:`radist_ros.offline.analysis`)."""
+        best = self.flight_estimate or (self.estimates[-1] if self.estimates else None)
+        return self.analysis.report_data(self.bag.name, summary, truth_kappa1,
+                                         self.pipeline.camera, best, self.first_ns or 0)
+
+
+def _truth_kappa1(bag: Path) -> float | None:
+    """kappa1 from the simulator's ``<bag>.truth.json`` beside the bag, when there is one."""
+    path = truth_path(bag)
+    if not path.exists():
+        return None
+    try:
+        return float(json.loads(path.read_text())['kappa1'])
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _progress(reader, topics: bagio.Topics, label: str, quiet: bool):
+    """A tqdm bar over the bag's messages (frames, strips, rate); off when not a terminal."""
+    from tqdm import tqdm
+
+    wanted = {topics.image, topics.pose, topics.camera_info}
+    total = sum(c.msgcount for c in reader.connections if c.topic in wanted)
+    return tqdm(total=total, desc=label, unit='msg', disable=True if quiet else None,
+                mininterval=0.5, leave=False)
+
+
+def open_any(bag: Path):
+    """(reader, salvage note): rosbags' reader, or for a bag it refuses (cut-off mcap or
+    sqlite3) the salvage reader and a note saying so; BagError when neither can read it.
+    """
+    try:
+        return bagio.open_reader([bag]), ''
+    except bagio.BagError as err:
+        reader = open_salvage(bag, str(err))
+        return reader, (f'rosbags could not open the bag ({err}); read in file order up to '
+                        f'the damage ({reader.damage or "none found"})')
+
+
+def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None = None,
+               pose_topic: str | None = None, camera_info_topic: str | None = None,
+               write_bag: Path | None = None, quiet: bool = True, report: bool = True) -> dict:
+    """Run a bag through the pipeline; write ``out_dir/summary.json``, ``estimates.csv``,
+    ``report.html`` with its PNGs (unless ``report`` is false) and, with ``write_bag``, a
+    results bag. Returns the summary.
+
+    Raises :class:`bagio.BagError` for a bag that cannot be used at all; a bag damaged part-way
+    gets its partial outputs written first, then the error is raised.
+    """
+    if write_bag is not None and write_bag.exists():
+        raise bagio.BagError(f'{write_bag} exists already (results bag)')
+    reader, salvage_note = open_any(bag)
+    try:
+        topics = bagio.find_topics(reader, image_topic, pose_topic, camera_info_topic)
+        run = Replay(bag, params)
+        bar = _progress(reader, topics, bag.name, quiet)
+        try:
+            for topic, msgtype, time_ns, msg in bagio.read_messages(reader, topics):
+                run.feed(topic, msgtype, time_ns, msg, topics)
+                bar.update()
+                if topic == topics.image:
+                    bar.set_postfix(frames=run.pipeline.frames_received, refresh=False,
+                                    strips=run.pairs[-1].strip_id if run.pairs else 0)
+        except bagio.BagError as err:
+            run.error = str(err)
+        finally:
+            bar.close()
+        run.finish()
+    finally:
+        reader.close()
+    summary = run.summary()
+    if salvage_note:
+        summary['salvage'] = salvage_note
+    truth = _truth_kappa1(bag)
+    if truth is not None:
+        summary['truth_kappa1'] = truth
+    summary['outputs'] = ['summary.json', 'estimates.csv']
+
+    def write_summary():
+        write_atomic(out_dir / 'summary.json', json.dumps(summary, indent=1, default=float))
+
+    write_summary()  # first, so that nothing below can lose the numbers
+    write_atomic(out_dir / 'estimates.csv', estimates_csv(run.pairs, run.estimates))
+    try:
+        if report:
+            write_report(run.report_data(summary, truth), out_dir, write_atomic)
+            summary['outputs'].append('report.html')
+        if write_bag is not None:
+            bagio.write_results_bag(write_bag, run.pairs, run.estimates)
+            summary['results_bag'] = str(write_bag)
+    except Exception as err:  # a failing report or bag must not cost the summary
+        failure = f'writing the outputs failed: {type(err).__name__}: {err}'
+        run.error = f'{run.error}; {failure}' if run.error else failure
+        summary['partial'], summary['error'] = True, run.error
+    write_summary()
+    if run.error:
+        raise bagio.BagError(f'{run.error} (partial results in {out_dir})')
+    if not run.estimates:
+        raise bagio.BagError(f'no estimate: {summary["frames_used"]} keyframes, rejected '
+                             f'{summary["frames_rejected"] or "none"} (summary in {out_dir})')
+    return summary
+
+
+def _replay_job(job: dict) -> dict:
+    """One bag of :func:`replay_many` (runs in a worker process): an index entry."""
+    entry = {'bag': str(job['bag']), 'out': str(job['out_dir'])}
+    started = time.perf_counter()
+    try:
+        summary = replay_bag(job['bag'], job['params'], job['out_dir'], *job['topics'],
+                             write_bag=job['write_bag'], quiet=job['quiet'])
+        entry.update(ok=True, error='', kappa1=summary['kappa1'],
+                     kappa1_std=summary['kappa1_std'], detected=summary['detected'],
+                     corner_distortion_px=summary['corner_distortion_px'],
+                     frames=summary['frames_received'])
+    except bagio.BagError as err:
+        entry.update(ok=False, error=str(err))
+    except Exception as err:  # one bad bag must not stop the others; keep the reason
+        entry.update(ok=False, error=f'{type(err).__name__}: {err}')
+    entry['seconds'] = time.perf_counter() - started
+    return entry
+
+
+def output_dirs(bags: list[Path], out_root: Path) -> list[Path]:
+    """One folder per bag under ``out_root``, named after the bag (``_2``... on clashes)."""
+    dirs, seen = [], set()
+    for bag in bags:
+        name = bag.name.removesuffix('.bag') or 'bag'
+        candidate, n = name, 1
+        while candidate in seen:
+            n += 1
+            candidate = f'{name}_{n}'
+        seen.add(candidate)
+        dirs.append(out_root / candidate)
+    return dirs
+
+
+def replay_many(bags: list[Path], params: Params, out_root: Path, jobs: int = 1,
+                topics: tuple = (None, None, None), write_bag_name: str | None = None,
+                on_done=None) -> list[dict]:
+    """Replay several bags, ``jobs`` at a time in worker processes; write
+    ``out_root/index.json`` (one entry per bag: ok, error, kappa1...) and return the entries.
+
+    ``on_done(entry)`` is called as each bag finishes. With ``write_bag_name`` each bag's
+    results bag goes to ``<its folder>/<write_bag_name>``.
+    """
+    work = [{'bag': bag, 'params': params, 'out_dir': out_dir, 'topics': topics,
+             'write_bag': out_dir / write_bag_name if write_bag_name else None,
+             'quiet': True}
+            for bag, out_dir in zip(bags, output_dirs(bags, out_root), strict=True)]
+    entries: list[dict] = [{}] * len(work)
+    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+        futures = [pool.submit(_replay_job, job) for job in work]
+        for i, future in enumerate(futures):
+            entries[i] = future.result()
+            if on_done is not None:
+                on_done(entries[i])
+            write_atomic(out_root / 'index.json', json.dumps(
+                {'bags': [e for e in entries if e]}, indent=1, default=float))
+    return entries

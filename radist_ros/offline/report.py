@@ -1,0 +1,214 @@
+"""The flight report: PNG plots and one self-contained ``report.html`` (images embedded).
+
+Rendering only: :mod:`radist_ros.offline.analysis` assembles the
+:class:`~radist_ros.offline.analysis.ReportData` from what the pipeline produced. Plots are drawn
+with matplotlib's Agg backend (no display needed). Every axis names its unit and convention;
+kappa1 is the paper's (correction model, normalized, positive = barrel) and the radial profile
+is ``r_ideal - r_dist`` in pixels, signed the same way.
+"""
+
+import base64
+import html
+import io
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .analysis import ReportData  # noqa: E402
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format='png', dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _finish(fig, ax, xlabel: str, ylabel: str, title: str, zero_line: bool = True) -> bytes:
+    """Label the axes, draw y = 0 when asked, and return the figure as PNG bytes."""
+    if zero_line:
+        ax.axhline(0.0, color='grey', linewidth=0.6)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _empty(fig, ax, text: str) -> None:
+    ax.text(0.5, 0.5, text, ha='center', va='center', transform=ax.transAxes)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def _trend_plot(data: ReportData, column: int, scale: float, ylabel: str, title: str) -> bytes:
+    """(phi)_n or (b_z)_n against (b_x)_n, before (open) and after (filled) correction."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    if not data.trends:
+        _empty(fig, ax, 'no strip was oriented')
+    for i, trend in enumerate(data.trends):
+        colour = f'C{i % 10}'
+        for rows, marker, fill, label in ((trend.before, 'o', 'none', 'before'),
+                                          (trend.after, 's', colour, 'after')):
+            ax.plot(rows[:, 0], rows[:, column] * scale, marker=marker, color=colour,
+                    markerfacecolor=fill, linestyle='--' if label == 'before' else '-',
+                    label=f'strip {trend.strip_id} {label} correction')
+    if data.trends:
+        ax.legend(fontsize=7, ncol=2)
+    return _finish(fig, ax, 'cumulative baseline (b_x)_n, image scale (base / height of the '
+                   'first pair)', ylabel, title)
+
+
+def _kappa_plot(data: ReportData) -> bytes:
+    """kappa1 at every keyframe with its one-sigma band; detected keyframes marked."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    t, k, s = data.estimate_times_s, data.estimate_kappa1, data.estimate_std
+    if len(t) == 0:
+        _empty(fig, ax, 'no estimate')
+    else:
+        ax.fill_between(t, k - s, k + s, color='C0', alpha=0.25, label='estimate +- 1 sigma')
+        ax.plot(t, k, color='C0', marker='.', label='kappa1 (window estimate)')
+        detected = np.asarray(data.estimate_detected, bool)
+        ax.plot(t[detected], k[detected], 'o', color='C3', markerfacecolor='none',
+                label='distortion detected')
+        if data.truth_kappa1 is not None:
+            ax.axhline(data.truth_kappa1, color='k', linestyle=':', label='truth')
+        if np.isfinite(data.kappa1_to_corner_px) and data.kappa1_to_corner_px != 0:
+            factor = data.kappa1_to_corner_px
+            second = ax.secondary_yaxis('right', functions=(lambda x: x * factor,
+                                                            lambda y: y / factor))
+            second.set_ylabel('corner correction, px (+ = barrel)')
+        ax.legend(fontsize=7)
+    return _finish(fig, ax, 'time since the first message, s',
+                   'kappa1 (paper convention, normalized)', 'kappa1 over the flight',
+                   zero_line=len(t) > 0)
+
+
+def _profile_plot(data: ReportData) -> bytes:
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for i, prof in enumerate(data.profiles):
+        ax.plot(prof.radii_px, prof.correction_px, prof.style, color=f'C{i}', label=prof.label)
+        if prof.std_px is not None:
+            ax.fill_between(prof.radii_px, prof.correction_px - prof.std_px,
+                            prof.correction_px + prof.std_px, color=f'C{i}', alpha=0.2)
+    if not data.profiles:
+        _empty(fig, ax, 'no estimate')
+    else:
+        ax.legend(fontsize=7)
+    return _finish(fig, ax, 'distorted radius from the principal point, px',
+                   'radial correction r_ideal - r_dist, px\n(+ = barrel, - = pincushion)',
+                   'radial distortion profile')
+
+
+def _map_plot(data: ReportData) -> bytes:
+    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    statuses = np.array(data.frames_status)
+    east, north = np.asarray(data.frames_east_m), np.asarray(data.frames_north_m)
+    kinds = sorted(set(data.frames_status), key=lambda k: (k != 'keyframe', k))
+    for i, kind in enumerate(kinds):
+        sel = (statuses == kind) & np.isfinite(east)
+        ax.scatter(east[sel], north[sel], s=28 if kind == 'keyframe' else 14,
+                   marker='o' if kind == 'keyframe' else 'x', color=f'C{i % 10}',
+                   label=f'{kind} ({int((statuses == kind).sum())})')
+    if not kinds:
+        _empty(fig, ax, 'no frame')
+    else:
+        ax.legend(fontsize=7)
+        ax.set_aspect('equal', adjustable='datalim')
+    return _finish(fig, ax, 'east, m (pose frame)', 'north, m (pose frame)',
+                   'image centres: keyframes and why other frames were not used',
+                   zero_line=False)
+
+
+def render_plots(data: ReportData) -> dict[str, bytes]:
+    """PNG bytes of every plot, by name (the PNG file names and the figure ids)."""
+    return {
+        'phi_trend': _trend_plot(data, 3, 1e3, '(phi)_n, mrad',
+                                 'Relative angle (phi)_n along the strip (Duan Fig. 8)'),
+        'bz_trend': _trend_plot(data, 2, 1e3, '(b_z)_n, 1e-3 image scale',
+                                'Relative height (b_z)_n along the strip (Duan Fig. 9)'),
+        'kappa1_over_flight': _kappa_plot(data),
+        'radial_profile': _profile_plot(data),
+        'keyframe_map': _map_plot(data),
+    }
+
+
+def _table(summary: dict) -> str:
+    keys = ('bag', 'partial', 'error', 'duration_s', 'kappa1', 'kappa1_std', 'kappa1_phi',
+            'kappa1_phi_std', 'kappa1_bz', 'kappa1_bz_std', 'k1_opencv', 'corner_distortion_px',
+            'detected', 'method',
+            'frames_received', 'frames_used', 'frames_skipped_overlap', 'frames_rejected',
+            'poses_rejected', 'pairs', 'strips')
+    rows = ''.join(f'<tr><th>{html.escape(k)}</th><td>{html.escape(_fmt(summary.get(k)))}</td>'
+                   f'</tr>' for k in keys if k in summary)
+    for est in summary.get('strip_estimates', []):
+        rows += (f'<tr><th>strip {est["strip"]}</th><td>kappa1 {_fmt(est["kappa1"])} +- '
+                 f'{_fmt(est["kappa1_std"])}, {est["pairs"]} pairs, corner '
+                 f'{_fmt(est["corner_distortion_px"])} px, test passed {est["test_passed"]}'
+                 f'</td></tr>')
+    flight = summary.get('flight_estimate')
+    if flight:
+        rows += (f'<tr><th>all strips combined</th><td>kappa1 {_fmt(flight["kappa1"])} +- '
+                 f'{_fmt(flight["kappa1_std"])} ({flight["pairs_in_window"]} pairs), corner '
+                 f'{_fmt(flight["corner_distortion_px"])} px, k1_opencv '
+                 f'{_fmt(flight["k1_opencv"])}</td></tr>')
+    return f'<table>{rows}</table>'
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return f'{value:.6g}'
+    if isinstance(value, dict):
+        return ', '.join(f'{k} {v}' for k, v in sorted(value.items())) or 'none'
+    return str(value)
+
+
+def report_html(data: ReportData, plots: dict[str, bytes]) -> str:
+    """The report as one HTML string, plots embedded as data: URIs (readable offline)."""
+    conventions = ''.join(f'<li><b>{html.escape(k)}</b>: {html.escape(v)}</li>'
+                          for k, v in data.summary.get('conventions', {}).items())
+    figures = ''.join(
+        f'<figure><img id="{name}" alt="{name}" src="data:image/png;base64,'
+        f'{base64.b64encode(png).decode()}"><figcaption>{name}.png</figcaption></figure>'
+        for name, png in plots.items())
+    partial = ('<p class="warn">Partial result: ' + html.escape(data.summary.get('error', ''))
+               + '</p>') if data.summary.get('partial') else ''
+    return f'''<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>radist report: {html.escape(data.title)}</title>
+<style>body{{font-family:sans-serif;max-width:70em;margin:auto;padding:1em}}
+table{{border-collapse:collapse}}th,td{{border:1px solid #ccc;padding:2px 6px;text-align:left}}
+figure{{display:inline-block;margin:0.5em}}img{{max-width:100%}}.warn{{color:#b00}}</style>
+</head><body>
+<h1>radist flight report: {html.escape(data.title)}</h1>
+{partial}
+<h2>Numbers</h2>
+{_table(data.summary)}
+<h2>Plots</h2>
+{figures}
+<h2>Conventions</h2><ul>{conventions}</ul>
+<p id="plots-status">{len(plots)} plots</p>
+<script>/* says how many plots the browser decoded: a check for readers and for the tests */
+window.addEventListener('load', function () {{
+  var imgs = Array.from(document.images);
+  var ok = imgs.filter(function (i) {{ return i.complete && i.naturalWidth > 0; }});
+  document.getElementById('plots-status').textContent =
+    ok.length + ' of ' + imgs.length + ' plots displayed: ' +
+    ok.map(function (i) {{ return i.id + ' ' + i.naturalWidth + 'x' + i.naturalHeight; }})
+      .join(', ');
+}});</script>
+</body></html>
+'''
+
+
+def write_report(data: ReportData, out_dir: Path, write) -> Path:
+    """Write the PNGs and ``report.html`` into ``out_dir`` with ``write(path, bytes)``."""
+    plots = render_plots(data)
+    for name, png in plots.items():
+        write(out_dir / f'{name}.png', png)
+    path = out_dir / 'report.html'
+    write(path, report_html(data, plots).encode())
+    return path

@@ -1,0 +1,354 @@
+"""The radist monitor as an rclpy node: a thin adapter feeding the shared Pipeline.
+
+Executor callbacks only convert cheap things (poses) and enqueue; one worker thread owns the
+Pipeline, decodes images and does all geometry. The image queue is bounded and drops its oldest
+entry when full (the newest frame wins); the drops are counted and reported on /diagnostics.
+
+Topics (relative to the node, remappable): subscribes ``image`` (sensor_msgs/Image) or
+``image/compressed`` (``image_transport: compressed``), ``camera_info``, ``pose``
+(``pose_type``: pose | pose_with_covariance | odometry); publishes ``~/estimate``,
+``~/relative_orientation``, ``~/detected`` (transient local), ``~/camera_info`` and
+``/diagnostics``; serves ``~/reset`` (std_srvs/Trigger).
+"""
+
+import sys
+import threading
+import time
+from collections import Counter, deque
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from radist_msgs.msg import DistortionEstimate, RelativeOrientation
+
+from ..bags.messages import (
+    ImageError,
+    camera_from_info,
+    compressed_to_gray,
+    corrected_distortion,
+    fill_estimate_msg,
+    fill_relative_orientation_msg,
+    image_to_gray,
+    pose_from_msg,
+    stamp_ns,
+)
+from ..core.params import SPECS, ParamsError, ParamSpec, check_value, make_params
+from ..core.pipeline import Pipeline
+from ..core.records import Estimate, PairRecord, Rejection
+
+POSE_CLASSES = {'pose': (PoseStamped, 'geometry_msgs/msg/PoseStamped'),
+              'pose_with_covariance': (PoseWithCovarianceStamped,
+                                       'geometry_msgs/msg/PoseWithCovarianceStamped'),
+              'odometry': (Odometry, 'nav_msgs/msg/Odometry')}
+
+NODE_SPECS: dict[str, ParamSpec] = {
+    'image_transport': ParamSpec('raw', 'raw: sensor_msgs/Image on image; compressed: '
+                                 'sensor_msgs/CompressedImage on image/compressed.',
+                                 choices=('raw', 'compressed')),
+    'pose_type': ParamSpec('pose', 'Message type on pose: PoseStamped, '
+                           'PoseWithCovarianceStamped or Odometry.', choices=tuple(POSE_CLASSES)),
+    'image_reliability': ParamSpec('best_effort', 'QoS reliability of the image subscription '
+                                   '(sensor-data QoS otherwise). Large images crossing processes '
+                                   'over UDP lose fragments best-effort: use reliable when '
+                                   'frames_received on /diagnostics lags the camera.',
+                                   choices=('best_effort', 'reliable')),
+    'queue_size': ParamSpec(2, 'Images waiting for the worker; the oldest is dropped when full.',
+                            1, 100),
+    'pose_queue_depth': ParamSpec(1000, 'Poses buffered for the worker (subscription depth and '
+                                  'hand-over queue): at least the pose rate times the longest '
+                                  'frame the worker takes (20 s at 50 Hz by default).', 10,
+                                  100000),
+    'diagnostics_period_s': ParamSpec(1.0, 'Period of /diagnostics and of ~/detected (s).',
+                                      0.05, 60.0),
+    'stale_input_s': ParamSpec(5.0, 'No image, pose or camera_info for this long is an ERROR '
+                               'on /diagnostics (s).', 0.1, 3600.0),
+}
+LOG_THROTTLE_S = 5.0
+
+
+def _descriptor(name: str, spec: ParamSpec, read_only: bool) -> ParameterDescriptor:
+    desc = ParameterDescriptor(description=spec.description, read_only=read_only)
+    if spec.choices:
+        desc.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    elif spec.low is not None and isinstance(spec.default, float):
+        desc.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
+                                                        to_value=float(spec.high), step=0.0)]
+    elif spec.low is not None and isinstance(spec.default, int) and \
+            not isinstance(spec.default, bool):
+        desc.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high),
+                                           step=1)]
+    return desc
+
+
+class MonitorNode(Node):
+    """Watches the camera's radial distortion; see the module docstring for its interface."""
+
+    def __init__(self, **kwargs):
+        super().__init__('monitor', **kwargs)
+        for name, spec in SPECS.items():
+            self.declare_parameter(name, spec.default, _descriptor(name, spec, False))
+        for name, spec in NODE_SPECS.items():
+            self.declare_parameter(name, spec.default, _descriptor(name, spec, True))
+        node_values = {n: self.get_parameter(n).value for n in NODE_SPECS}
+        for name, value in node_values.items():
+            check_value(name, value, NODE_SPECS)
+        self._pipeline = Pipeline(make_params({n: self.get_parameter(n).value for n in SPECS}))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self._lock = threading.Lock()          # guards the pipeline
+        self._wake = threading.Condition()
+        self._images: deque = deque(maxlen=node_values['queue_size'])
+        self._poses: deque = deque(maxlen=node_values['pose_queue_depth'])
+        self._camera_info = None
+        self._new_params = None
+        self._dropped = 0
+        self._rejections: Counter[str] = Counter()
+        self._last_rejection = ''
+        self._last_input = {'image': None, 'pose': None, 'camera_info': None}
+        self._latency_s = deque(maxlen=50)
+        self._estimate: Estimate | None = None
+        self._published_detected: bool | None = None
+        self._running = True
+
+        compressed = node_values['image_transport'] == 'compressed'
+        self._compressed = compressed
+        image_qos = QoSProfile(**{k: getattr(qos_profile_sensor_data, k)
+                                  for k in ('history', 'depth', 'durability')})
+        image_qos.reliability = ReliabilityPolicy.RELIABLE \
+            if node_values['image_reliability'] == 'reliable' else ReliabilityPolicy.BEST_EFFORT
+        self.create_subscription(CompressedImage if compressed else Image,
+                                 'image/compressed' if compressed else 'image',
+                                 self._on_image, image_qos)
+        # only the newest CameraInfo is used, so a short queue loses nothing
+        self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, 10)
+        pose_cls, self._pose_type = POSE_CLASSES[node_values['pose_type']]
+        self.create_subscription(pose_cls, 'pose', self._on_pose,
+                                 node_values['pose_queue_depth'])
+
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._pub_estimate = self.create_publisher(DistortionEstimate, '~/estimate', 10)
+        self._pub_pair = self.create_publisher(RelativeOrientation, '~/relative_orientation', 10)
+        self._pub_detected = self.create_publisher(Bool, '~/detected', latched)
+        self._pub_info = self.create_publisher(CameraInfo, '~/camera_info', 10)
+        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_timer(node_values['diagnostics_period_s'], self._on_timer)
+        self._stale_ns = int(node_values['stale_input_s'] * 1e9)
+        self._worker = threading.Thread(target=self._work, name='radist_worker', daemon=True)
+        self._worker.start()
+
+    # -- executor thread: enqueue only --------------------------------------------------------
+    def _on_image(self, msg) -> None:
+        self._last_input['image'] = time.monotonic_ns()
+        with self._wake:
+            if len(self._images) == self._images.maxlen:
+                self._dropped += 1
+            self._images.append(msg)
+            self._wake.notify()
+
+    def _on_pose(self, msg) -> None:
+        self._last_input['pose'] = time.monotonic_ns()
+        with self._wake:
+            self._poses.append(pose_from_msg(msg, self._pose_type))
+            self._wake.notify()
+
+    def _on_camera_info(self, msg) -> None:
+        self._last_input['camera_info'] = time.monotonic_ns()
+        self._camera_info = msg
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        values = {}
+        try:
+            for p in params:
+                if p.name in SPECS:
+                    values[p.name] = check_value(p.name, p.value)
+            current = {n: self.get_parameter(n).value for n in SPECS}
+            make_params({**current, **values})
+        except ParamsError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        if values:
+            with self._wake:
+                self._new_params = {**current, **values}
+                self._wake.notify()
+        return SetParametersResult(successful=True)
+
+    def _on_reset(self, request, response):
+        with self._lock:
+            self._pipeline.reset()
+            self._estimate = None
+        self._publish_detected(False)
+        response.success, response.message = True, 'window cleared'
+        self.get_logger().info('window cleared by ~/reset')
+        return response
+
+    # -- worker thread ------------------------------------------------------------------------
+    def _work(self) -> None:
+        while self._running:
+            with self._wake:
+                if not (self._images or self._poses or self._new_params):
+                    self._wake.wait(timeout=0.2)
+                poses = list(self._poses)
+                self._poses.clear()
+                image = self._images.popleft() if self._images else None
+                new_params, self._new_params = self._new_params, None
+            try:
+                with self._lock:
+                    if new_params is not None:
+                        self._pipeline = Pipeline(make_params(new_params))
+                        self.get_logger().info('parameters changed: window restarted')
+                    events = []
+                    for pose in poses:
+                        events += self._pipeline.add_pose(*pose)
+                    if image is not None:
+                        events += self._process_image(image)
+                self._publish(events)
+            except Exception as err:  # keep monitoring whatever one frame did
+                self.get_logger().error(f'frame skipped after an internal error: {err!r}')
+
+    def _process_image(self, msg) -> list:
+        info = self._camera_info
+        if info is not None:
+            camera = camera_from_info(info)
+            if camera is not None:
+                self._pipeline.set_camera(camera)
+        t0 = time.perf_counter()
+        stamp = stamp_ns(msg.header)
+        try:
+            gray = compressed_to_gray(msg) if self._compressed else image_to_gray(msg)
+        except ImageError as err:
+            return [self._pipeline.reject_frame(stamp, err.reason)]
+        events = self._pipeline.add_image(stamp, gray)
+        if any(isinstance(e, Estimate) for e in events):
+            self._latency_s.append(time.perf_counter() - t0)
+        return events
+
+    def _publish(self, events) -> None:
+        for event in events:
+            if isinstance(event, Rejection):
+                self._rejections[event.reason] += 1
+                self._last_rejection = event.reason
+                self.get_logger().warning(f'frame {event.stamp_ns} rejected: {event.reason}',
+                                          throttle_duration_sec=LOG_THROTTLE_S)
+            elif isinstance(event, PairRecord):
+                msg = RelativeOrientation()
+                fill_relative_orientation_msg(msg, event)
+                self._pub_pair.publish(msg)
+            elif isinstance(event, Estimate):
+                self._estimate = event
+                msg = DistortionEstimate()
+                fill_estimate_msg(msg, event)
+                msg.header.frame_id = self._camera_info.header.frame_id \
+                    if self._camera_info else ''
+                self._pub_estimate.publish(msg)
+                self._publish_camera_info(event)
+                if event.detected != self._published_detected:
+                    self._publish_detected(event.detected)
+
+    def _publish_camera_info(self, est: Estimate) -> None:
+        info = self._camera_info
+        if info is None:
+            return
+        out = CameraInfo()
+        out.header, out.height, out.width = info.header, info.height, info.width
+        out.k, out.r, out.p = info.k, info.r, info.p
+        out.binning_x, out.binning_y, out.roi = info.binning_x, info.binning_y, info.roi
+        out.distortion_model = 'plumb_bob'
+        out.d = corrected_distortion(info.d if info.distortion_model == 'plumb_bob' else [],
+                                     est.k1_opencv)
+        self._pub_info.publish(out)
+
+    def _publish_detected(self, detected: bool) -> None:
+        self._published_detected = detected
+        self._pub_detected.publish(Bool(data=bool(detected)))
+
+    # -- diagnostics --------------------------------------------------------------------------
+    def _on_timer(self) -> None:
+        self._publish_detected(bool(self._estimate.detected) if self._estimate else False)
+        self._pub_diag.publish(self.diagnostics())
+
+    def diagnostics(self) -> DiagnosticArray:
+        """One DiagnosticStatus: OK, WARN (distortion detected, frames rejected) or ERROR."""
+        pipe, est = self._pipeline, self._estimate
+        now = time.monotonic_ns()
+        stale = [k for k, t in self._last_input.items()
+                 if t is None or now - t > self._stale_ns]
+        rejected = dict(self._rejections)
+        self._rejections.clear()
+        if 'image' in stale or 'pose' in stale:
+            level, text = DiagnosticStatus.ERROR, 'no recent ' + ' / '.join(
+                k for k in stale if k != 'camera_info')
+        elif est is not None and est.detected:
+            level, text = DiagnosticStatus.WARN, (
+                f'radial distortion detected: kappa1 {est.kappa1:.4g} +- {est.kappa1_std:.2g}, '
+                f'corner {est.corner_distortion_px:.1f} px: the calibration no longer holds')
+        elif rejected:
+            level, text = DiagnosticStatus.WARN, 'frames rejected: ' + ', '.join(
+                f'{k} {v}' for k, v in sorted(rejected.items()))
+        else:
+            level, text = DiagnosticStatus.OK, ('monitoring' if est else 'waiting for keyframes')
+        values = {
+            'frames_in_window': est.frames_in_window if est else 0,
+            'frames_received': pipe.frames_received, 'keyframes': pipe.keyframes,
+            'frames_dropped': self._dropped + pipe.frames_dropped,
+            'last_rejection': self._last_rejection,
+            'kappa1': f'{est.kappa1:.6g}' if est else 'none',
+            'kappa1_std': f'{est.kappa1_std:.3g}' if est else 'none',
+            'corner_distortion_px': f'{est.corner_distortion_px:.2f}' if est else 'none',
+            'detected': bool(est.detected) if est else False,
+            'method': est.method if est else 'none',
+            'latency_ms': f'{1000 * sorted(self._latency_s)[len(self._latency_s) // 2]:.0f}'
+                          if self._latency_s else 'none',
+            'stale_inputs': ','.join(stale),
+        }
+        values.update({f'rejected.{k}': v for k, v in pipe.frames_rejected.items()})
+        values.update({f'poses_rejected.{k}': v for k, v in pipe.poses_rejected.items()})
+        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: radial distortion',
+                                  message=text, hardware_id='camera')
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        return array
+
+    def destroy_node(self):
+        self._running = False
+        with self._wake:
+            self._wake.notify()
+        self._worker.join(timeout=5.0)
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    """``ros2 run radist_ros monitor`` / ``radist monitor``: accepts the usual --ros-args."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = MonitorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ParamsError as err:
+        print(f'monitor: error: {err}', file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,166 @@
+"""Message round trips through real CDR (rosbags): every image encoding, stamps, intrinsics,
+poses and the results messages; malformed images give the rejection key."""
+
+import numpy as np
+import pytest
+from conftest import TOL
+
+from radist_ros.bags import io as bagio
+from radist_ros.bags import messages
+from radist_ros.core.conventions import camera_matrix, quaternion_xyzw_from_matrix
+from radist_ros.core.records import Estimate, PairRecord
+
+K = camera_matrix(550.0, 551.0, 319.5, 239.5)
+
+
+def gray_image(seed=0, shape=(48, 64)):
+    """A smooth random image: the Bayer mosaics interpolate neighbours, so noise would not
+    survive them while real scenes do."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    small = rng.integers(0, 256, (shape[0] // 8, shape[1] // 8)).astype(np.float32)
+    return cv2.resize(small, shape[::-1], interpolation=cv2.INTER_CUBIC).clip(0, 255).astype(
+        np.uint8)
+
+
+def through_cdr(msg, msgtype):
+    """Serialize and deserialize as a bag or a live topic would carry the message."""
+    return bagio.TYPESTORE.deserialize_cdr(bagio.TYPESTORE.serialize_cdr(msg, msgtype), msgtype)
+
+
+@pytest.mark.parametrize('encoding', messages.IMAGE_ENCODINGS)
+def test_every_image_encoding_round_trips_to_gray(encoding):
+    gray = gray_image()
+    msg = through_cdr(bagio.image_msg(5, gray, encoding=encoding), messages.IMAGE_TYPE)
+    assert msg.encoding == encoding
+    back = messages.image_to_gray(msg)
+    assert back.shape == gray.shape and back.dtype == np.uint8
+    if encoding.startswith('bayer_'):  # demosaicing interpolates: close, not exact
+        assert np.mean(np.abs(back.astype(int) - gray)) < 2.0
+    else:
+        assert np.array_equal(back, gray)
+
+
+@pytest.mark.parametrize('image_format', messages.COMPRESSED_FORMATS)
+def test_compressed_formats_round_trip(image_format):
+    gray = gray_image(1)
+    msg = through_cdr(bagio.compressed_msg(5, gray, image_format=image_format),
+                      messages.COMPRESSED_TYPE)
+    back = messages.compressed_to_gray(msg)
+    if image_format == 'png':
+        assert np.array_equal(back, gray)
+    else:  # jpeg at quality 95
+        assert np.mean(np.abs(back.astype(int) - gray)) < 1.5
+
+
+def test_padded_rows_and_big_endian_mono16():
+    gray = gray_image(2)
+    msg = bagio.image_msg(5, gray)
+    padded = np.zeros((gray.shape[0], gray.shape[1] + 16), np.uint8)
+    padded[:, :gray.shape[1]] = gray
+    msg.step, msg.data = padded.shape[1], padded.reshape(-1)
+    assert np.array_equal(messages.image_to_gray(msg), gray)
+    big = bagio.image_msg(5, gray, encoding='mono16')
+    big.is_bigendian = 1
+    big.data = (gray.astype('>u2') * 257).view(np.uint8).reshape(-1)
+    assert np.array_equal(messages.image_to_gray(big), gray)
+
+
+@pytest.mark.parametrize('change,reason', [
+    (dict(encoding='yuv422'), 'unsupported_encoding'),
+    (dict(step=10), 'size_mismatch'),
+    (dict(height=100), 'size_mismatch'),
+    (dict(width=0), 'size_mismatch')])
+def test_malformed_images_name_their_rejection(change, reason):
+    msg = bagio.image_msg(5, gray_image())
+    for key, value in change.items():
+        setattr(msg, key, value)
+    with pytest.raises(messages.ImageError) as err:
+        messages.image_to_gray(msg)
+    assert err.value.reason == reason
+
+
+def test_undecodable_compressed_image():
+    msg = bagio.encoded_image_msg(5, b'not a jpeg')
+    with pytest.raises(messages.ImageError) as err:
+        messages.compressed_to_gray(msg)
+    assert err.value.reason == 'bad_compressed'
+
+
+@pytest.mark.parametrize('stamp_ns', [0, 1, 999_999_999, 1_700_000_000_123_456_789])
+def test_stamps_round_trip_in_int_nanoseconds(stamp_ns):
+    header = through_cdr(bagio.header_msg(stamp_ns, 'cam'), 'std_msgs/msg/Header')
+    assert messages.stamp_ns(header) == stamp_ns
+    assert messages.sec_nanosec(stamp_ns) == (header.stamp.sec, header.stamp.nanosec)
+
+
+def test_camera_info_round_trip_and_unusable_intrinsics():
+    d = (-0.01, 0.002, 0.0, 0.0, 0.0)
+    msg = through_cdr(bagio.camera_info_msg(5, 640, 480, K, d), messages.CAMERA_INFO_TYPE)
+    camera = messages.camera_from_info(msg)
+    assert (camera.width, camera.height) == (640, 480)
+    assert np.array_equal(camera.K, K) and np.array_equal(camera.D, d) and camera.has_prior
+    msg.k = np.zeros(9)
+    assert messages.camera_from_info(msg) is None
+
+
+def test_ros1_camera_info_spells_d_and_k_in_capitals():
+    class Ros1Info:  # the Noetic field names, as rosbags deserializes a ROS 1 bag
+        width, height, distortion_model = 640, 480, 'plumb_bob'
+        K = K.reshape(-1)
+        D = np.array([-0.02, 0.0, 0.0, 0.0, 0.0])
+
+    camera = messages.camera_from_info(Ros1Info())
+    assert np.array_equal(camera.K, K) and camera.D[0] == -0.02
+
+
+@pytest.mark.parametrize('pose_type', messages.POSE_TYPES)
+def test_every_pose_type_gives_stamp_position_quaternion(pose_type):
+    rot = np.diag([1.0, -1.0, -1.0])
+    stamped = bagio.pose_msg(7, np.array([1.0, 2.0, 3.0]), rot)
+    t = bagio.TYPESTORE.types
+    with_cov = t['geometry_msgs/msg/PoseWithCovariance'](pose=stamped.pose,
+                                                          covariance=np.zeros(36))
+    zero = t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)
+    twist = t['geometry_msgs/msg/TwistWithCovariance'](
+        twist=t['geometry_msgs/msg/Twist'](linear=zero, angular=zero), covariance=np.zeros(36))
+    msg = {messages.POSE_TYPES[0]: lambda: stamped,
+           messages.POSE_TYPES[1]: lambda: t[pose_type](header=stamped.header, pose=with_cov),
+           messages.POSE_TYPES[2]: lambda: t[pose_type](
+               header=stamped.header, child_frame_id='base_link', pose=with_cov, twist=twist),
+           }[pose_type]()
+    stamp, position, q = messages.pose_from_msg(through_cdr(msg, pose_type), pose_type)
+    assert stamp == 7 and np.array_equal(position, [1.0, 2.0, 3.0])
+    assert np.allclose(np.abs(q), np.abs(quaternion_xyzw_from_matrix(rot)), atol=TOL['geometry'])
+    with pytest.raises(ValueError, match='not a pose type'):
+        messages.pose_from_msg(msg, 'std_msgs/msg/Header')
+
+
+def test_results_messages_carry_every_field():
+    from rosbags.convert.converter import default_message
+
+    store = bagio.results_typestore()
+    est = Estimate(11, 0.03, 0.001, 0.031, 0.002, 0.029, 0.0015, -0.028, 14.9, 0.5,
+                   'phi_trend+bz_trend/straight_flight', 'dropped', 6, 7, -0.06, 1e-4, 0.9,
+                   True, True, (), True, 0.01, 0.04)
+    msg = default_message(store, 'radist_msgs/msg/DistortionEstimate')
+    messages.fill_estimate_msg(msg, est)
+    msg = store.deserialize_cdr(store.serialize_cdr(msg, msg.__msgtype__), msg.__msgtype__)
+    assert messages.stamp_ns(msg.header) == 11
+    assert (msg.kappa1, msg.kappa1_bz_std, msg.kappa1_total, msg.k1_opencv) == (
+        0.03, 0.0015, 0.04, -0.028)
+    assert msg.method == est.method and msg.detected and msg.pairs_in_window == 6
+    rec = PairRecord(10, 11, 2, 3, 0.2, 0.01, -0.02, 0.003, 0.001, -0.002, 150, 0.4, 0.03,
+                     0.6, -0.01, 0.009)
+    msg = default_message(store, 'radist_msgs/msg/RelativeOrientation')
+    messages.fill_relative_orientation_msg(msg, rec)
+    assert messages.ns_from_time(msg.stamp_left) == 10
+    assert messages.ns_from_time(msg.stamp_right) == 11
+    assert (msg.strip_id, msg.b_z, msg.kappa, msg.kappa1_applied) == (2, -0.02, -0.002, 0.03)
+
+
+def test_corrected_distortion_replaces_k1_only():
+    assert messages.corrected_distortion([0.1, 0.2, 0.3, 0.4, 0.5], -0.03) == \
+        [-0.03, 0.2, 0.3, 0.4, 0.5]
+    assert messages.corrected_distortion([], -0.03) == [-0.03, 0.0, 0.0, 0.0, 0.0]

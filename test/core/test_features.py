@@ -1,0 +1,34 @@
+"""Feature matching on rendered images: deterministic whatever thread or RNG history."""
+
+import threading
+
+import cv2
+import numpy as np
+
+from radist_ros.core.features import FeatureMatcher
+
+
+def test_matching_is_deterministic_across_threads_and_rng_state(small_flight):
+    frames = [g for _, g in small_flight.images()][:3]
+    matcher = FeatureMatcher()
+    a, b = matcher.extract(frames[0]), matcher.extract(frames[2])
+    first = matcher.match(a, b)
+    assert first.ok and len(first.idx_left) > 100
+    cv2.setRNGSeed(987)  # disturb the main thread's RNG
+    np.random.default_rng(0).random(10)
+    again = matcher.match(a, b)
+    result = {}
+    thread = threading.Thread(target=lambda: result.update(m=matcher.match(a, b)))
+    thread.start()
+    thread.join()
+    for other in (again, result['m']):
+        assert np.array_equal(first.idx_left, other.idx_left)
+        assert np.array_equal(first.idx_right, other.idx_right)
+
+
+def test_keypoints_are_in_full_resolution_pixels(small_flight):
+    gray = next(iter(small_flight.images()))[1]
+    feats = FeatureMatcher(scale=0.5).extract(gray)
+    h, w = gray.shape
+    assert feats.points_px[:, 0].max() > 0.8 * w and feats.points_px[:, 1].max() > 0.8 * h
+    assert feats.points_px.min() > -1

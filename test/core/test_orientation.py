@@ -1,0 +1,111 @@
+"""Relative orientation against exact synthetic geometry and the paper's closed forms."""
+
+import numpy as np
+import pytest
+from conftest import TOL, project_pair, random_ground
+
+from radist_ros.core.conventions import (
+    correct_points,
+    distort_points,
+    rotation_from_phi_omega_kappa,
+)
+from radist_ros.core.orientation import (
+    align_points,
+    baseline_angle_rad,
+    six_point_orientation,
+    solve_relative_orientation,
+    triangulate_depths,
+)
+
+
+def test_recovers_parameters_exactly_without_distortion():
+    rng = np.random.default_rng(0)
+    bx = 0.3
+    truth = np.array([0.004, -0.006, 0.01, -0.008, 0.02])
+    left, right = project_pair(random_ground(rng, 300, bx), bx, truth)
+    ro = solve_relative_orientation(left, right, bx, focal_px=1100.0)
+    assert np.allclose(ro.params, truth, atol=TOL['orientation_exact'])
+    assert ro.residual_rms_px < 1e-6
+    lam, mu = triangulate_depths(left, right, ro)
+    assert np.all(lam > 0.9) and np.all(mu > 0.9)
+
+
+def test_gross_false_matches_are_dropped_and_solved_without():
+    """Soft-L1 alone leaves a bounded pull: two false matches hundreds of pixels off moved phi
+    by tenths of a degree on simulated 45 deg strips. The re-solve without them is exact."""
+    rng = np.random.default_rng(1)
+    bx = 0.3
+    truth = np.array([0.004, -0.006, 0.01, -0.008, 0.02])
+    left, right = project_pair(random_ground(rng, 300, bx), bx, truth)
+    right[[10, 200]] += [[0.3, -0.45], [-0.2, 0.3]]   # 330-500 px of vertical parallax
+    soft_only = solve_relative_orientation(left, right, bx, focal_px=1100.0,
+                                           inlier_threshold_px=1e6)
+    ro = solve_relative_orientation(left, right, bx, focal_px=1100.0)
+    assert abs(soft_only.phi_rad - truth[2]) > 1e-4
+    assert np.allclose(ro.params, truth, atol=TOL['orientation_exact'])
+    assert ro.inliers == 298 and ro.residual_rms_px < 1e-6
+
+
+def six_standard_points(b, d):
+    return np.array([[0, 0], [b, 0], [0, d], [b, d], [0, -d], [b, -d]], float)
+
+
+def test_eq6_is_exact_for_the_linear_model_eq5():
+    b, d = 0.3, 0.35
+    by, bz, phi, omega, kappa = 1e-3, -2e-3, 3e-3, -1e-3, 2e-3
+    q = []
+    for x, y in six_standard_points(b, d):
+        xr, yr = x - b, y
+        q.append(by + yr * bz + xr * yr * phi + (1 + yr**2) * omega + xr * kappa)
+    sol = six_point_orientation(np.array(q), b, d)
+    assert [sol[k] for k in ('by', 'bz', 'phi_rad', 'omega_rad', 'kappa_rad')] == \
+        pytest.approx([by, bz, phi, omega, kappa], abs=1e-15)
+
+
+def test_eq6_and_least_squares_agree_on_six_standard_points():
+    b, d = 0.3, 0.35
+    truth = np.array([5e-4, -1e-3, 1.5e-3, -8e-4, 1e-3])
+    R = rotation_from_phi_omega_kappa(*truth[2:])
+    left = six_standard_points(b, d)
+    # ground points under the left image at depth 1, seen from the right camera
+    ground = np.hstack([left, -np.ones((6, 1))])
+    local = (ground - np.array([b, *truth[:2]])) @ R
+    right = local[:, :2] / -local[:, 2:3]
+    ro = solve_relative_orientation(left, right, b)
+    q = left[:, 1] - right[:, 1]
+    six = six_point_orientation(q, b, d)
+    assert np.allclose(ro.params, truth, atol=1e-9)  # exact geometry, 6 points, 5 unknowns
+    linear = np.array([six[k] for k in ('by', 'bz', 'phi_rad', 'omega_rad', 'kappa_rad')])
+    assert np.allclose(linear, truth, atol=2e-5)  # eq. (6) is first order: O(param^2) error
+
+
+def test_eq9_distortion_shows_in_phi_and_bz():
+    """Duan eq. (9): phi' = -2 b kappa1, b_z = -b^2 kappa1 (2-5 % shortfall, docs/facts.md)."""
+    rng = np.random.default_rng(2)
+    bx = 0.3
+    kappa1 = 0.03
+    left, right = project_pair(random_ground(rng, 600, bx), bx, np.zeros(5))
+    left_d, right_d = distort_points(left, kappa1), distort_points(right, kappa1)
+    b = float(np.median(left_d[:, 0] - right_d[:, 0]))
+    ro = solve_relative_orientation(left_d, right_d, b, focal_px=1100.0, robust_scale_px=50)
+    assert ro.phi_rad == pytest.approx(-2 * b * kappa1, rel=TOL['eq9_rel'])
+    assert ro.bz == pytest.approx(-b**2 * kappa1, rel=TOL['eq9_rel'])
+    # correcting with the truth removes the effect
+    corr = solve_relative_orientation(correct_points(left_d, kappa1),
+                                      correct_points(right_d, kappa1), bx, focal_px=1100.0)
+    assert abs(corr.phi_rad) < 1e-9 and abs(corr.bz) < 1e-9
+
+
+def test_baseline_alignment():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-0.5, 0.5, (50, 2))
+    angle = np.radians(135.0)
+    shifted = pts - 0.2 * np.array([np.cos(angle), np.sin(angle)])
+    assert baseline_angle_rad(pts, shifted) == pytest.approx(angle)
+    parallax = align_points(pts, angle) - align_points(shifted, angle)
+    assert np.allclose(parallax, [0.2, 0.0])
+
+
+def test_too_few_points_is_an_error():
+    with pytest.raises(ValueError, match='at least 6'):
+        solve_relative_orientation(np.zeros((5, 2)), np.zeros((5, 2)), 0.3)

@@ -1,0 +1,166 @@
+"""The pipeline: frames wait for poses, every rejection reason, events, and whole strips."""
+
+import numpy as np
+import pytest
+from conftest import SMALL, TOL
+
+from radist_ros.core.conventions import (
+    camera_matrix,
+    corner_radius_norm,
+    kappa1_from_corner_px,
+    quaternion_xyzw_from_matrix,
+)
+from radist_ros.core.params import make_params
+from radist_ros.core.pipeline import Pipeline
+from radist_ros.core.records import Camera, Estimate, PairData, PairRecord, Rejection
+from radist_ros.offline.simulate import NADIR_NORTH_UP, Flight, FlightSpec
+
+S = 1_000_000_000
+K = camera_matrix(550.0, 550.0, 319.5, 239.5)
+CAMERA = Camera(640, 480, K)
+NADIR_XYZW = quaternion_xyzw_from_matrix(NADIR_NORTH_UP)
+
+
+def noise_image(seed=0, shape=(480, 640)):
+    return np.random.default_rng(seed).integers(0, 255, shape, dtype=np.uint8)
+
+
+def reasons(events):
+    return [e.reason for e in events if isinstance(e, Rejection)]
+
+
+def test_a_frame_waits_for_a_pose_after_its_stamp():
+    pipe = Pipeline(make_params(), CAMERA)
+    assert pipe.add_image(1 * S, noise_image()) == []          # no pose yet: it waits
+    assert pipe.add_pose(S - S // 10, [0, 0, 80], NADIR_XYZW) == []  # before it: still waits
+    events = pipe.add_pose(S + S // 10, [0, 0, 80], NADIR_XYZW)      # after: processed
+    assert events == [] and pipe.keyframes == 1                # the first keyframe of a strip
+
+
+def test_frames_waiting_beyond_the_bound_are_dropped_oldest_first():
+    pipe = Pipeline(make_params({'max_pending_frames': 3}), CAMERA)
+    for i in range(10):
+        pipe.add_image(i * S, noise_image(i))
+    assert pipe.frames_dropped == 7 and pipe.frames_received == 10
+    pipe.add_pose(20 * S, [0, 0, 80], NADIR_XYZW)
+    assert pipe.frames_rejected['stale_pose'] == 3   # frames 7-9, poses 13 s away
+
+
+@pytest.mark.parametrize('case,reason', [
+    ('out_of_order', 'out_of_order'), ('no_camera', 'no_camera_info'),
+    ('size', 'size_mismatch'), ('tilt', 'tilt'), ('flat', 'textureless'),
+    ('no_pose', 'no_pose')])
+def test_each_rejection_reason(case, reason):
+    pipe = Pipeline(make_params(), None if case == 'no_camera' else CAMERA)
+    tilted = quaternion_xyzw_from_matrix(
+        NADIR_NORTH_UP @ np.array([[1, 0, 0], [0, np.cos(0.2), -np.sin(0.2)],
+                                   [0, np.sin(0.2), np.cos(0.2)]]))
+    if case != 'no_pose':
+        for stamp in (5 * S - S // 10, 5 * S + S // 10):  # around the frame, within 0.5 s
+            pipe.add_pose(stamp, [0, 0, 80], tilted if case == 'tilt' else NADIR_XYZW)
+    image = {'size': noise_image(shape=(240, 320)), 'flat': np.full((480, 640), 90, np.uint8)
+             }.get(case, noise_image())
+    events = pipe.add_image(5 * S, image)
+    if case == 'out_of_order':
+        events = pipe.add_image(5 * S, image)
+    events += pipe.flush()
+    assert reasons(events) == [reason] and pipe.frames_rejected == {reason: 1}
+
+
+def test_intrinsics_fall_back_to_the_parameters():
+    pipe = Pipeline(make_params({'fx': 550.0, 'fy': 550.0, 'cx': 319.5, 'cy': 239.5}))
+    pipe.add_pose(5 * S + S // 10, [0, 0, 80], NADIR_XYZW)
+    assert pipe.add_image(5 * S, noise_image()) == []
+    assert pipe.camera.width == 640 and np.array_equal(pipe.camera.K, K)
+
+
+def test_a_new_calibration_restarts_the_window(small_flight):
+    pipe = Pipeline(make_params(), CAMERA)
+    pipe.window.append('a pair')
+    pipe.set_camera(Camera(640, 480, K.copy()))       # the same camera again: kept
+    assert len(pipe.window) == 1
+    pipe.set_camera(Camera(640, 480, K, np.array([-0.01, 0, 0, 0, 0])))
+    assert len(pipe.window) == 0 and pipe.latest_estimate is None
+
+
+def run_in_memory(spec, params=None, on_pair=None):
+    """Feed a simulated flight to a Pipeline without a bag: (flight, events)."""
+    flight = Flight(spec)
+    pipe = Pipeline(params or make_params(), Camera(spec.width, spec.height, spec.K),
+                    on_pair=on_pair)
+    events = []
+    for stamp, position, rot in flight.poses():
+        events += pipe.add_pose(stamp, position, quaternion_xyzw_from_matrix(rot))
+    for stamp, gray in flight.images():
+        events += pipe.add_image(stamp, gray)
+    return flight, events + pipe.flush()
+
+
+def test_events_of_a_strip_and_every_pair_handed_out(small_flight):
+    kept = []
+    flight, events = run_in_memory(small_flight.spec, on_pair=kept.append)
+    records = [e for e in events if isinstance(e, PairRecord)]
+    estimates = [e for e in events if isinstance(e, Estimate)]
+    # 13 frames at 85 % overlap, keyframes at 70 %: every other frame is a keyframe
+    assert len(records) == len(estimates) == len(kept) == 6
+    assert all(isinstance(p, PairData) for p in kept)
+    assert [r.index_in_strip for r in records] == list(range(1, 7))
+    assert [e.stamp_ns for e in estimates] == [r.stamp_right_ns for r in records]
+    last = estimates[-1]
+    assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
+    assert last.kappa1_total == last.kappa1 and last.prior_kappa1 == 0.0  # D = 0
+    assert last.pairs_in_window == 6 and last.frames_in_window == 7
+
+
+@pytest.mark.slow
+def test_false_orientation_of_a_pair_is_rejected():
+    """Seed 30, heading 45, 1 deg wander: one pair solves to the mirror orientation of the
+    near-planar ground (9.9 deg relative tilt where the cameras tilt ~4 deg together). Kept,
+    it sank the attitude check and put kappa1 55 % off; rejected, the estimate is within 10 %."""
+    flight, events = run_in_memory(FlightSpec(corner_px=10.0, heading_deg=45.0,
+                                              attitude_noise_deg=1.0, attitude_error_deg=0.05,
+                                              seed=30))
+    assert reasons(events) == ['implausible_orientation']
+    last = [e for e in events if isinstance(e, Estimate)][-1]
+    assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['degraded_rel'])
+    assert last.method == 'phi_trend+bz_trend/attitude_reference' and last.detected
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('corner_px,seed', [(5.0, 41), (5.0, 42), (0.0, 43)])
+def test_wandering_badly_published_attitude(corner_px, seed):
+    """1 deg of real wander, published 3 deg off: the attitude is dropped and the phi trend
+    drowns in the wander (std 30-80 % of a 5 px signal), but the chained b_z
+    cancels the real rotations, so 5 px is found within 5 % and 0 px is not flagged."""
+    spec = FlightSpec(corner_px=corner_px, attitude_noise_deg=1.0, attitude_error_deg=3.0,
+                      seed=seed, **dict(SMALL, frames=17))   # 6-7 pairs
+    flight, events = run_in_memory(spec)
+    last = [e for e in events if isinstance(e, Estimate)][-1]
+    assert last.method == 'phi_trend+bz_trend/straight_flight'
+    five_px = kappa1_from_corner_px(5.0, spec.width, spec.height, spec.K)
+    assert last.kappa1_phi_std > 0.2 * five_px
+    assert last.kappa1_bz_std < 0.05 * five_px
+    assert abs(last.kappa1 - flight.kappa1) < TOL['sigma_cover'] * last.kappa1_std
+    if corner_px:
+        assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['wander_rel'])
+        assert last.detected
+    else:
+        assert abs(last.corner_distortion_px) < 0.5 and not last.detected
+
+
+@pytest.mark.slow
+def test_lens_of_r5_only_keeps_the_trends_together():
+    """A 15 px corner made wholly of an r^5 term, which the kappa1 model lacks: the phi and b_z
+    trends still agree (so the Brighton disagreement is not explained by the lens shape) and
+    the corner comes out within 10 %."""
+    base = FlightSpec(seed=44, **dict(SMALL, frames=17))
+    r_c = corner_radius_norm(base.width, base.height, base.K)
+    spec = FlightSpec(seed=44, kappa1=0.0, kappa2=15.0 / base.focal_px / r_c**5,
+                      **dict(SMALL, frames=17))
+    flight, events = run_in_memory(spec)
+    assert flight.truth()['corner_distortion_px'] == pytest.approx(15.0)
+    last = [e for e in events if isinstance(e, Estimate)][-1]
+    assert abs(last.kappa1_phi - last.kappa1_bz) < 3 * np.hypot(last.kappa1_phi_std,
+                                                                last.kappa1_bz_std)
+    assert last.corner_distortion_px == pytest.approx(15.0, rel=TOL['degraded_rel'])
+    assert last.detected

@@ -1,0 +1,72 @@
+"""Re-correcting the points with the estimate and re-orienting the stale pairs."""
+
+import numpy as np
+import pytest
+from conftest import TOL, project_pair, random_ground
+
+from radist_ros.core.conventions import distort_points
+from radist_ros.core.records import PairData
+from radist_ros.core.refinement import image_scale_baseline, is_stale, orient_pair, refine
+
+TRUTH = np.array([0.004, -0.006, 0.01, -0.008, 0.02])  # by, bz, phi, omega, kappa
+
+
+def exact(ro, bx=0.3) -> bool:
+    """The orientation is the true one: angles, and the base up to the model scale (b_x is
+    the median x-parallax, not the true 0.3)."""
+    scaled = np.concatenate([ro.params[:2] * bx / ro.bx, ro.params[2:]])
+    return bool(np.allclose(scaled, TRUTH, atol=TOL['orientation_exact']))
+
+
+def distorted_pair(kappa1, seed=0, bx=0.3):
+    """An exact pair whose points went through a lens of ``kappa1`` (paper convention)."""
+    left, right = project_pair(random_ground(np.random.default_rng(seed), 400, bx), bx, TRUTH)
+    return PairData(1, 0, 1, distort_points(left, kappa1), distort_points(right, kappa1),
+                    np.arange(400), np.arange(400), None)
+
+
+def test_orient_pair_with_the_true_correction_is_exact():
+    pair = distorted_pair(0.03)
+    orient_pair(pair, 0.0, 1100.0, 1.0)
+    as_imaged = pair.ro.params
+    orient_pair(pair, 0.03, 1100.0, 1.0)
+    assert pair.kappa1_applied == 0.03
+    assert exact(pair.ro)
+    assert not np.allclose(as_imaged[2:], TRUTH[2:], atol=1e-4)  # the distortion had shown
+    assert pair.depth_left.shape == (400,) and np.all(pair.depth_left > 0)
+
+
+def test_image_scale_baseline_is_the_median_x_parallax():
+    left = np.array([[0.5, 0.0], [0.4, 0.1], [0.1, -0.2]])
+    right = left - np.array([[0.30, 0.0], [0.31, 0.0], [0.29, 0.0]])
+    assert image_scale_baseline(left, right) == pytest.approx(0.30)
+
+
+def test_a_pair_is_stale_beyond_the_tolerance_or_the_floor():
+    pair = distorted_pair(0.0)
+    pair.kappa1_applied = 0.0100
+    assert not is_stale(pair, 0.0105, tolerance=0.1, kappa_floor=1e-4)   # 5 % of 0.0105
+    assert is_stale(pair, 0.0115, tolerance=0.1, kappa_floor=1e-4)       # 13 %
+    pair.kappa1_applied = 0.0
+    assert not is_stale(pair, 5e-6, tolerance=0.1, kappa_floor=1e-4)     # noise below floor
+
+
+def test_refine_reorients_stale_pairs_until_the_estimate_holds():
+    pairs = [distorted_pair(0.03, seed) for seed in range(3)]
+    for pair in pairs:
+        orient_pair(pair, 0.0, 1100.0, 1.0)
+    calls = []
+
+    class Fixed:
+        kappa1 = 0.03
+
+    def estimate(window):
+        calls.append([p.kappa1_applied for p in window])
+        return Fixed()
+
+    result, rounds = refine(pairs, estimate, 1100.0, 1.0, 0.1, 1e-4, max_iterations=4)
+    assert rounds == 1 and result.kappa1 == 0.03
+    assert calls == [[0.0] * 3, [0.03] * 3]
+    assert all(exact(p.ro) for p in pairs)
+    _, rounds = refine(pairs, estimate, 1100.0, 1.0, 0.1, 1e-4, max_iterations=0)
+    assert rounds == 0

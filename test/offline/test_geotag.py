@@ -1,0 +1,144 @@
+"""Geotagged photos: ENU and attitude against closed forms, tags of real JPEGs written by
+Pillow, the import into a real bag, and the Brighton Beach survey when its data is present."""
+
+import json
+import zlib
+
+import numpy as np
+import pytest
+from conftest import DATA, ROOT
+from PIL import Image
+from rosbags.highlevel import AnyReader
+
+from radist_ros.cli import main
+from radist_ros.offline.geotag import (
+    GeotagError,
+    enu_from_geodetic,
+    focal_px,
+    map_from_optical,
+    read_tags,
+)
+
+BRIGHTON = DATA / 'brighton_beach'
+XMP = ('<x:xmpmeta xmlns:x="adobe:ns:meta/"><rdf:RDF '
+       'xmlns:rdf="http://www.w3.org/1999/02/22-rdf-syntax-ns#"><rdf:Description '
+       'xmlns:drone-dji="http://www.dji.com/drone-dji/1.0/" drone-dji:RelativeAltitude="+{rel}" '
+       'drone-dji:GimbalRollDegree="+0.00" drone-dji:GimbalYawDegree="{yaw}" '
+       'drone-dji:GimbalPitchDegree="-90.00"/></rdf:RDF></x:xmpmeta>')
+
+
+def write_photo(path, lat, lon, alt, when, yaw=45.0, rel=40.0, gps=True, model='FC300S'):
+    rng = np.random.default_rng(zlib.crc32(path.name.encode()))
+    img = Image.fromarray((rng.random((90, 160, 3)) * 255).astype(np.uint8))
+    exif = Image.Exif()
+    exif[0x0110] = model
+    sub = exif.get_ifd(0x8769)
+    sub[0x9003], sub[0x920A] = when, 3.61
+    if gps:
+        g = exif.get_ifd(0x8825)
+        g[1], g[3] = ('N' if lat >= 0 else 'S'), ('E' if lon >= 0 else 'W')
+        for key, value in ((2, abs(lat)), (4, abs(lon))):
+            deg, rest = divmod(value * 3600, 3600)
+            g[key] = (deg, *divmod(rest, 60))
+        g[5], g[6] = 0, alt  # altitude reference 0 = above sea level
+    img.save(path, exif=exif, xmp=XMP.format(rel=rel, yaw=yaw).encode())
+    return path
+
+
+def test_enu_closed_forms():
+    origin = (46.8, -92.0, 100.0)
+    assert enu_from_geodetic(*origin, origin) == pytest.approx([0, 0, 0], abs=1e-6)
+    up = enu_from_geodetic(46.8, -92.0, 140.0, origin)
+    assert up == pytest.approx([0, 0, 40.0], abs=1e-6)
+    # one arc-second of latitude: M * pi / 648000 with the WGS84 meridian radius M at 46.8 deg
+    a, e2, lat = 6378137.0, 6.69437999014e-3, np.radians(46.8)
+    meridian = a * (1 - e2) / (1 - e2 * np.sin(lat)**2)**1.5
+    north = enu_from_geodetic(46.8 + 1 / 3600, -92.0, 100.0, origin)
+    assert north[1] == pytest.approx((meridian + 100.0) * np.pi / 648000, rel=1e-6)
+    assert abs(north[0]) < 1e-6 and abs(north[2]) < 1e-3  # curvature drop only
+
+
+def test_gimbal_attitude_frames():
+    """Pitch -90: optical z down; the image top (-y) points along the yaw (clockwise from N)."""
+    for yaw, top in ((0.0, [0, 1, 0]), (90.0, [1, 0, 0]), (45.0, [0.7071068, 0.7071068, 0])):
+        R = map_from_optical(yaw, -90.0, 0.0)
+        assert R @ [0, 0, 1] == pytest.approx([0, 0, -1], abs=1e-9)
+        assert R @ [0, -1, 0] == pytest.approx(top, abs=1e-6)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+    # pitch 0, yaw 90: looking east, image right = south
+    R = map_from_optical(90.0, 0.0, 0.0)
+    assert R @ [0, 0, 1] == pytest.approx([1, 0, 0], abs=1e-9)
+    assert R @ [1, 0, 0] == pytest.approx([0, -1, 0], abs=1e-9)
+
+
+def test_tags_of_a_written_jpeg(tmp_path):
+    path = write_photo(tmp_path / 'a.jpg', 46.842607, -91.994560, 198.3, '2016:06:23 16:31:59',
+                       yaw=-132.0, rel=39.8)
+    tags = read_tags(path)
+    assert (tags.lat_deg, tags.lon_deg) == pytest.approx((46.842607, -91.994560), abs=1e-7)
+    assert tags.alt_m == pytest.approx(198.3) and tags.relative_alt_m == pytest.approx(39.8)
+    assert tags.attitude_deg == (-132.0, -90.0, 0.0) and tags.attitude_source == 'dji_gimbal'
+    assert tags.stamp_ns == 1466699519 * 10**9  # 2016-06-23 16:31:59 taken as UTC
+    f, how = focal_px(tags)
+    assert f == pytest.approx(3.61 / 6.17 * 160) and 'FC300S' in how
+    assert focal_px(tags, sensor_width_mm=5.0)[0] == pytest.approx(3.61 / 5.0 * 160)
+    unknown = read_tags(write_photo(tmp_path / 'b.jpg', 1, 1, 1, '2016:06:23 16:31:59',
+                                    model='XYZ'))
+    with pytest.raises(GeotagError, match='sensor width'):
+        focal_px(unknown)
+
+
+def test_import_folder_into_a_bag(tmp_path, capsys):
+    folder = tmp_path / 'photos'
+    folder.mkdir()
+    lat0, lon0 = 46.8426, -91.9945
+    for i in range(4):  # 10 m apart to the north, 7 s apart
+        write_photo(folder / f'IMG_{i}.JPG', lat0 + i * 10 / 111_180, lon0, 198.0,
+                    f'2016:06:23 16:32:{10 + 7 * i:02d}')
+    write_photo(folder / 'IMG_nogps.JPG', 0, 0, 0, '2016:06:23 16:33:00', gps=False)
+    (folder / 'notes.txt').write_text('not a photo')
+    bag = tmp_path / 'bag'
+    assert main(['import-images', str(folder), '--out', str(bag)]) == 0
+    out = capsys.readouterr().out
+    assert 'skipped IMG_nogps.JPG: IMG_nogps.JPG: no EXIF GPS position' in out
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        poses = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                 if c.topic == '/camera/pose']
+        info = next(reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                    if c.topic == '/camera/camera_info')
+    assert counts == {'/camera/camera_info': 4, '/camera/image_raw/compressed': 4,
+                      '/camera/pose': 4}
+    north = [p.pose.position.y for p in poses]
+    assert np.diff(north) == pytest.approx([10.0] * 3, rel=2e-3)
+    assert poses[0].pose.position.z == pytest.approx(40.0, abs=1e-3)  # RelativeAltitude
+    assert info.k[0] == pytest.approx(3.61 / 6.17 * 160)
+    assert main(['import-images', str(tmp_path / 'missing'), '--out', str(tmp_path / 'x')]) == 1
+    assert 'radist: error:' in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (BRIGHTON / 'images').is_dir(),
+                    reason='../shared/data/brighton_beach absent')
+def test_brighton_beach_survey(tmp_path):
+    """18 real photos: three strips, pincushion, corner correction within 2 sigma of the
+    COLMAP reference profile at 1600 px (-17.7 px at the corner in our sign)."""
+    from radist_ros.core.conventions import polynomial_profile_px
+
+    bag = tmp_path / 'brighton'
+    assert main(['import-images', str(BRIGHTON / 'images'), '--out', str(bag),
+                 '--width', '1600']) == 0
+    params = ROOT / 'config' / 'survey_photos.yaml'
+    assert main(['replay', str(bag), '--params', str(params), '--out', str(tmp_path / 'out'),
+                 '--quiet']) == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    assert summary['strips'] == 3
+    flight = summary['flight_estimate']
+    assert flight['kappa1'] < 0  # pincushion in the correction convention
+    ref = json.loads((BRIGHTON / 'info.json').read_text())['colmap_reference']
+    corner_px = np.hypot(1599, 899) / 2
+    reference = polynomial_profile_px([ref['params']['k1'], ref['params']['k2']],
+                                      np.array([corner_px]), ref['params']['f'])[0]
+    assert abs(flight['corner_distortion_px'] - reference) < 2 * flight[
+        'corner_distortion_std_px']
+    assert (tmp_path / 'out' / 'report.html').exists()

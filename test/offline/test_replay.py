@@ -1,0 +1,123 @@
+"""Simulated strips written as real bags and replayed end to end through `radist replay`.
+
+One case per storage (rosbag2 mcap and sqlite3, ROS 1) and per transport (Image, CompressedImage);
+every encoding is covered by the fast message round trips of ``test/bags/test_messages.py``.
+"""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+from conftest import TOL
+from rosbags.highlevel import AnyReader
+
+from radist_ros.bags import io as bagio
+from radist_ros.cli import main
+from radist_ros.offline.simulate import Flight, FlightSpec, write_flight_bag
+
+
+@pytest.fixture(scope='module')
+def default_truth():
+    return Flight(FlightSpec(corner_px=15.0, seed=11)).truth()['kappa1']
+
+
+pytestmark = pytest.mark.slow
+CASES = [('mcap', 'mono8'), ('sqlite3', 'jpeg'), ('ros1', 'png')]
+
+
+@pytest.mark.parametrize('storage,encoding', CASES)
+def test_default_strip_within_5_percent(tmp_path, capsys, storage, encoding, default_truth):
+    bag = tmp_path / ('flight.bag' if storage == 'ros1' else 'flight')
+    args = ['simulate', '--out', str(bag), '--corner-px', '15', '--seed', '11',
+            '--storage', storage, '--encoding', encoding]
+    assert main(args) == 0
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out'), '--quiet']) == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    assert summary['kappa1'] == pytest.approx(default_truth, rel=TOL['strip_rel'])
+    assert summary['detected'] is True
+    assert summary['k1_opencv'] < 0  # barrel in OpenCV's forward convention
+    # frames at 85 % overlap, keyframes at 70 %: every other frame, one strip
+    keyframes = (FlightSpec().frames + 1) // 2
+    assert summary['frames_used'] == keyframes and summary['frames_rejected'] == {}
+    assert abs(summary['kappa1'] - default_truth) < TOL['sigma_cover'] * summary['kappa1_std']
+    out = capsys.readouterr().out
+    assert 'truth:' in out and 'kappa1 =' in out
+    with open(tmp_path / 'out' / 'estimates.csv') as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r['index_in_strip']) for r in rows] == list(range(1, keyframes))
+    assert float(rows[-1]['kappa1']) == pytest.approx(summary['kappa1'])
+    assert float(rows[-1]['cum_bx']) > 11 * float(rows[0]['bx'])  # the chained strip
+    assert main(['inspect', str(bag)]) == 0
+    out = capsys.readouterr().out
+    assert 'replay would use: image /camera/image_raw' in out and '50.0' in out
+    with AnyReader([bag]) as reader:  # the encoding and the storage are what was asked for
+        conn = next(c for c in reader.connections if 'image_raw' in c.topic)
+        msg = reader.deserialize(next(reader.messages([conn]))[2], conn.msgtype)
+        assert getattr(msg, 'encoding', None) or msg.format == encoding
+        if hasattr(msg, 'encoding'):
+            assert msg.encoding == encoding
+        if storage == 'ros1':
+            info = next(c for c in reader.connections if c.topic == '/camera/camera_info')
+            assert 'float64[9] K' in info.msgdef.data  # a real Noetic definition
+
+
+def test_distortion_free_strip_is_not_detected(tmp_path):
+    bag = tmp_path / 'flat'
+    assert main(['simulate', '--out', str(bag), '--corner-px', '0', '--seed', '12',
+                 '--frames', '17', '--heading-deg', '90']) == 0
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out')]) == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    assert summary['detected'] is False
+    assert abs(summary['corner_distortion_px']) < 1.0
+
+
+def test_bad_attitude_is_dropped_with_reason(tmp_path, small_flight):
+    spec = FlightSpec(corner_px=8.0, seed=6, attitude_error_deg=3.0, attitude_noise_deg=0.05,
+                      width=640, height=480, focal_px=550.0, frames=13)
+    flight = Flight(spec)
+    write_flight_bag(flight, tmp_path / 'bag')
+    assert main(['replay', str(tmp_path / 'bag'), '--out', str(tmp_path / 'out')]) == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    assert summary['method'] == 'phi_trend+bz_trend/straight_flight'
+    assert 'disagrees' in summary['last_estimate']['attitude_reason']
+    assert summary['kappa1'] == pytest.approx(flight.kappa1, rel=TOL['degraded_rel'])
+
+
+@pytest.mark.parametrize('pose_type', ['geometry_msgs/msg/PoseWithCovarianceStamped',
+                                       'nav_msgs/msg/Odometry'])
+def test_replay_body_pose_types_with_the_px4_mount(tmp_path, small_flight, pose_type):
+    """base_link poses (FLU in ENU) with the README's PX4 nadir mount in the parameter file give
+    the same estimate as the camera-frame PoseStamped bag of the same flight."""
+
+    from radist_ros.core.conventions import matrix_from_quaternion_xyzw
+
+    mount = [0.70710678, -0.70710678, 0.0, 0.0]
+    body_from_optical = matrix_from_quaternion_xyzw(mount)
+    t = bagio.TYPESTORE.types
+
+    def body_pose(i, stamp, position, rot):
+        pose = bagio.pose_msg(stamp, position, rot @ body_from_optical.T)
+        cov = t['geometry_msgs/msg/PoseWithCovariance'](pose=pose.pose, covariance=np.zeros(36))
+        if pose_type.endswith('PoseWithCovarianceStamped'):
+            return t[pose_type](header=pose.header, pose=cov)
+        zero = t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)
+        return t[pose_type](header=pose.header, child_frame_id='base_link', pose=cov,
+                            twist=t['geometry_msgs/msg/TwistWithCovariance'](
+                                twist=t['geometry_msgs/msg/Twist'](linear=zero, angular=zero),
+                                covariance=np.zeros(36)))
+
+    reference = write_flight_bag(small_flight, tmp_path / 'camera_pose')
+    bag = write_flight_bag(small_flight, tmp_path / 'body_pose', pose_msg=body_pose,
+                           pose_type=pose_type)
+    params = tmp_path / 'px4.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    mount_xyzw: [0.70710678, -0.70710678, 0.0, '
+                      '0.0]\n')
+    assert main(['replay', str(reference), '--out', str(tmp_path / 'ref'), '--quiet']) == 0
+    assert main(['replay', str(bag), '--params', str(params), '--out', str(tmp_path / 'out'),
+                 '--quiet']) == 0
+    ref = json.loads((tmp_path / 'ref' / 'summary.json').read_text())
+    got = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    assert got['kappa1'] == pytest.approx(ref['kappa1'], rel=TOL['mount_rel'])
+    assert got['kappa1'] == pytest.approx(small_flight.kappa1, rel=TOL['degraded_rel'])
+    assert got['method'] == ref['method'] and got['frames_used'] == ref['frames_used']

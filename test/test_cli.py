@@ -1,0 +1,47 @@
+"""The radist command line: help, argument errors and user errors as one line, exit codes."""
+
+import subprocess
+import sys
+
+import pytest
+
+from radist_ros.cli import build_parser, main
+from radist_ros.core.conventions import CONVENTIONS
+
+COMMANDS = ('simulate', 'replay', 'inspect', 'from-orientation', 'import-images', 'monitor',
+            'play')
+
+
+def test_every_command_is_there_and_the_help_names_the_conventions(capsys):
+    with pytest.raises(SystemExit) as done:
+        main(['--help'])
+    assert done.value.code == 0
+    out = capsys.readouterr().out
+    assert all(c in out for c in COMMANDS) and CONVENTIONS['kappa1'] in ' '.join(out.split())
+    for command in ('simulate', 'replay', 'monitor'):
+        with pytest.raises(SystemExit):
+            main([command, '--help'])
+        assert 'positive = barrel' in ' '.join(capsys.readouterr().out.split())
+
+
+def test_arguments_after_ros_args_are_left_to_ros():
+    args = build_parser().parse_args(['play', 'BAG', '--rate', '2'])
+    assert args.rate == 2.0 and args.bag == 'BAG'
+
+
+def test_user_errors_are_one_line_and_exit_1(tmp_path, capsys):
+    assert main(['simulate', '--out', str(tmp_path / 'b'), '--kappa1', '0.01',
+                 '--corner-px', '5']) == 1
+    err = capsys.readouterr().err
+    assert err == 'radist: error: give --kappa1 or --corner-px, not both\n'
+    (tmp_path / 'exists').mkdir()
+    assert main(['simulate', '--out', str(tmp_path / 'exists')]) == 1
+    assert 'exists already' in capsys.readouterr().err
+    assert main(['import-images', str(tmp_path), '--out', str(tmp_path / 'exists')]) == 1
+
+
+def test_bad_arguments_exit_2_with_the_usage():
+    proc = subprocess.run([sys.executable, '-m', 'radist_ros', 'from-orientation', 'x.csv',
+                           '--focal', '-1', '--baseline', '1'], capture_output=True, text=True)
+    assert proc.returncode == 2 and 'must be a positive number' in proc.stderr
+    assert 'Traceback' not in proc.stderr
