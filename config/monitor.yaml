@@ -3,7 +3,7 @@
 # Units are in the names; descriptions, ranges: radist_ros/core/params.py or `ros2 param describe`.
 /**:
   ros__parameters:
-    max_tilt_deg: 5.0
+    max_tilt_deg: 15.0
     target_overlap: 0.7
     min_overlap: 0.45
     max_heading_change_deg: 10.0

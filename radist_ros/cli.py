@@ -31,7 +31,12 @@ def _simulate(args) -> int:
                       heading_deg=args.heading_deg,
                       attitude_noise_deg=args.attitude_noise_deg,
                       attitude_error_deg=args.attitude_error_deg, relief_m=args.relief_m,
-                      seed=args.seed, strips=args.strips, turn_bank_deg=args.turn_bank_deg)
+                      seed=args.seed, strips=args.strips, turn_bank_deg=args.turn_bank_deg,
+                      pitch_deg=args.pitch_deg, roll_amplitude_deg=args.roll_deg,
+                      gps_noise_m=args.gps_noise_m, gps_alt_drift_m=args.gps_alt_drift_m,
+                      pose_origin=args.pose_origin, frame_overlap=args.frame_overlap,
+                      frame_period_s=args.frame_period_s,
+                      texture_contrast=args.texture_contrast)
     if spec.frames < 3:
         raise UserError('--frames must be at least 3')
     if spec.strips < 1:
@@ -230,6 +235,22 @@ def build_parser() -> argparse.ArgumentParser:
                      'lawnmower, joined by banked half-circle turns (default 1)')
     sim.add_argument('--turn-bank-deg', type=float, default=25.0, help='bank of the camera in '
                      'the turns, deg (default 25)')
+    sim.add_argument('--pitch-deg', type=float, default=0.0, help='steady nose-up tilt of the '
+                     'camera (fixed wing), deg (default 0)')
+    sim.add_argument('--roll-deg', type=float, default=0.0, help='amplitude of a roll '
+                     'oscillation about the flight direction (8 s period), deg (default 0)')
+    sim.add_argument('--gps-noise-m', type=float, default=0.0, help='GPS noise of the published '
+                     'positions, m per axis, varying over seconds (default 0)')
+    sim.add_argument('--gps-alt-drift-m', type=float, default=0.0, help='published altitude '
+                     'drifting by this much over the flight, m (default 0)')
+    sim.add_argument('--pose-origin', choices=('ground', 'first_camera'), default='ground',
+                     help='pose frame origin: on the ground below the first camera, or at it '
+                     '(as VIO odometry starts)')
+    sim.add_argument('--frame-overlap', type=float, default=0.85, help='forward overlap of '
+                     'consecutive images (default 0.85; photo surveys 0.6-0.7)')
+    sim.add_argument('--frame-period-s', type=float, default=1.0, help='time between images, s')
+    sim.add_argument('--texture-contrast', type=float, default=1.0, help='terrain contrast '
+                     'factor (below 1: low-texture fields)')
     sim.add_argument('--storage', choices=bagio.STORAGES, default='mcap', help='rosbag2 mcap or '
                      'sqlite3 folder, or a ROS 1 .bag file (default mcap)')
     sim.add_argument('--encoding', choices=IMAGE_ENCODINGS + COMPRESSED_FORMATS,

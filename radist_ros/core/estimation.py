@@ -242,10 +242,13 @@ def decide_attitude_reference(pairs: list[PairObservation], attitude_accuracy_de
 def trends_agree(phi_fit: TrendFit, bz_fit: TrendFit) -> bool:
     """The b_z curvature does not contradict the phi trend.
 
-    They agree in sign, or one of them is within ``2 sigma`` of zero (then its sign says
-    nothing). Without a standard error for b_z (a table from other software) only the signs
-    are compared, as in the paper.
+    A trend that gave no estimate (NaN: too few pairs for the b_z fit's tilt nuisance) cannot
+    contradict the other. Otherwise they agree in sign, or one of them is within ``2 sigma`` of
+    zero (then its sign says nothing). Without a standard error for b_z (a table from other
+    software) only the signs are compared, as in the paper.
     """
+    if not (np.isfinite(phi_fit.kappa1) and np.isfinite(bz_fit.kappa1)):
+        return True
     if np.sign(bz_fit.kappa1) == np.sign(phi_fit.kappa1):
         return True
     t = [abs(f.kappa1) / f.std for f in (phi_fit, bz_fit) if f.usable]

@@ -3,14 +3,25 @@
 Overlap is predicted from the pose: the camera displacement since the last keyframe, expressed in
 that keyframe's optical frame and divided by the height above ground, is the image shift in
 normalized units; the footprint is the image's chord through the principal point along it.
+
+The height above ground comes from the images once a pair is oriented: its image-scale baseline
+``b_x`` (base / height) and the pose baseline ``B`` in metres give ``H = B / b_x``
+(:meth:`KeyframeSelector.observe_height`). Until then it is the pose's ``z`` above
+``ground_altitude_m``, when that is positive; a pose frame whose origin is anywhere (VIO odometry
+starting at the camera, GPS altitude above the ellipsoid) then only delays the first estimate of
+the height, it loses no frame: with no height at all, overlap is not predicted and the pipeline
+measures it on the images.
 """
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from .conventions import tilt_from_nadir_rad
 from .poses import CameraPose
+
+HEIGHT_PAIRS = 5  # pairs whose H = B / b_x give the height: a few, as the terrain changes
 
 
 @dataclass(frozen=True)
@@ -65,6 +76,7 @@ class KeyframeSelector:
         self.target_overlap, self.min_overlap = target_overlap, min_overlap
         self.max_heading_change_deg = max_heading_change_deg
         self.ground_altitude_m = ground_altitude_m
+        self._heights_m: deque[float] = deque(maxlen=HEIGHT_PAIRS)
         self.last: CameraPose | None = None
         self._strip_first: CameraPose | None = None
         self._strip_direction: np.ndarray | None = None
@@ -78,15 +90,15 @@ class KeyframeSelector:
         tilt_deg = np.degrees(tilt_from_nadir_rad(pose.map_from_optical))
         if tilt_deg > self.max_tilt_deg + tilt_margin_deg:
             return KeyframeDecision('reject', 'tilt')
-        height_m = pose.position_m[2] - self.ground_altitude_m
-        if height_m <= 0:
-            return KeyframeDecision('reject', 'below_ground')
         if self.last is None:
             return KeyframeDecision('keyframe', new_strip=True)
         if _angle_between(_yaw_axis(pose), _yaw_axis(self._strip_first)) > \
                 self.max_heading_change_deg:
             return KeyframeDecision('keyframe', 'heading', new_strip=True)
         displacement = pose.position_m - self.last.position_m
+        height_m = self.height_m(pose)
+        if height_m is None:  # measured on the images instead (see the module docstring)
+            return KeyframeDecision('keyframe', 'unknown_height')
         overlap = forward_overlap(displacement, self.last, height_m, self.width, self.height,
                                   self.K)
         if overlap > self.target_overlap + 1e-3:
@@ -99,6 +111,22 @@ class KeyframeSelector:
                 return KeyframeDecision('keyframe', 'heading', new_strip=True, overlap=overlap)
         return KeyframeDecision('keyframe', overlap=overlap)
 
+    def height_m(self, pose: CameraPose) -> float | None:
+        """Height above ground (m): from the images when a pair has given it, else from the
+        pose above ``ground_altitude_m`` when positive, else unknown (None).
+        """
+        if self._heights_m:
+            return float(np.median(self._heights_m))
+        height = float(pose.position_m[2] - self.ground_altitude_m)
+        return height if height > 0 else None
+
+    def observe_height(self, pose_baseline_m: float, image_baseline: float) -> None:
+        """Take ``H = B / b_x`` from an oriented pair (B in m, b_x = base / height); the height
+        used is the median of the last :data:`HEIGHT_PAIRS` pairs (GPS noise on B).
+        """
+        if pose_baseline_m > 0 and image_baseline > 0:
+            self._heights_m.append(pose_baseline_m / image_baseline)
+
     def accept(self, pose: CameraPose, new_strip: bool) -> None:
         """Record ``pose`` as the newest keyframe (of a new strip if ``new_strip``)."""
         if new_strip or self.last is None:
@@ -110,3 +138,4 @@ class KeyframeSelector:
 
     def reset(self) -> None:
         self.last = self._strip_first = self._strip_direction = None
+        self._heights_m.clear()

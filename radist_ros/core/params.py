@@ -27,8 +27,9 @@ class ParamSpec:
 
 SPECS: dict[str, ParamSpec] = {
     # keyframe selection
-    'max_tilt_deg': ParamSpec(5.0, 'Largest tilt of the optical axis from nadir for a keyframe '
-                              '(deg).', 0.0, 30.0),
+    'max_tilt_deg': ParamSpec(15.0, 'Largest tilt of the optical axis from nadir for a keyframe '
+                              '(deg): fixed wings fly 5-12 deg nose up and roll to 15 deg.',
+                              0.0, 30.0),
     'target_overlap': ParamSpec(0.7, 'Forward overlap (0-1) at which the next keyframe is taken.',
                                 0.3, 0.95),
     'min_overlap': ParamSpec(0.45, 'Below this overlap with the last keyframe the strip ends '

@@ -23,7 +23,7 @@ from .conventions import (
 )
 from .estimation import Hysteresis
 from .features import FeatureMatcher, Features
-from .keyframes import KeyframeSelector
+from .keyframes import KeyframeSelector, chord_norm
 from .orientation import align_points, baseline_angle_rad
 from .params import Params
 from .poses import CameraPose, PoseBuffer
@@ -40,6 +40,9 @@ POSE_SPAN_S = 30.0
 # matches on moving water - and would bend the strip's trend.
 MAX_BASE_RATIO = 0.5
 ATTITUDE_SLACK_SIGMAS = 3.0
+# ... but a pair may always turn this far, so that a gimbal publishing its commanded angle
+# (tilt ~0 while the camera tilts a few degrees) cannot starve the strip
+MIN_RELATIVE_TILT_BOUND_DEG = 5.0
 
 
 @dataclass
@@ -47,6 +50,20 @@ class _Keyframe:
     stamp_ns: int
     features: Features
     pose: CameraPose
+
+
+@dataclass
+class _Candidate:
+    """The newest frame skipped for too much overlap (``overlap`` with the last keyframe): the
+    keyframe to fall back on when the next frame is farther from the target overlap (look-back;
+    one image is kept).
+    """
+
+    stamp_ns: int
+    gray: np.ndarray
+    pose: CameraPose
+    overlap: float = float('nan')
+    features: Features | None = None
 
 
 @dataclass
@@ -89,6 +106,7 @@ class Pipeline:
         self._pending: deque[tuple[int, np.ndarray]] = deque()
         self._last_image_ns: int | None = None
         self._previous: _Keyframe | None = None
+        self._candidate: _Candidate | None = None
         self._strip: _Strip | None = None
         self._strip_count = 0
         if camera is not None:
@@ -134,8 +152,15 @@ class Pipeline:
         return self._reject(stamp_ns, reason)
 
     def flush(self) -> list:
-        """Process every queued frame with the poses there are (end of a bag)."""
-        return self._drain(final=True)
+        """Process every queued frame with the poses there are (end of a bag); a frame skipped
+        last for its overlap becomes the strip's last keyframe.
+        """
+        events = self._drain(final=True)
+        candidate, self._candidate = self._candidate, None
+        if candidate is not None:
+            self.frames_skipped -= 1
+            events += self._keyframe(candidate, new_strip=False)
+        return events
 
     def reset(self) -> None:
         """Forget the window, the strips and the verdict (e.g. after a lens change)."""
@@ -143,6 +168,7 @@ class Pipeline:
         self.hysteresis.reset()
         self._pending.clear()
         self._previous = None
+        self._candidate = None
         self._strip = None
         self.latest_estimate = None
         self.tilt_margin_deg = 0.0
@@ -179,6 +205,7 @@ class Pipeline:
         return norm * np.array([1.0, -1.0])
 
     def _process(self, stamp_ns: int, gray: np.ndarray) -> list:
+        p = self.params
         if not self._ensure_camera(gray):
             return [self._reject(stamp_ns, 'no_camera_info')]
         if gray.shape != (self.camera.height, self.camera.width):
@@ -191,14 +218,34 @@ class Pipeline:
             return [self._reject(stamp_ns, decision.reason)]
         if decision.action == 'skip':
             self.frames_skipped += 1
+            self._candidate = _Candidate(stamp_ns, gray, pose, decision.overlap)
             return []
-        features = self.matcher.extract(gray)
+        candidate, self._candidate = self._candidate, None
+        if candidate is not None and decision.reason in ('', 'gap') and \
+                abs(candidate.overlap - p.target_overlap) <= \
+                abs(decision.overlap - p.target_overlap):
+            # the frame skipped just above the target overlap is nearer to it than this one
+            # (or this one falls below min_overlap, a gap that would end the strip): the
+            # skipped one becomes the keyframe, then this one is decided again against it
+            self.frames_skipped -= 1
+            events = self._keyframe(candidate, new_strip=False)
+            return events + self._process(stamp_ns, gray)
+        return self._keyframe(_Candidate(stamp_ns, gray, pose), decision.new_strip,
+                              measure_overlap=decision.reason == 'unknown_height')
+
+    def _keyframe(self, frame: _Candidate, new_strip: bool, measure_overlap: bool = False
+                  ) -> list:
+        """Extract the frame's features; start a strip with it or pair it with the last one."""
+        features = frame.features or self.matcher.extract(frame.gray)
         if len(features.points_px) < self.params.min_matches:
-            return [self._reject(stamp_ns, 'textureless')]
-        keyframe = _Keyframe(stamp_ns, features, pose)
-        if decision.new_strip or self._previous is None or self._strip is None:
+            return [self._reject(frame.stamp_ns, 'textureless')]
+        keyframe = _Keyframe(frame.stamp_ns, features, frame.pose)
+        if new_strip or self._previous is None or self._strip is None:
             self._start_strip(keyframe)
             return []
+        if measure_overlap:
+            return self._add_pair(keyframe, skip_above=self.params.target_overlap,
+                                  gray=frame.gray)
         return self._add_pair(keyframe)
 
     def _start_strip(self, keyframe: _Keyframe) -> None:
@@ -208,7 +255,12 @@ class Pipeline:
         self.selector.accept(keyframe.pose, new_strip=True)
         self.keyframes += 1
 
-    def _add_pair(self, keyframe: _Keyframe) -> list:
+    def _add_pair(self, keyframe: _Keyframe, skip_above: float | None = None,
+                  gray: np.ndarray | None = None) -> list:
+        """Orient ``keyframe`` against the last one. With ``skip_above`` (no height known to
+        predict the overlap) the overlap is measured on the matches, and a frame that still
+        overlaps more than that is skipped instead, kept as the look-back candidate.
+        """
         prev, strip, p = self._previous, self._strip, self.params
         matches = self.matcher.match(prev.features, keyframe.features)
         if not matches.ok:
@@ -218,7 +270,17 @@ class Pipeline:
         right = self._photo(keyframe.features.points_px[matches.idx_right])
         angle = baseline_angle_rad(left, right) if strip.angle_rad is None else strip.angle_rad
         left, right = align_points(left, angle), align_points(right, angle)
-        if image_scale_baseline(left, right) < 1e-3:
+        shift = image_scale_baseline(left, right)
+        if skip_above is not None:
+            chord = chord_norm(np.array([np.cos(angle), np.sin(angle)]), self.camera.width,
+                               self.camera.height, self.camera.K)
+            overlap = 1.0 - shift / chord
+            if overlap > skip_above:
+                self.frames_skipped += 1
+                self._candidate = _Candidate(keyframe.stamp_ns, gray, keyframe.pose, overlap,
+                                             keyframe.features)
+                return []
+        if shift < 1e-3:
             return [self._reject(keyframe.stamp_ns, 'no_parallax')]
         rz = rotation_about_z(angle)
         relative = rz.T @ photo_relative_rotation(prev.pose.map_from_optical,
@@ -242,6 +304,8 @@ class Pipeline:
         self.window.append(pair)
         if self._on_pair is not None:
             self._on_pair(pair)
+        self.selector.observe_height(
+            float(np.linalg.norm(keyframe.pose.position_m - prev.pose.position_m)), pair.ro.bx)
         self._previous = keyframe
         self.selector.accept(keyframe.pose, new_strip=False)
         self.keyframes += 1
@@ -256,8 +320,9 @@ class Pipeline:
 
     def _plausible(self, ro, left: CameraPose, right: CameraPose) -> bool:
         """The pair's relative tilt ``arccos(cos phi cos omega)`` is within the two cameras'
-        tilts from nadir plus three attitude sigmas each - or within the tilt gate, whichever
-        is larger, so that a gimbal publishing its commanded angle (tilt ~0) cannot starve the
+        tilts from nadir plus three attitude sigmas each - or within
+        :data:`MIN_RELATIVE_TILT_BOUND_DEG`, whichever is larger, so that a gimbal publishing
+        its commanded angle (tilt ~0) cannot starve the
         strip - and ``|b_y|, |b_z| <= 0.5 b_x``.
         """
         p = self.params
@@ -265,7 +330,7 @@ class Pipeline:
                                      + self.tilt_margin_deg)
         bound_rad = max(tilt_from_nadir_rad(left.map_from_optical)
                         + tilt_from_nadir_rad(right.map_from_optical) + slack_rad,
-                        np.radians(p.max_tilt_deg + self.tilt_margin_deg))
+                        np.radians(MIN_RELATIVE_TILT_BOUND_DEG + self.tilt_margin_deg))
         relative_tilt = np.arccos(np.clip(np.cos(ro.phi_rad) * np.cos(ro.omega_rad), -1, 1))
         return bool(relative_tilt <= bound_rad and
                     max(abs(ro.by), abs(ro.bz)) <= MAX_BASE_RATIO * abs(ro.bx))

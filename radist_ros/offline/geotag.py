@@ -7,9 +7,15 @@ What a drone writes into each JPEG, and how it is read here:
   the camera writes it, Model.
 - DJI XMP ``drone-dji:`` GimbalYaw/Pitch/RollDegree (the camera's own attitude: yaw clockwise
   from north, pitch -90 = nadir, roll about the viewing direction), Flight*Degree (the airframe)
-  and RelativeAltitude (m above the take-off point). senseFly XMP ``Camera:Yaw/Pitch/Roll`` is
-  read with the same meaning (yaw from north, pitch -90 nadir) - an assumption not checked on
-  senseFly files.
+  and RelativeAltitude (m above the take-off point). XMP ``Camera:Yaw/Pitch/Roll`` (namespace
+  ``http://pix4d.com/camera/1.0/``) is read with the gimbal's meaning.
+- senseFly eMotion XMP (``http://ns.sensefly.com/sensefly/1.0/``): ``Heading``, ``PitchAngle``,
+  ``RollAngle`` of the *airframe* (no gimbal: the camera is taken as fixed, looking down with
+  the image top towards the nose) and ``Height`` (m above take-off, used like RelativeAltitude).
+  These are the autopilot's angles, several degrees off what the images show: the pipeline
+  checks them against the image rotations before using them.
+
+XMP is parsed as XML (:func:`_xmp`), by namespace URI, whatever prefix a file declares.
 
 Frames: the pose is the camera optical frame (x right, y down, z forward) in a local ENU frame
 whose origin is the first image's horizontal position on the ground (its altitude minus its
@@ -17,10 +23,10 @@ RelativeAltitude, or a ground altitude the caller gives), so ``z`` is the height
 Gimbal angles are DJI's NED Tait-Bryan ZYX: ``R_ned_from_frd = Rz(yaw) Ry(pitch) Rx(roll)``.
 """
 
-import re
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
+from xml.etree import ElementTree
 
 import cv2
 import numpy as np
@@ -47,8 +53,13 @@ SENSOR_WIDTH_MM = {
 }
 
 _EXIF_IFD, _GPS_IFD = 0x8769, 0x8825
-_XMP_ATTR = re.compile(rb'(drone-dji|Camera):(\w+)="([^"]*)"')
-_XMP_ELEM = re.compile(rb'<(drone-dji|Camera):(\w+)>([^<]*)</')
+# XMP namespaces read, by URI (the prefix a file declares may differ), with the prefix the keys
+# of the tag dictionary use
+XMP_NAMESPACES = {
+    'http://www.dji.com/drone-dji/1.0/': 'drone-dji',
+    'http://ns.sensefly.com/sensefly/1.0/': 'sensefly',  # eMotion: the airframe's attitude
+    'http://pix4d.com/camera/1.0/': 'Camera',            # Camera:Yaw/Pitch/Roll (S.O.D.A.)
+}
 
 
 class GeotagError(ValueError):
@@ -70,7 +81,8 @@ class PhotoTags:
     focal_mm: float | None
     focal_plane_px_per_mm: float | None
     model: str
-    attitude_deg: tuple[float, float, float] | None  # yaw, pitch, roll of the camera
+    # yaw, pitch, roll of the camera (gimbal), or heading, pitch, roll of the airframe
+    attitude_deg: tuple[float, float, float] | None
     attitude_source: str
 
 
@@ -79,14 +91,31 @@ def _dms(values, ref: str) -> float:
     return -deg if ref in ('S', 'W') else deg
 
 
-def _xmp(raw: bytes) -> dict[str, float]:
+def _xmp(packet: bytes | str | None) -> dict[str, float]:
+    """Numeric tags of the namespaces in :data:`XMP_NAMESPACES`, as ``'prefix:Name'``, from an
+    XMP packet, parsed as XML (attributes and element text alike); {} when there is none.
+    """
+    if not packet:
+        return {}
+    text = packet.encode() if isinstance(packet, str) else packet
+    start, end = text.find(b'<x:xmpmeta'), text.rfind(b'</x:xmpmeta>')
+    try:
+        root = ElementTree.fromstring(text[start:end + len(b'</x:xmpmeta>')]
+                                      if start >= 0 and end >= 0 else text)
+    except ElementTree.ParseError:
+        return {}
     tags = {}
-    for regex in (_XMP_ATTR, _XMP_ELEM):
-        for ns, name, value in regex.findall(raw):
-            try:
-                tags[f'{ns.decode()}:{name.decode()}'] = float(value)
-            except ValueError:
-                continue
+    for element in root.iter():
+        items = list(element.attrib.items())
+        if element.text and element.text.strip():
+            items.append((element.tag, element.text.strip()))
+        for key, value in items:
+            uri, _, name = key[1:].partition('}') if key.startswith('{') else ('', '', key)
+            if uri in XMP_NAMESPACES:
+                try:
+                    tags[f'{XMP_NAMESPACES[uri]}:{name}'] = float(value)
+                except ValueError:
+                    continue
     return tags
 
 
@@ -99,6 +128,9 @@ def _attitude(xmp: dict[str, float]) -> tuple[tuple[float, float, float] | None,
     flight = [f'drone-dji:Flight{a}Degree' for a in ('Yaw', 'Pitch', 'Roll')]
     if flight[0] in xmp:  # airframe heading only, camera assumed nadir (a gimbal holds it)
         return (xmp[flight[0]], -90.0, 0.0), 'dji_flight_yaw_nadir_assumed'
+    airframe = [f'sensefly:{a}' for a in ('Heading', 'PitchAngle', 'RollAngle')]
+    if all(k in xmp for k in airframe):  # no gimbal: the camera is fixed in the airframe
+        return tuple(xmp[k] for k in airframe), 'sensefly_airframe'
     return None, 'none'
 
 
@@ -110,6 +142,7 @@ def read_tags(path: Path) -> PhotoTags:
         with Image.open(path) as image:
             width, height = image.size
             exif = image.getexif()
+            xmp_packet = image.info.get('xmp')
     except (OSError, UnidentifiedImageError) as err:
         raise GeotagError(f'{path.name}: not a readable image ({err})') from err
     sub, gps = exif.get_ifd(_EXIF_IFD), exif.get_ifd(_GPS_IFD)
@@ -127,12 +160,12 @@ def read_tags(path: Path) -> PhotoTags:
     plane = None
     if 0xA20E in sub and sub.get(0xA210) in (2, 3, 4):  # px per inch / cm / mm
         plane = float(sub[0xA20E]) / {2: 25.4, 3: 10.0, 4: 1.0}[sub[0xA210]]
-    xmp = _xmp(path.read_bytes()[:200_000])
+    xmp = _xmp(xmp_packet)
     attitude, source = _attitude(xmp)
     return PhotoTags(
         path=path, width_px=width, height_px=height, stamp_ns=stamp_ns,
         lat_deg=_dms(gps[2], gps.get(1, 'N')), lon_deg=_dms(gps[4], gps.get(3, 'E')), alt_m=alt,
-        relative_alt_m=xmp.get('drone-dji:RelativeAltitude'),
+        relative_alt_m=xmp.get('drone-dji:RelativeAltitude', xmp.get('sensefly:Height')),
         focal_mm=float(sub[0x920A]) if 0x920A in sub else None,
         focal_plane_px_per_mm=plane, model=str(exif.get(0x0110, '')).strip('\x00 '),
         attitude_deg=attitude, attitude_source=source)
@@ -179,6 +212,25 @@ def map_from_optical(yaw_deg: float, pitch_deg: float, roll_deg: float) -> np.nd
     ned_from_frd = Rotation.from_euler('ZYX', [yaw_deg, pitch_deg, roll_deg],
                                        degrees=True).as_matrix()
     return ENU_FROM_NED @ ned_from_frd @ FRD_FROM_OPTICAL
+
+
+def airframe_map_from_optical(heading_deg: float, pitch_deg: float,
+                              roll_deg: float) -> np.ndarray:
+    """ENU-from-optical rotation of a camera fixed in the airframe, looking straight down with
+    the image top towards the nose, from the airframe's NED Tait-Bryan angles (heading
+    clockwise from north, pitch nose up, roll right wing down).
+    """
+    ned_from_body = Rotation.from_euler('ZYX', [heading_deg, pitch_deg, roll_deg],
+                                        degrees=True).as_matrix()
+    body_from_camera = Rotation.from_euler('Y', -90.0, degrees=True).as_matrix()  # look down
+    return ENU_FROM_NED @ ned_from_body @ body_from_camera @ FRD_FROM_OPTICAL
+
+
+def camera_map_from_optical(tags: PhotoTags) -> np.ndarray:
+    """The photo's camera rotation (ENU from optical) by where its attitude came from."""
+    if tags.attitude_source == 'sensefly_airframe':
+        return airframe_map_from_optical(*tags.attitude_deg)
+    return map_from_optical(*tags.attitude_deg)
 
 
 IMAGE_SUFFIXES = ('.jpg', '.jpeg')
@@ -236,7 +288,7 @@ def import_images(folder: Path, out: Path, width_px: int | None = None,
             f = f_full * scale
             K = camera_matrix(f, f, (w - 1) / 2, (h - 1) / 2)
             position = enu_from_geodetic(tags.lat_deg, tags.lon_deg, tags.alt_m, origin)
-            rotation = map_from_optical(*tags.attitude_deg)
+            rotation = camera_map_from_optical(tags)
             writer.write(TOPICS['camera_info'], CAMERA_INFO_TYPE, stamp,
                          bagio.camera_info_msg(stamp, w, h, K))
             writer.write(TOPICS['pose'], POSE_TYPES[0], stamp,

@@ -10,6 +10,15 @@ set), so rendering needs no inversion.
 The true attitude wanders (smooth random process, ``attitude_noise_deg`` 1-sigma per axis); the
 published attitude is the true one times an error rotation (``attitude_error_deg`` per axis).
 
+What real flights showed can be switched on (all off by default, so seeded strips stay as they
+were): a fixed wing's steady pitch (``pitch_deg``, the optical axis tilted about the across-track
+axis) and roll oscillation (``roll_amplitude_deg`` over ``roll_period_s``, about the direction of
+flight); GPS noise (``gps_noise_m`` per axis, varying over seconds) and an altitude that drifts
+linearly by ``gps_alt_drift_m`` over the flight, in the published poses only; a pose origin at
+the first camera (``pose_origin='first_camera'``, as VIO odometry starts) instead of on the
+ground below it; photo-rate capture (``frame_overlap`` 0.6-0.7, ``frame_period_s`` 1-3 s); and a
+low-contrast texture (``texture_contrast`` < 1, early-season NIR fields).
+
 With ``strips > 1`` the flight is a lawnmower: parallel strips of ``frames`` images each, flown
 alternately out and back ``strip_spacing_m`` apart, joined by half-circle turns in which the
 camera banks with the aircraft (up to ``turn_bank_deg``, about the direction of flight) while
@@ -74,6 +83,13 @@ class FlightSpec:
     strips: int = 1
     side_overlap: float = 0.6
     turn_bank_deg: float = 25.0
+    pitch_deg: float = 0.0
+    roll_amplitude_deg: float = 0.0
+    roll_period_s: float = 8.0
+    gps_noise_m: float = 0.0
+    gps_alt_drift_m: float = 0.0
+    pose_origin: str = 'ground'
+    texture_contrast: float = 1.0
 
     @property
     def strip_spacing_m(self) -> float:
@@ -191,11 +207,22 @@ class Flight:
         return position + np.array([0.0, 0.0, self.spec.altitude_m]), direction, bank
 
     def true_rotation(self, t_s: float, wander_rotvec: np.ndarray) -> np.ndarray:
-        """True map_from_optical at ``t_s``: wander x bank (about the flight direction) x nadir."""
+        """True map_from_optical at ``t_s``: wander x bank and roll (about the direction of
+        flight) x pitch (about the across-track axis, right-handed about the right wing) x
+        nadir.
+        """
+        spec = self.spec
         rot = Rotation.from_rotvec(wander_rotvec).as_matrix()
-        if self.spec.strips > 1:
+        direction, bank = self.direction, 0.0
+        if spec.strips > 1:
             _, direction, bank = self._lawnmower(np.asarray(t_s, float))
-            rot = rot @ Rotation.from_rotvec(float(bank) * direction).as_matrix()
+            bank = float(bank)
+        bank += np.radians(spec.roll_amplitude_deg) * np.sin(2 * np.pi * t_s / spec.roll_period_s)
+        if bank:
+            rot = rot @ Rotation.from_rotvec(bank * direction).as_matrix()
+        if spec.pitch_deg:
+            right = np.array([direction[1], -direction[0], 0.0])
+            rot = rot @ Rotation.from_rotvec(np.radians(spec.pitch_deg) * right).as_matrix()
         return rot @ NADIR_NORTH_UP
 
     def turn_frames(self) -> list[int]:
@@ -215,6 +242,10 @@ class Flight:
         x1, y0 = ends[:, 0].max() + margin, ends[:, 1].min() - margin
         shape = (int((self.y1 - y0) / self.texel_m) + 1, int((x1 - self.x0) / self.texel_m) + 1)
         self.texture = _texture(rng, shape, self.texel_m)
+        if spec.texture_contrast != 1.0:
+            mid = np.float32(128.0)
+            self.texture = np.clip(mid + spec.texture_contrast * (self.texture - mid), 0,
+                                   255).astype(np.uint8)
         cell = 15.0 / self.texel_m
         coarse = rng.normal(size=(int(shape[0] / cell) + 2, int(shape[1] / cell) + 2))
         self.height_cell_m = 15.0
@@ -260,9 +291,25 @@ class Flight:
         for i, t in enumerate(self.image_times_s):
             yield T0_NS + int(round(t * 1e9)), self.render(i, rng)
 
+    def published_positions(self) -> np.ndarray:
+        """Pose positions (m) as the pose topic gives them: the true camera centres with the GPS
+        noise and altitude drift of the spec, relative to the pose origin.
+        """
+        spec = self.spec
+        positions = self.position(self.pose_times_s)
+        if spec.gps_noise_m:  # slowly varying, as GPS errors are: knots 5 s apart
+            noise_rng = np.random.default_rng(spec.seed + 2)  # apart from the scene's draws
+            positions = positions + _smooth_noise(noise_rng, self.pose_times_s, 5.0,
+                                                  spec.gps_noise_m)
+        if spec.gps_alt_drift_m:
+            positions[:, 2] += spec.gps_alt_drift_m * self.pose_times_s / self.pose_times_s[-1]
+        if spec.pose_origin == 'first_camera':
+            positions = positions - self.position(self.image_times_s[0])
+        return positions
+
     def poses(self):
         """Yield (stamp_ns, position_m, published map_from_optical) at the pose rate."""
-        positions = self.position(self.pose_times_s)
+        positions = self.published_positions()
         for i, t in enumerate(self.pose_times_s):
             true = self.true_rotation(t, self._pose_wander[i])
             published = Rotation.from_rotvec(self._pose_error[i]).as_matrix() @ true

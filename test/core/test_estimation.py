@@ -13,6 +13,7 @@ from radist_ros.core.estimation import (
     TrendFit,
     combine_trends,
     decide_attitude_reference,
+    detection_test,
     fit_kappa1_bz,
     fit_kappa1_phi,
     trends_agree,
@@ -141,3 +142,13 @@ def test_hysteresis_does_not_flicker():
     h = Hysteresis(on_count=2, off_count=3)
     assert [h.update(x) for x in [True, False, True, True, False, True, False, False, False]] \
         == [False, False, False, True, True, True, True, True, False]
+
+
+def test_an_unusable_bz_fit_never_vetoes_the_detection():
+    """Two pairs per strip leave the b_z fit no degree of freedom (NaN): it cannot contradict
+    a clear phi trend, so the test passes on phi alone."""
+    phi = TrendFit(0.03, 0.001, 1.0, 0.9, 5)
+    no_bz = TrendFit(float('nan'), float('inf'), float('nan'), 0.0, 0)
+    assert trends_agree(phi, no_bz) and trends_agree(no_bz, phi)
+    test = detection_test(phi, phi, no_bz, 12.0, 0.01, 0.5, 2.5, 3, 6)
+    assert test.passed and test.bz_agrees and test.failed == []

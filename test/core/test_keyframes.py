@@ -53,3 +53,15 @@ def test_tilt_gate_widens_by_the_measured_attitude_error():
     pose = CameraPose(np.array([0, 0, 80.0]), tilt @ NADIR)  # 5.7 deg from nadir
     assert sel.decide(pose).reason == 'tilt'
     assert sel.decide(pose, tilt_margin_deg=2.0).action == 'keyframe'
+
+
+def test_height_comes_from_the_images_once_a_pair_gives_it():
+    sel = KeyframeSelector(1280, 960, K, 15.0, 0.7, 0.45, 10.0, 0.0)
+    at_camera = CameraPose(np.zeros(3), NADIR)  # a pose origin at the camera: z = 0
+    assert sel.height_m(at_camera) is None
+    sel.accept(at_camera, new_strip=True)
+    assert sel.decide(CameraPose(np.array([0.0, 20.0, 0.0]), NADIR)).reason == 'unknown_height'
+    for b_x in (0.25, 0.26, 0.24):  # H = B / b_x for B = 20 m
+        sel.observe_height(20.0, b_x)
+    assert sel.height_m(at_camera) == pytest.approx(20.0 / 0.25)  # the median
+    assert sel.decide(CameraPose(np.array([0.0, 5.0, 0.0]), NADIR)).action == 'skip'

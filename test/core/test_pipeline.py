@@ -52,9 +52,10 @@ def test_frames_waiting_beyond_the_bound_are_dropped_oldest_first():
     ('no_pose', 'no_pose')])
 def test_each_rejection_reason(case, reason):
     pipe = Pipeline(make_params(), None if case == 'no_camera' else CAMERA)
+    a = np.radians(make_params().max_tilt_deg + 5.0)  # beyond the tilt gate
     tilted = quaternion_xyzw_from_matrix(
-        NADIR_NORTH_UP @ np.array([[1, 0, 0], [0, np.cos(0.2), -np.sin(0.2)],
-                                   [0, np.sin(0.2), np.cos(0.2)]]))
+        NADIR_NORTH_UP @ np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)],
+                                   [0, np.sin(a), np.cos(a)]]))
     if case != 'no_pose':
         for stamp in (5 * S - S // 10, 5 * S + S // 10):  # around the frame, within 0.5 s
             pipe.add_pose(stamp, [0, 0, 80], tilted if case == 'tilt' else NADIR_XYZW)
@@ -164,3 +165,52 @@ def test_lens_of_r5_only_keeps_the_trends_together():
                                                                 last.kappa1_bz_std)
     assert last.corner_distortion_px == pytest.approx(15.0, rel=TOL['degraded_rel'])
     assert last.detected
+
+
+REALISTIC = dict(corner_px=15.0, attitude_noise_deg=0.3, frame_overlap=0.7, gps_noise_m=1.0)
+
+
+def strips_and_last(events):
+    records = [e for e in events if isinstance(e, PairRecord)]
+    return len({r.strip_id for r in records}), len(records), \
+        [e for e in events if isinstance(e, Estimate)][-1]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('seed', [1, 2])
+def test_a_strip_at_the_target_overlap_with_gps_noise_stays_one_strip(seed):
+    """12 photos at exactly the 70 % target overlap, 1 m of GPS noise: a frame skipped at a
+    predicted 0.71 used to leave the next one below min_overlap and split the strip (4 strips,
+    no b_z fit, flag down). The skipped frame is kept and taken when it is nearer the target."""
+    spec = FlightSpec(frames=12, seed=seed, **REALISTIC)
+    flight, events = run_in_memory(spec)
+    strips, pairs, last = strips_and_last(events)
+    assert strips == 1 and pairs >= spec.frames - 2
+    assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
+
+
+@pytest.mark.slow
+def test_a_pose_origin_at_the_camera_loses_no_frame():
+    """Poses relative to the first camera (z = 0 there, as VIO starts): the height above
+    ground comes from the first pair's images (H = B / b_x), so no frame is rejected and the
+    keyframes are those of the same flight with poses above the ground."""
+    spec = FlightSpec(corner_px=15.0, seed=2, pose_origin='first_camera')
+    flight, events = run_in_memory(spec)
+    _, reference = run_in_memory(FlightSpec(corner_px=15.0, seed=2))
+    assert reasons(events) == []
+    strips, pairs, last = strips_and_last(events)
+    assert (strips, pairs) == strips_and_last(reference)[:2]
+    assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('pitch_deg,roll_deg', [(12.0, 0.0), (8.0, 8.0)])
+def test_a_tilted_fixed_wing_strip_is_estimated(pitch_deg, roll_deg):
+    """Nose 12 deg up (or 8 deg up and rolling +-8 deg): within the 15 deg gate, and the linear
+    trends hold on the tilted pairs (the b_z tilt nuisance takes the steady pitch)."""
+    spec = FlightSpec(corner_px=15.0, seed=3, pitch_deg=pitch_deg, roll_amplitude_deg=roll_deg)
+    flight, events = run_in_memory(spec)
+    assert reasons(events) == []
+    _, _, last = strips_and_last(events)
+    assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
+    assert abs(last.kappa1 - flight.kappa1) < TOL['sigma_cover'] * last.kappa1_std

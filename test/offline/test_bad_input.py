@@ -140,11 +140,13 @@ def test_all_poses_nan_gives_one_line_error(tmp_path, small_flight):
 
 
 def test_only_tilted_frames_gives_one_line_error(tmp_path, small_flight):
-    """An oblique camera (12 deg off nadir throughout): every frame rejected as tilt, the
-    reason on one line, the summary and report still written."""
+    """An oblique camera (5 deg beyond the tilt gate throughout): every frame rejected as tilt,
+    the reason on one line, the summary and report still written."""
     from scipy.spatial.transform import Rotation
 
-    tilt = Rotation.from_euler('x', 12.0, degrees=True).as_matrix()
+    from radist_ros.core.params import make_params
+
+    tilt = Rotation.from_euler('x', make_params().max_tilt_deg + 5.0, degrees=True).as_matrix()
 
     def pose(i, stamp, position, rot):
         return bagio.pose_msg(stamp, position, tilt @ rot)

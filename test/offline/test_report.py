@@ -13,6 +13,7 @@ from rosbags.highlevel import AnyReader
 
 from radist_ros.bags import io as bagio
 from radist_ros.cli import main
+from radist_ros.core.params import make_params
 from radist_ros.offline.report import write_report
 from radist_ros.offline.simulate import Flight, FlightSpec, write_flight_bag
 
@@ -203,16 +204,17 @@ def test_lawnmower_turn_rejected_strips_combined(tmp_path, monkeypatch):
     drawn = []  # what the report is given to draw
     monkeypatch.setattr(replay, 'write_report',
                         lambda data, *args: drawn.append(data) or write_report(data, *args))
-    flight = Flight(FlightSpec(corner_px=15.0, seed=31, strips=2, frames=16))
+    flight = Flight(FlightSpec(corner_px=15.0, seed=31, strips=2, frames=16, turn_bank_deg=35.0))
     bag = tmp_path / 'lawnmower'
     write_flight_bag(flight, bag)
     assert main(['replay', str(bag), '--out', str(tmp_path / 'out'), '--quiet']) == 0
     summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
     from radist_ros.core.conventions import tilt_from_nadir_rad
 
+    gate_deg = make_params().max_tilt_deg + 1.0  # the gate, and the wander and error on top
     banked = [i for i in flight.turn_frames()
               if np.degrees(tilt_from_nadir_rad(flight.true_rotation(
-                  flight.image_times_s[i], np.zeros(3)))) > 6.0]
+                  flight.image_times_s[i], np.zeros(3)))) > gate_deg]
     assert len(banked) >= 4
     assert summary['frames_rejected'].get('tilt', 0) >= len(banked)
     assert summary['strips'] == 2
