@@ -36,6 +36,26 @@ TOL = {
     'table2_rel': 5e-4,         # Duan Table II to four significant digits
     'bz_wander_rel': 0.01,      # the b_z fit over exact geometry with 1 deg of wander
     'opencv_px': 0.05,          # fitted OpenCV k1 against cv2 over the image, px
+    'round_trip': 1e-13,        # correct(distort(x)) in normalized units
+    'linear_exact': 1e-15,      # eq. (6) on parallaxes made by its own linear model eq. (5)
+    'eq6_first_order': 2e-5,    # eq. (6) on exact parallaxes: first order, O(param^2) off
+    'first_order_k1_rel': 0.15,  # OpenCV k1 ~ -kappa1 to first order only
+    'model_fit_rel': 0.02,      # kappa1 -> OpenCV k1 -> kappa1 through two model fits
+    'scale_transfer_rel': 1e-4,  # cumulative b_x ratio of an exact strip, rough ground
+    'distortion_shows_rad': 1e-4,  # the angles of a distorted pair differ at least this much
+    'bz_tilt_kappa1': 2e-4,     # a distortion-free wandering strip: the tilt is not kappa1
+    'angle_deg': 1e-6,          # simulated tilts against their closed form
+    'noise_std_rel': 0.5,       # the std of a slowly varying noise over one short flight
+    'gps_noise_m': 1.0,         # the simulated 1 m GPS noise
+    'texture_rel': 0.05,        # texture contrast scaling (clipping at 0 and 255)
+    'enu_m': 1e-6,              # ENU closed forms, m
+    'enu_mm': 1e-3,             # ENU of a written photo (EXIF rationals), m
+    'enu_rel': 1e-6,            # an arc of the meridian against its closed form
+    'rotation_deg_rounding': 1e-6,  # image-top direction of a gimbal rotation
+    'exif_deg': 1e-7,           # EXIF degrees-minutes-seconds rationals
+    'map_m': 0.5,               # the report map's image centres against the truth, m
+    'bz_first_order_rel': 2e-3,  # the b_z fit is first order in the accumulated angle
+    'exif_position_rel': 2e-3,  # 10 m steps through EXIF degrees-minutes-seconds
 }
 
 

@@ -3,6 +3,7 @@
 import cv2
 import numpy as np
 import pytest
+from conftest import TOL
 
 from radist_ros.core import conventions as cv
 
@@ -15,7 +16,7 @@ def test_correct_distort_round_trip():
     pts = rng.uniform(-0.6, 0.6, (200, 2))
     for kappa1 in (-0.05, 0.0, 0.03):
         assert np.allclose(cv.correct_points(cv.distort_points(pts, kappa1), kappa1), pts,
-                           atol=1e-13)
+                           atol=TOL['round_trip'])
 
 
 def test_correction_is_eq2():
@@ -40,7 +41,7 @@ def test_corner_px_round_trip_and_sign():
 def test_opencv_k1_fit_matches_cv2_within_a_pixel_fraction():
     kappa1 = cv.kappa1_from_corner_px(15.0, W, H, K)
     k1 = cv.opencv_k1_from_kappa1(kappa1, W, H, K)
-    assert k1 == pytest.approx(-kappa1, rel=0.15)  # first order: k1 ~ -kappa1
+    assert k1 == pytest.approx(-kappa1, rel=TOL['first_order_k1_rel'])  # k1 ~ -kappa1
     # distorted pixels -> ideal by cv2.undistortPoints with the fitted k1, vs eq. (2)
     rng = np.random.default_rng(1)
     px = rng.uniform([0, 0], [W - 1, H - 1], (500, 2))
@@ -54,7 +55,7 @@ def test_opencv_k1_fit_matches_cv2_within_a_pixel_fraction():
 def test_opencv_conversion_round_trip():
     kappa1 = 0.02
     k1 = cv.opencv_k1_from_kappa1(kappa1, W, H, K)
-    assert cv.kappa1_from_opencv_k1(k1, W, H, K) == pytest.approx(kappa1, rel=0.02)
+    assert cv.kappa1_from_opencv_k1(k1, W, H, K) == pytest.approx(kappa1, rel=TOL['model_fit_rel'])
 
 
 def test_unit_conversions():

@@ -37,7 +37,7 @@ def synthetic_pairs(kappa1, n, b=0.3, noise_rad=0.0, seed=0, kappa1_applied=0.0,
 def test_phi_fit_exact_and_with_prior_correction():
     for kappa1_applied in (0.0, 0.02):
         fit = fit_kappa1_phi(synthetic_pairs(0.025, 8, kappa1_applied=kappa1_applied), 1e-6, False)
-        assert fit.kappa1 == pytest.approx(0.025, rel=1e-9)
+        assert fit.kappa1 == pytest.approx(0.025, rel=TOL['geometry'])
         assert fit.r2 == pytest.approx(1.0)
 
 
@@ -58,9 +58,9 @@ def test_bz_fit_recovers_the_parabola():
              for _ in range(6)]
     # the rotations are chained exactly, the model is first order in the accumulated angle
     # (here 0.06 rad): uncorrected it is off by its square, corrected with kappa1_applied exact
-    assert fit_kappa1_bz(pairs).kappa1 == pytest.approx(kappa1, rel=2e-3)
+    assert fit_kappa1_bz(pairs).kappa1 == pytest.approx(kappa1, rel=TOL['bz_first_order_rel'])
     corrected = [PairObservation(1, b, 0.0, 1e-5, 0.0, 1e-5, 0, 0, kappa1_applied=kappa1)] * 6
-    assert fit_kappa1_bz(corrected).kappa1 == pytest.approx(kappa1, rel=1e-12)
+    assert fit_kappa1_bz(corrected).kappa1 == pytest.approx(kappa1, rel=TOL['bag_round_trip'])
 
 
 def level_strip_pairs(kappa1, n, wander_rad, seed, b=0.3):
@@ -89,7 +89,7 @@ def test_bz_fit_is_free_of_real_attitude_wander(seed):
     assert bz.std < phi.std / 100
     # the tilt of the first camera is fitted, not mistaken for distortion
     assert fit_kappa1_bz(level_strip_pairs(0.0, 12, np.radians(1.0), seed)).kappa1 == \
-        pytest.approx(0.0, abs=2e-4)
+        pytest.approx(0.0, abs=TOL['bz_tilt_kappa1'])
 
 
 def test_bz_fit_needs_a_degree_of_freedom():
@@ -100,7 +100,8 @@ def test_bz_fit_needs_a_degree_of_freedom():
         PairObservation(2, p.b, p.phi_rad, p.phi_std_rad, p.bz, p.bz_std, p.omega_rad,
                         p.kappa_rad) for p in level_strip_pairs(0.02, 4, 0.0, 1)]
     fit = fit_kappa1_bz(two_strips)
-    assert fit.kappa1 == pytest.approx(0.02, rel=2e-3) and fit.dof == 9 - 1 - 2
+    assert fit.kappa1 == pytest.approx(0.02, rel=TOL['bz_first_order_rel'])
+    assert fit.dof == 9 - 1 - 2
 
 
 def test_combination_weights_by_variance_and_inflates_on_disagreement():
@@ -129,7 +130,7 @@ def test_attitude_reference_decision():
     used = decide_attitude_reference(good, 0.05, 0.2, 3.0)
     assert used.used, used.reason
     fit = fit_kappa1_phi(good, np.radians(0.07), True)
-    assert fit.kappa1 == pytest.approx(0.02, rel=0.05)
+    assert fit.kappa1 == pytest.approx(0.02, rel=TOL['eq9_rel'])
     bad = [PairObservation(1, 0.3, 0.0, 1e-5, 0.0, 1e-5, 0.0, 0.0, 0.0, 0.0,
                            np.radians(3.0) * (-1) ** i, 0.0) for i in range(8)]
     dropped = decide_attitude_reference(bad, 0.05, 0.2, 3.0)

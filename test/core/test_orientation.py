@@ -59,7 +59,7 @@ def test_eq6_is_exact_for_the_linear_model_eq5():
         q.append(by + yr * bz + xr * yr * phi + (1 + yr**2) * omega + xr * kappa)
     sol = six_point_orientation(np.array(q), b, d)
     assert [sol[k] for k in ('by', 'bz', 'phi_rad', 'omega_rad', 'kappa_rad')] == \
-        pytest.approx([by, bz, phi, omega, kappa], abs=1e-15)
+        pytest.approx([by, bz, phi, omega, kappa], abs=TOL['linear_exact'])
 
 
 def test_eq6_and_least_squares_agree_on_six_standard_points():
@@ -74,9 +74,9 @@ def test_eq6_and_least_squares_agree_on_six_standard_points():
     ro = solve_relative_orientation(left, right, b)
     q = left[:, 1] - right[:, 1]
     six = six_point_orientation(q, b, d)
-    assert np.allclose(ro.params, truth, atol=1e-9)  # exact geometry, 6 points, 5 unknowns
+    assert np.allclose(ro.params, truth, atol=TOL['geometry'])  # exact, 6 points, 5 unknowns
     linear = np.array([six[k] for k in ('by', 'bz', 'phi_rad', 'omega_rad', 'kappa_rad')])
-    assert np.allclose(linear, truth, atol=2e-5)  # eq. (6) is first order: O(param^2) error
+    assert np.allclose(linear, truth, atol=TOL['eq6_first_order'])  # O(param^2) error
 
 
 def test_eq9_distortion_shows_in_phi_and_bz():

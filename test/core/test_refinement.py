@@ -32,7 +32,7 @@ def test_orient_pair_with_the_true_correction_is_exact():
     orient_pair(pair, 0.03, 1100.0, 1.0)
     assert pair.kappa1_applied == 0.03
     assert exact(pair.ro)
-    assert not np.allclose(as_imaged[2:], TRUTH[2:], atol=1e-4)  # the distortion had shown
+    assert not np.allclose(as_imaged[2:], TRUTH[2:], atol=TOL['distortion_shows_rad'])
     assert pair.depth_left.shape == (400,) and np.all(pair.depth_left > 0)
 
 

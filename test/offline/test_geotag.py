@@ -6,7 +6,7 @@ import zlib
 
 import numpy as np
 import pytest
-from conftest import DATA, ROOT
+from conftest import DATA, ROOT, TOL
 from PIL import Image
 from rosbags.highlevel import AnyReader
 
@@ -47,14 +47,14 @@ def write_photo(path, lat, lon, alt, when, yaw=45.0, rel=40.0, gps=True, model='
 
 def test_enu_closed_forms():
     origin = (46.8, -92.0, 100.0)
-    assert enu_from_geodetic(*origin, origin) == pytest.approx([0, 0, 0], abs=1e-6)
+    assert enu_from_geodetic(*origin, origin) == pytest.approx([0, 0, 0], abs=TOL['enu_m'])
     up = enu_from_geodetic(46.8, -92.0, 140.0, origin)
-    assert up == pytest.approx([0, 0, 40.0], abs=1e-6)
+    assert up == pytest.approx([0, 0, 40.0], abs=TOL['enu_m'])
     # one arc-second of latitude: M * pi / 648000 with the WGS84 meridian radius M at 46.8 deg
     a, e2, lat = 6378137.0, 6.69437999014e-3, np.radians(46.8)
     meridian = a * (1 - e2) / (1 - e2 * np.sin(lat)**2)**1.5
     north = enu_from_geodetic(46.8 + 1 / 3600, -92.0, 100.0, origin)
-    assert north[1] == pytest.approx((meridian + 100.0) * np.pi / 648000, rel=1e-6)
+    assert north[1] == pytest.approx((meridian + 100.0) * np.pi / 648000, rel=TOL['enu_rel'])
     assert abs(north[0]) < 1e-6 and abs(north[2]) < 1e-3  # curvature drop only
 
 
@@ -62,20 +62,21 @@ def test_gimbal_attitude_frames():
     """Pitch -90: optical z down; the image top (-y) points along the yaw (clockwise from N)."""
     for yaw, top in ((0.0, [0, 1, 0]), (90.0, [1, 0, 0]), (45.0, [0.7071068, 0.7071068, 0])):
         R = map_from_optical(yaw, -90.0, 0.0)
-        assert R @ [0, 0, 1] == pytest.approx([0, 0, -1], abs=1e-9)
-        assert R @ [0, -1, 0] == pytest.approx(top, abs=1e-6)
+        assert R @ [0, 0, 1] == pytest.approx([0, 0, -1], abs=TOL['geometry'])
+        assert R @ [0, -1, 0] == pytest.approx(top, abs=TOL['rotation_deg_rounding'])
         assert np.linalg.det(R) == pytest.approx(1.0)
     # pitch 0, yaw 90: looking east, image right = south
     R = map_from_optical(90.0, 0.0, 0.0)
-    assert R @ [0, 0, 1] == pytest.approx([1, 0, 0], abs=1e-9)
-    assert R @ [1, 0, 0] == pytest.approx([0, -1, 0], abs=1e-9)
+    assert R @ [0, 0, 1] == pytest.approx([1, 0, 0], abs=TOL['geometry'])
+    assert R @ [1, 0, 0] == pytest.approx([0, -1, 0], abs=TOL['geometry'])
 
 
 def test_tags_of_a_written_jpeg(tmp_path):
     path = write_photo(tmp_path / 'a.jpg', 46.842607, -91.994560, 198.3, '2016:06:23 16:31:59',
                        yaw=-132.0, rel=39.8)
     tags = read_tags(path)
-    assert (tags.lat_deg, tags.lon_deg) == pytest.approx((46.842607, -91.994560), abs=1e-7)
+    assert (tags.lat_deg, tags.lon_deg) == pytest.approx((46.842607, -91.994560),
+                                                     abs=TOL['exif_deg'])
     assert tags.alt_m == pytest.approx(198.3) and tags.relative_alt_m == pytest.approx(39.8)
     assert tags.attitude_deg == (-132.0, -90.0, 0.0) and tags.attitude_source == 'dji_gimbal'
     assert tags.stamp_ns == 1466699519 * 10**9  # 2016-06-23 16:31:59 taken as UTC
@@ -110,8 +111,8 @@ def test_import_folder_into_a_bag(tmp_path, capsys):
     assert counts == {'/camera/camera_info': 4, '/camera/image_raw/compressed': 4,
                       '/camera/pose': 4}
     north = [p.pose.position.y for p in poses]
-    assert np.diff(north) == pytest.approx([10.0] * 3, rel=2e-3)
-    assert poses[0].pose.position.z == pytest.approx(40.0, abs=1e-3)  # RelativeAltitude
+    assert np.diff(north) == pytest.approx([10.0] * 3, rel=TOL['exif_position_rel'])
+    assert poses[0].pose.position.z == pytest.approx(40.0, abs=TOL['enu_mm'])  # RelativeAltitude
     assert info.k[0] == pytest.approx(3.61 / 6.17 * 160)
     assert main(['import-images', str(tmp_path / 'missing'), '--out', str(tmp_path / 'x')]) == 1
     assert 'radist: error:' in capsys.readouterr().err

@@ -232,5 +232,5 @@ def test_lawnmower_turn_rejected_strips_combined(tmp_path, monkeypatch):
     assert all(data.frames_status[i] == 'tilt' for i in banked)
     east = np.asarray(data.frames_east_m)
     true_east = flight.position(flight.image_times_s)[:, 0]
-    assert east[banked] == pytest.approx(true_east[banked], abs=0.5)
+    assert east[banked] == pytest.approx(true_east[banked], abs=TOL['map_m'])
     assert (tmp_path / 'out' / 'keyframe_map.png').exists()

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import SMALL
+from conftest import SMALL, TOL
 
 from radist_ros.core.conventions import tilt_from_nadir_rad
 from radist_ros.offline.simulate import Flight, FlightSpec
@@ -24,7 +24,8 @@ def test_steady_pitch_and_roll_tilt_the_camera():
     rolling = Flight(spec(roll_amplitude_deg=8.0, roll_period_s=8.0))
     tilts = [np.degrees(tilt_from_nadir_rad(rolling.true_rotation(t, np.zeros(3))))
              for t in np.linspace(0.0, 8.0, 33)]
-    assert max(tilts) == pytest.approx(8.0, abs=1e-6) and min(tilts) < 1e-6
+    assert max(tilts) == pytest.approx(8.0, abs=TOL['angle_deg'])
+    assert min(tilts) < TOL['angle_deg']
 
 
 def test_gps_noise_drift_and_origin_reach_the_published_poses_only():
@@ -34,12 +35,14 @@ def test_gps_noise_drift_and_origin_reach_the_published_poses_only():
     first_camera = truth(flight.image_times_s[0])
     error = published - (truth(flight.pose_times_s) - first_camera)
     drift = 30.0 * flight.pose_times_s / flight.pose_times_s[-1]
-    assert np.std(error[:, :2]) == pytest.approx(1.0, rel=0.5)     # about 1 m per axis
-    assert np.mean(error[:, 2] - drift) == pytest.approx(0.0, abs=1.0)
-    assert error[-1, 2] - error[0, 2] == pytest.approx(30.0, abs=3.0)  # the climb the GPS saw
+    assert np.std(error[:, :2]) == pytest.approx(1.0, rel=TOL['noise_std_rel'])  # ~1 m per axis
+    assert np.mean(error[:, 2] - drift) == pytest.approx(0.0, abs=TOL['gps_noise_m'])
+    # the climb the GPS saw, within the noise at both ends
+    assert error[-1, 2] - error[0, 2] == pytest.approx(30.0, abs=3 * TOL['gps_noise_m'])
     assert np.abs(published[:, 2]).min() < 3.0  # heights near 0 m: the origin is the camera
 
 
 def test_low_contrast_texture():
     plain, faint = Flight(spec()), Flight(spec(texture_contrast=0.3))
-    assert np.std(faint.texture) == pytest.approx(0.3 * np.std(plain.texture), rel=0.05)
+    assert np.std(faint.texture) == pytest.approx(0.3 * np.std(plain.texture),
+                                                rel=TOL['texture_rel'])
