@@ -12,6 +12,8 @@
     max_pending_frames: 8
     feature_method: 'sift'
     max_features: 800
+    max_features_photo: 3000
+    contrast_clip: 3.0
     feature_scale: 0.0
     ratio_test: 0.8
     ransac_threshold_px: 6.0

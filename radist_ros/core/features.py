@@ -45,7 +45,8 @@ class FeatureMatcher:
     DEFAULT_SCALE = {'sift': 0.35, 'orb': 1.0}
 
     def __init__(self, method: str = 'sift', max_features: int = 800, scale: float = 0.0,
-                 ratio: float = 0.8, ransac_threshold_px: float = 6.0, min_matches: int = 30):
+                 ratio: float = 0.8, ransac_threshold_px: float = 6.0, min_matches: int = 30,
+                 contrast_clip: float = 0.0):
         if method not in self.DEFAULT_SCALE:
             raise ValueError(f'feature method must be one of {tuple(self.DEFAULT_SCALE)}, '
                              f'got {method!r}')
@@ -54,6 +55,10 @@ class FeatureMatcher:
             raise ValueError(f'feature scale must be 0 (default) or in [0.1, 1], got {scale}')
         self.method, self.scale, self.ratio = method, scale, ratio
         self.ransac_threshold_px, self.min_matches = ransac_threshold_px, min_matches
+        # CLAHE on the detection image: low-contrast fields (NIR crops, early season) give a
+        # few hundred keypoints without it, most in the brightest patches
+        self._clahe = cv2.createCLAHE(clipLimit=contrast_clip, tileGridSize=(8, 8)) \
+            if contrast_clip > 0 else None
         if method == 'sift':
             self._detector = cv2.SIFT_create(nfeatures=max_features)
             self._matcher = cv2.FlannBasedMatcher({'algorithm': 1, 'trees': 4}, {'checks': 32})
@@ -61,12 +66,21 @@ class FeatureMatcher:
             self._detector = cv2.ORB_create(nfeatures=max_features, fastThreshold=10)
             self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
 
+    def set_max_features(self, max_features: int) -> None:
+        """Change the keypoint budget per image (the pipeline raises it at photo rate)."""
+        if self.method == 'sift':
+            self._detector.setNFeatures(max_features)
+        else:
+            self._detector.setMaxFeatures(max_features)
+
     def extract(self, gray: np.ndarray) -> Features:
         """Detect and describe keypoints of an 8-bit grayscale image."""
         if gray.ndim != 2 or gray.dtype != np.uint8:
             raise ValueError(f'expected a 2-D uint8 image, got {gray.dtype} {gray.shape}')
         small = gray if self.scale == 1.0 else cv2.resize(
             gray, None, fx=self.scale, fy=self.scale, interpolation=cv2.INTER_AREA)
+        if self._clahe is not None:
+            small = self._clahe.apply(small)
         keypoints, descriptors = self._detector.detectAndCompute(small, None)
         if not keypoints:
             return Features(np.empty((0, 2)), None)

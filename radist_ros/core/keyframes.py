@@ -26,7 +26,13 @@ HEIGHT_PAIRS = 5  # pairs whose H = B / b_x give the height: a few, as the terra
 
 @dataclass(frozen=True)
 class KeyframeDecision:
-    """``action`` is 'keyframe', 'skip' (too close to the last one) or 'reject' (``reason``)."""
+    """``action`` is 'keyframe', 'skip' (too close to the last one) or 'reject' (``reason``).
+
+    A new strip is asked for by ``reason`` 'heading' (the flight direction turned), 'yaw' (the
+    pose's camera yaw turned) or 'gap' (overlap below ``min_overlap``). The last two rest on
+    the pose attitude, which real flights publish degrees off, so the pipeline lets the images
+    decide them (:meth:`radist_ros.core.pipeline.Pipeline`).
+    """
 
     action: str
     reason: str = ''
@@ -94,7 +100,7 @@ class KeyframeSelector:
             return KeyframeDecision('keyframe', new_strip=True)
         if _angle_between(_yaw_axis(pose), _yaw_axis(self._strip_first)) > \
                 self.max_heading_change_deg:
-            return KeyframeDecision('keyframe', 'heading', new_strip=True)
+            return KeyframeDecision('keyframe', 'yaw', new_strip=True)
         displacement = pose.position_m - self.last.position_m
         height_m = self.height_m(pose)
         if height_m is None:  # measured on the images instead (see the module docstring)

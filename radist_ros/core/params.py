@@ -47,6 +47,12 @@ SPECS: dict[str, ParamSpec] = {
     'feature_method': ParamSpec('sift', 'Keypoint detector and descriptor.',
                                 choices=('sift', 'orb')),
     'max_features': ParamSpec(800, 'Keypoints per keyframe.', 100, 20000),
+    'max_features_photo': ParamSpec(3000, 'Keypoints per keyframe once frames come at photo '
+                                    'rate (two frames in a row both keyframes: 60-70 % '
+                                    'overlap, seconds apart), where fewer fall in the shared '
+                                    'area and there is time for more.', 100, 20000),
+    'contrast_clip': ParamSpec(3.0, 'CLAHE clip limit on the detection image (0 = off): '
+                               'normalises the contrast of low-texture fields.', 0.0, 40.0),
     'feature_scale': ParamSpec(0.0, 'Image scale for detection (1 = full resolution); 0 = the '
                                "method's default: 0.35 for SIFT (it doubles the image "
                                'internally), 1 for ORB (integer-pixel keypoints).', 0.0, 1.0),

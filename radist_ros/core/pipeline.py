@@ -88,7 +88,9 @@ class Pipeline:
         self._on_pair = on_pair
         self.matcher = FeatureMatcher(params.feature_method, params.max_features,
                                       params.feature_scale, params.ratio_test,
-                                      params.ransac_threshold_px, params.min_matches)
+                                      params.ransac_threshold_px, params.min_matches,
+                                      params.contrast_clip)
+        self.photo_rate = False  # two frames in a row were keyframes: max_features_photo
         self.poses = PoseBuffer(POSE_SPAN_S, params.max_pose_gap_s, params.mount_xyzw,
                                 params.mount_xyz_m)
         self.camera: Camera | None = None
@@ -107,6 +109,7 @@ class Pipeline:
         self._last_image_ns: int | None = None
         self._previous: _Keyframe | None = None
         self._candidate: _Candidate | None = None
+        self._last_frame_keyframe = False
         self._strip: _Strip | None = None
         self._strip_count = 0
         if camera is not None:
@@ -219,6 +222,7 @@ class Pipeline:
         if decision.action == 'skip':
             self.frames_skipped += 1
             self._candidate = _Candidate(stamp_ns, gray, pose, decision.overlap)
+            self._last_frame_keyframe = False
             return []
         candidate, self._candidate = self._candidate, None
         if candidate is not None and decision.reason in ('', 'gap') and \
@@ -229,13 +233,27 @@ class Pipeline:
             # skipped one becomes the keyframe, then this one is decided again against it
             self.frames_skipped -= 1
             events = self._keyframe(candidate, new_strip=False)
+            self._last_frame_keyframe = False  # the frame before this one was skipped
             return events + self._process(stamp_ns, gray)
-        return self._keyframe(_Candidate(stamp_ns, gray, pose), decision.new_strip,
-                              measure_overlap=decision.reason == 'unknown_height')
+        if self._last_frame_keyframe and not self.photo_rate:
+            # two frames in a row are keyframes: photos seconds apart at 60-70 % overlap, with
+            # fewer keypoints in the shared area and time for more of them
+            self.photo_rate = True
+            self.matcher.set_max_features(p.max_features_photo)
+        self._last_frame_keyframe = True
+        # a gap or a yaw turn predicted from the pose attitude is checked on the images: the
+        # strip ends only if this frame does not pair with the last keyframe as a straight,
+        # overlapping continuation
+        verify = decision.reason in ('gap', 'yaw')
+        return self._keyframe(_Candidate(stamp_ns, gray, pose), decision.new_strip and not verify,
+                              measure_overlap=decision.reason == 'unknown_height',
+                              verify_strip=verify)
 
-    def _keyframe(self, frame: _Candidate, new_strip: bool, measure_overlap: bool = False
-                  ) -> list:
-        """Extract the frame's features; start a strip with it or pair it with the last one."""
+    def _keyframe(self, frame: _Candidate, new_strip: bool, measure_overlap: bool = False,
+                  verify_strip: bool = False) -> list:
+        """Extract the frame's features; start a strip with it or pair it with the last one
+        (``verify_strip``: and start a strip with it if they do not pair).
+        """
         features = frame.features or self.matcher.extract(frame.gray)
         if len(features.points_px) < self.params.min_matches:
             return [self._reject(frame.stamp_ns, 'textureless')]
@@ -246,7 +264,7 @@ class Pipeline:
         if measure_overlap:
             return self._add_pair(keyframe, skip_above=self.params.target_overlap,
                                   gray=frame.gray)
-        return self._add_pair(keyframe)
+        return self._add_pair(keyframe, verify_strip=verify_strip)
 
     def _start_strip(self, keyframe: _Keyframe) -> None:
         self._strip_count += 1
@@ -256,19 +274,32 @@ class Pipeline:
         self.keyframes += 1
 
     def _add_pair(self, keyframe: _Keyframe, skip_above: float | None = None,
-                  gray: np.ndarray | None = None) -> list:
+                  gray: np.ndarray | None = None, verify_strip: bool = False) -> list:
         """Orient ``keyframe`` against the last one. With ``skip_above`` (no height known to
         predict the overlap) the overlap is measured on the matches, and a frame that still
-        overlaps more than that is skipped instead, kept as the look-back candidate.
+        overlaps more than that is skipped instead, kept as the look-back candidate. With
+        ``verify_strip`` a frame that does not pair (or turns beyond
+        ``max_heading_change_deg`` in the images) starts a new strip instead of a rejection.
         """
         prev, strip, p = self._previous, self._strip, self.params
+
+        def fail(reason: str) -> list:
+            if verify_strip:
+                self._start_strip(keyframe)
+                return []
+            return [self._reject(keyframe.stamp_ns, reason)]
+
         matches = self.matcher.match(prev.features, keyframe.features)
         if not matches.ok:
-            key = 'textureless' if matches.reason.startswith('textureless') else 'few_matches'
-            return [self._reject(keyframe.stamp_ns, key)]
+            return fail('textureless' if matches.reason.startswith('textureless')
+                        else 'few_matches')
         left = self._photo(prev.features.points_px[matches.idx_left])
         right = self._photo(keyframe.features.points_px[matches.idx_right])
-        angle = baseline_angle_rad(left, right) if strip.angle_rad is None else strip.angle_rad
+        measured = baseline_angle_rad(left, right)
+        angle = measured if strip.angle_rad is None else strip.angle_rad
+        turn_rad = np.radians(p.max_heading_change_deg)
+        if verify_strip and abs(np.angle(np.exp(1j * (measured - angle)))) > turn_rad:
+            return fail('')  # the images turned too: a new strip
         left, right = align_points(left, angle), align_points(right, angle)
         shift = image_scale_baseline(left, right)
         if skip_above is not None:
@@ -277,11 +308,12 @@ class Pipeline:
             overlap = 1.0 - shift / chord
             if overlap > skip_above:
                 self.frames_skipped += 1
+                self._last_frame_keyframe = False
                 self._candidate = _Candidate(keyframe.stamp_ns, gray, keyframe.pose, overlap,
                                              keyframe.features)
                 return []
         if shift < 1e-3:
-            return [self._reject(keyframe.stamp_ns, 'no_parallax')]
+            return fail('no_parallax')
         rz = rotation_about_z(angle)
         relative = rz.T @ photo_relative_rotation(prev.pose.map_from_optical,
                                                   keyframe.pose.map_from_optical) @ rz
@@ -292,9 +324,11 @@ class Pipeline:
         kappa1_applied = self.latest_estimate.kappa1 if self.latest_estimate else 0.0
         orient_pair(pair, kappa1_applied, self.camera.K[0, 0], p.robust_scale_px)
         if not pair.ro.converged or pair.ro.inliers < p.min_matches // 2:
-            return [self._reject(keyframe.stamp_ns, 'orientation_failed')]
+            return fail('orientation_failed')
         if not self._plausible(pair.ro, prev.pose, keyframe.pose):
-            return [self._reject(keyframe.stamp_ns, 'implausible_orientation')]
+            return fail('implausible_orientation')
+        if verify_strip and abs(pair.ro.kappa_rad) > turn_rad:
+            return fail('')  # the camera turned about its axis: a new strip
         strip.angle_rad = angle
         if strip.last_pair is not None:
             s = scale_transfer(strip.last_pair, pair)

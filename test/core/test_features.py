@@ -4,8 +4,10 @@ import threading
 
 import cv2
 import numpy as np
+from conftest import SMALL
 
 from radist_ros.core.features import FeatureMatcher
+from radist_ros.offline.simulate import Flight, FlightSpec
 
 
 def test_matching_is_deterministic_across_threads_and_rng_state(small_flight):
@@ -32,3 +34,13 @@ def test_keypoints_are_in_full_resolution_pixels(small_flight):
     h, w = gray.shape
     assert feats.points_px[:, 0].max() > 0.8 * w and feats.points_px[:, 1].max() > 0.8 * h
     assert feats.points_px.min() > -1
+
+
+def test_contrast_normalisation_finds_keypoints_in_faint_fields():
+    """A field at a fifth of the contrast: CLAHE on the detection image finds several times the
+    keypoints that the plain image gives (Seneca NIR: 51 -> 316 at the worst photo)."""
+    faint = Flight(FlightSpec(corner_px=8.0, seed=5, texture_contrast=0.2, **SMALL))
+    gray = next(faint.images())[1]
+    plain = FeatureMatcher('sift', 800, contrast_clip=0.0).extract(gray)
+    normalised = FeatureMatcher('sift', 800, contrast_clip=3.0).extract(gray)
+    assert len(normalised.points_px) > 2 * len(plain.points_px)

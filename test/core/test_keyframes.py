@@ -44,7 +44,7 @@ def test_tilted_frames_are_rejected_and_turns_start_a_strip():
     assert decision.new_strip and decision.reason == 'heading'
     yawed = CameraPose(np.array([0, 2 * step, 80.0]),
                        np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]) @ NADIR)
-    assert sel.decide(yawed).reason == 'heading'
+    assert sel.decide(yawed).reason == 'yaw'  # the pose's camera yaw turned: images decide
 
 
 def test_tilt_gate_widens_by_the_measured_attitude_error():

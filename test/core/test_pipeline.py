@@ -84,13 +84,21 @@ def test_a_new_calibration_restarts_the_window(small_flight):
     assert len(pipe.window) == 0 and pipe.latest_estimate is None
 
 
-def run_in_memory(spec, params=None, on_pair=None):
-    """Feed a simulated flight to a Pipeline without a bag: (flight, events)."""
+def run_in_memory(spec, params=None, on_pair=None, published_rotation=None, pipes=None):
+    """Feed a simulated flight to a Pipeline without a bag: (flight, events).
+
+    ``published_rotation(t_s, map_from_optical)`` replaces the published attitude; the
+    pipeline is appended to ``pipes`` when given.
+    """
     flight = Flight(spec)
     pipe = Pipeline(params or make_params(), Camera(spec.width, spec.height, spec.K),
                     on_pair=on_pair)
+    if pipes is not None:
+        pipes.append(pipe)
     events = []
-    for stamp, position, rot in flight.poses():
+    for (stamp, position, rot), t_s in zip(flight.poses(), flight.pose_times_s, strict=True):
+        if published_rotation is not None:
+            rot = published_rotation(t_s, rot)
         events += pipe.add_pose(stamp, position, quaternion_xyzw_from_matrix(rot))
     for stamp, gray in flight.images():
         events += pipe.add_image(stamp, gray)
@@ -98,8 +106,9 @@ def run_in_memory(spec, params=None, on_pair=None):
 
 
 def test_events_of_a_strip_and_every_pair_handed_out(small_flight):
-    kept = []
-    flight, events = run_in_memory(small_flight.spec, on_pair=kept.append)
+    kept, pipes = [], []
+    flight, events = run_in_memory(small_flight.spec, on_pair=kept.append, pipes=pipes)
+    assert not pipes[0].photo_rate  # 85 % overlap: every other frame, the video-rate budget
     records = [e for e in events if isinstance(e, PairRecord)]
     estimates = [e for e in events if isinstance(e, Estimate)]
     # 13 frames at 85 % overlap, keyframes at 70 %: every other frame is a keyframe
@@ -183,7 +192,9 @@ def test_a_strip_at_the_target_overlap_with_gps_noise_stays_one_strip(seed):
     predicted 0.71 used to leave the next one below min_overlap and split the strip (4 strips,
     no b_z fit, flag down). The skipped frame is kept and taken when it is nearer the target."""
     spec = FlightSpec(frames=12, seed=seed, **REALISTIC)
-    flight, events = run_in_memory(spec)
+    pipes = []
+    flight, events = run_in_memory(spec, pipes=pipes)
+    assert pipes[0].photo_rate  # every frame a keyframe: the photo-rate keypoint budget
     strips, pairs, last = strips_and_last(events)
     assert strips == 1 and pairs >= spec.frames - 2
     assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
@@ -214,3 +225,21 @@ def test_a_tilted_fixed_wing_strip_is_estimated(pitch_deg, roll_deg):
     _, _, last = strips_and_last(events)
     assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
     assert abs(last.kappa1 - flight.kappa1) < TOL['sigma_cover'] * last.kappa1_std
+
+
+@pytest.mark.slow
+def test_a_yaw_jump_of_the_published_attitude_does_not_end_the_strip():
+    """The autopilot's heading jumps 20 deg for two seconds (a senseFly 'Heading' is the GPS
+    track): the pose says the camera turned, the images say it did not, the strip goes on."""
+    from scipy.spatial.transform import Rotation
+
+    jump = Rotation.from_euler('z', 20.0, degrees=True).as_matrix()
+
+    def published(t_s, rot):
+        return jump @ rot if 8.0 <= t_s <= 10.0 else rot
+
+    flight, events = run_in_memory(FlightSpec(corner_px=15.0, seed=7),
+                                   published_rotation=published)
+    strips, pairs, last = strips_and_last(events)
+    assert strips == 1 and pairs >= (FlightSpec().frames - 1) // 2  # every pair kept
+    assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
