@@ -43,6 +43,8 @@ ATTITUDE_SLACK_SIGMAS = 3.0
 # ... but a pair may always turn this far, so that a gimbal publishing its commanded angle
 # (tilt ~0 while the camera tilts a few degrees) cannot starve the strip
 MIN_RELATIVE_TILT_BOUND_DEG = 5.0
+# what confirms a gap or a turn that the pose predicted ('' = the images turned)
+STRIP_BREAKS = ('textureless', 'few_matches', 'no_parallax', '')
 
 
 @dataclass
@@ -244,13 +246,13 @@ class Pipeline:
         # a gap or a yaw turn predicted from the pose attitude is checked on the images: the
         # strip ends only if this frame does not pair with the last keyframe as a straight,
         # overlapping continuation
-        verify = decision.reason in ('gap', 'yaw')
+        verify = decision.reason if decision.reason in ('gap', 'yaw') else ''
         return self._keyframe(_Candidate(stamp_ns, gray, pose), decision.new_strip and not verify,
                               measure_overlap=decision.reason == 'unknown_height',
                               verify_strip=verify)
 
     def _keyframe(self, frame: _Candidate, new_strip: bool, measure_overlap: bool = False,
-                  verify_strip: bool = False) -> list:
+                  verify_strip: str = '') -> list:
         """Extract the frame's features; start a strip with it or pair it with the last one
         (``verify_strip``: and start a strip with it if they do not pair).
         """
@@ -274,17 +276,19 @@ class Pipeline:
         self.keyframes += 1
 
     def _add_pair(self, keyframe: _Keyframe, skip_above: float | None = None,
-                  gray: np.ndarray | None = None, verify_strip: bool = False) -> list:
+                  gray: np.ndarray | None = None, verify_strip: str = '') -> list:
         """Orient ``keyframe`` against the last one. With ``skip_above`` (no height known to
         predict the overlap) the overlap is measured on the matches, and a frame that still
         overlaps more than that is skipped instead, kept as the look-back candidate. With
-        ``verify_strip`` a frame that does not pair (or turns beyond
-        ``max_heading_change_deg`` in the images) starts a new strip instead of a rejection.
+        ``verify_strip`` ('gap' or 'yaw': what the pose predicted) the images decide whether
+        the strip goes on: after a predicted yaw turn any failure to pair straight on starts a
+        new strip, as the turn did before; after a predicted gap only too little overlap
+        (:data:`STRIP_BREAKS`) does, and a false orientation is rejected as anywhere else.
         """
         prev, strip, p = self._previous, self._strip, self.params
 
         def fail(reason: str) -> list:
-            if verify_strip:
+            if verify_strip == 'yaw' or (verify_strip == 'gap' and reason in STRIP_BREAKS):
                 self._start_strip(keyframe)
                 return []
             return [self._reject(keyframe.stamp_ns, reason)]

@@ -122,15 +122,39 @@ def test_events_of_a_strip_and_every_pair_handed_out(small_flight):
     assert last.pairs_in_window == 6 and last.frames_in_window == 7
 
 
+def test_implausible_orientations_are_told_apart():
+    """The mirror solution of near-planar ground (seed 30 at heading 45, 1 deg wander, before
+    the look-back keyframes: a 9.9 deg relative tilt where the cameras tilt ~4 deg together) is
+    refused; so is a pair crabbing by more than half its base; a real one passes."""
+    from radist_ros.core.poses import CameraPose
+    from radist_ros.core.records import RelativeOrientation
+
+    pipe = Pipeline(make_params(), CAMERA)
+
+    def tilted(deg):
+        a = np.radians(deg)
+        return CameraPose(np.zeros(3), NADIR_NORTH_UP @ np.array(
+            [[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]))
+
+    def ro(phi_deg, omega_deg, by=0.0):
+        return RelativeOrientation(0.3, by, 0.0, np.radians(phi_deg), np.radians(omega_deg),
+                                   0.0, 200, 0.5, 1e-4, 1e-4, True)
+
+    left, right = tilted(2.0), tilted(2.0)
+    assert pipe._plausible(ro(2.0, 2.0), left, right)
+    assert not pipe._plausible(ro(5.8, 7.4), left, right)      # 9.4 deg: the mirror
+    assert not pipe._plausible(ro(0.5, 0.5, by=0.16), left, right)  # crabbing: |b_y| > 0.5 b_x
+    # a fixed wing tilted 12 deg may turn by the two tilts (and the attitude slack) together
+    assert pipe._plausible(ro(5.8, 7.4), tilted(12.0), tilted(12.0))
+
+
 @pytest.mark.slow
-def test_false_orientation_of_a_pair_is_rejected():
-    """Seed 30, heading 45, 1 deg wander: one pair solves to the mirror orientation of the
-    near-planar ground (9.9 deg relative tilt where the cameras tilt ~4 deg together). Kept,
-    it sank the attitude check and put kappa1 55 % off; rejected, the estimate is within 10 %."""
+def test_a_wandering_strip_over_planar_ground_at_45_deg():
+    """Seed 30, heading 45, 1 deg wander: where a mirror orientation once sank the attitude
+    check (kappa1 55 % off), the estimate is within 10 % with the attitude reference kept."""
     flight, events = run_in_memory(FlightSpec(corner_px=10.0, heading_deg=45.0,
                                               attitude_noise_deg=1.0, attitude_error_deg=0.05,
                                               seed=30))
-    assert reasons(events) == ['implausible_orientation']
     last = [e for e in events if isinstance(e, Estimate)][-1]
     assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['degraded_rel'])
     assert last.method == 'phi_trend+bz_trend/attitude_reference' and last.detected

@@ -1,0 +1,120 @@
+"""The realistic block: 24 seeded simulated strips with what real flights showed, all at once.
+
+Corner distortion 0, 5, 10, 20 px x 6 seeds. Each strip draws, from its seed: a fixed wing's
+steady pitch (5-12 deg) and roll oscillation (0-8 deg), 1 m of GPS noise, a GPS altitude drift
+of 0-30 m over the strip, a pose origin at the first camera for every other seed, photo-rate
+capture (62-72 % forward overlap, 2 s apart, 14 photos), a terrain contrast of 0.4-1, 0.3 deg
+of attitude wander published 1 deg off, and a heading of 0-180 deg. Each strip runs the default
+Pipeline fed in memory, like the accuracy benchmark.
+
+    python scripts/bench_realistic.py [--jobs 2]
+
+Writes docs/benchmark_realistic.json and the realistic section of docs/benchmarks.md.
+"""
+
+import argparse
+import itertools
+import json
+import os
+import sys
+from multiprocessing import Pool
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_accuracy import update_benchmarks_md  # noqa: E402
+from bench_common import feed_flight, machine  # noqa: E402
+
+from radist_ros.core.params import make_params  # noqa: E402
+from radist_ros.core.pipeline import Pipeline  # noqa: E402
+from radist_ros.core.records import Camera  # noqa: E402
+from radist_ros.offline.simulate import Flight, FlightSpec  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+CORNERS = (0.0, 5.0, 10.0, 20.0)
+SEEDS = range(500, 506)
+
+
+def realistic_spec(seed: int, corner_px: float) -> FlightSpec:
+    """The realism of one strip, drawn from its seed (the same for every corner)."""
+    rng = np.random.default_rng(seed)
+    return FlightSpec(
+        corner_px=corner_px, seed=seed, frames=14, frame_period_s=2.0,
+        frame_overlap=float(rng.uniform(0.62, 0.72)), pitch_deg=float(rng.uniform(5, 12)),
+        roll_amplitude_deg=float(rng.uniform(0, 8)), gps_noise_m=1.0,
+        gps_alt_drift_m=float(rng.uniform(0, 30)),
+        pose_origin='first_camera' if seed % 2 else 'ground',
+        texture_contrast=float(rng.uniform(0.4, 1.0)), attitude_noise_deg=0.3,
+        attitude_error_deg=1.0, heading_deg=float(rng.uniform(0, 180)))
+
+
+def run_strip(case):
+    import cv2
+    cv2.setNumThreads(1)
+    seed, corner = case
+    spec = realistic_spec(seed, corner)
+    flight = Flight(spec)
+    pipe = Pipeline(make_params(), Camera(spec.width, spec.height, spec.K))
+    est = feed_flight(pipe, flight)
+    row = {'seed': seed, 'corner_px': corner, 'truth': flight.kappa1,
+           'spec': {k: getattr(spec, k) for k in ('pitch_deg', 'roll_amplitude_deg',
+                                                   'gps_alt_drift_m', 'pose_origin',
+                                                   'frame_overlap', 'texture_contrast',
+                                                   'heading_deg')},
+           'frames_rejected': dict(pipe.frames_rejected), 'keyframes': pipe.keyframes}
+    if est is None:
+        return {**row, 'kappa1': float('nan'), 'kappa1_std': float('nan'), 'detected': False,
+                'pairs': 0, 'method': 'none'}
+    return {**row, 'kappa1': est.kappa1, 'kappa1_std': est.kappa1_std,
+            'detected': est.detected, 'pairs': est.pairs_in_window, 'method': est.method}
+
+
+def report(results) -> str:
+    distorted = [r for r in results if r['corner_px'] >= 10]
+    err = np.array([abs(r['kappa1'] - r['truth']) / r['truth'] for r in distorted])
+    zero = [r for r in results if r['corner_px'] == 0]
+    five_up = [r for r in results if r['corner_px'] >= 5]
+    z = np.array([abs(r['kappa1'] - r['truth']) / r['kappa1_std'] for r in results])
+    lines = [
+        f'### Realistic block ({len(results)} strips)', '', f'Machine: {machine()}.', '',
+        'Command: `python scripts/bench_realistic.py` (raw numbers in '
+        '`docs/benchmark_realistic.json`; what each strip draws: the script\'s docstring). '
+        'Targets of the real-flights issue in brackets.', '',
+        f'- >= 10 px: median |kappa1 error| {100 * np.nanmedian(err):.1f} %, 90th percentile '
+        f'{100 * np.nanpercentile(err, 90):.1f} %, worst {100 * np.nanmax(err):.1f} % '
+        '(median <= 3 %).',
+        f'- 0 px strips without detection: {sum(not r["detected"] for r in zero)} of '
+        f'{len(zero)} (all).',
+        f'- >= 5 px strips detected: {sum(r["detected"] for r in five_up)} of {len(five_up)} '
+        '(>= 95 %).',
+        f'- Error within 2 published sigma: {int(np.sum(z < 2))} of {len(z)} (>= 95 %); '
+        f'|error| / sigma median {np.nanmedian(z):.2f}, max {np.nanmax(z):.2f}.',
+        f'- Pairs per strip: median {int(np.median([r["pairs"] for r in results]))} '
+        f'(of 13: the photos after the first).',
+    ]
+    for r in results:
+        if (r['corner_px'] == 0) == r['detected'] or not np.isfinite(r['kappa1']):
+            lines.append(f'  - {r["corner_px"]:g} px seed {r["seed"]}: detected {r["detected"]}, '
+                         f'kappa1 {r["kappa1"]:.4g} (truth {r["truth"]:.4g}), {r["pairs"]} '
+                         f'pairs, rejected {r["frames_rejected"] or "none"}, {r["spec"]}')
+    return '\n'.join(lines) + '\n'
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
+    args = parser.parse_args()
+    cases = list(itertools.product(SEEDS, CORNERS))
+    with Pool(args.jobs) as pool:
+        results = sorted(pool.imap_unordered(run_strip, cases),
+                         key=lambda r: (r['seed'], r['corner_px']))
+    (ROOT / 'docs' / 'benchmark_realistic.json').write_text(
+        json.dumps(results, indent=1, default=float))
+    section = report(results)
+    update_benchmarks_md(section, 'realistic')
+    print(section)
+
+
+if __name__ == '__main__':
+    main()
