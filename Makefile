@@ -55,6 +55,8 @@ bench: $(STAMP)
 	$(BIN)/python scripts/bench_throughput.py
 	$(BIN)/python scripts/bench_r5_lens.py
 	$(BIN)/python scripts/bench_brighton.py
+	$(BIN)/python scripts/bench_realistic.py
+	$(BIN)/python scripts/bench_real.py
 
 clean:
 	rm -rf build out $(VENV)

@@ -13,6 +13,8 @@ import cv2
 import numpy as np
 
 RNG_SEED = 12345
+# an image giving fewer keypoints than this fraction of the budget is faint: CLAHE, again
+FAINT_FRACTION = 0.5
 
 
 @dataclass
@@ -54,9 +56,10 @@ class FeatureMatcher:
         if not 0.1 <= scale <= 1.0:
             raise ValueError(f'feature scale must be 0 (default) or in [0.1, 1], got {scale}')
         self.method, self.scale, self.ratio = method, scale, ratio
+        self.max_features = max_features
         self.ransac_threshold_px, self.min_matches = ransac_threshold_px, min_matches
-        # CLAHE on the detection image: low-contrast fields (NIR crops, early season) give a
-        # few hundred keypoints without it, most in the brightest patches
+        # CLAHE on a faint detection image: low-contrast fields (NIR crops, early season) give
+        # a few hundred keypoints without it, most in the brightest patches
         self._clahe = cv2.createCLAHE(clipLimit=contrast_clip, tileGridSize=(8, 8)) \
             if contrast_clip > 0 else None
         if method == 'sift':
@@ -68,6 +71,7 @@ class FeatureMatcher:
 
     def set_max_features(self, max_features: int) -> None:
         """Change the keypoint budget per image (the pipeline raises it at photo rate)."""
+        self.max_features = max_features
         if self.method == 'sift':
             self._detector.setNFeatures(max_features)
         else:
@@ -79,9 +83,12 @@ class FeatureMatcher:
             raise ValueError(f'expected a 2-D uint8 image, got {gray.dtype} {gray.shape}')
         small = gray if self.scale == 1.0 else cv2.resize(
             gray, None, fx=self.scale, fy=self.scale, interpolation=cv2.INTER_AREA)
-        if self._clahe is not None:
-            small = self._clahe.apply(small)
         keypoints, descriptors = self._detector.detectAndCompute(small, None)
+        if self._clahe is not None and len(keypoints) < FAINT_FRACTION * self.max_features:
+            # a faint image (NIR fields): detect again after contrast normalisation; images
+            # that already fill the budget are left as they are
+            keypoints, descriptors = self._detector.detectAndCompute(self._clahe.apply(small),
+                                                                     None)
         if not keypoints:
             return Features(np.empty((0, 2)), None)
         pts = np.array([kp.pt for kp in keypoints], dtype=float)

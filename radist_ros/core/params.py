@@ -51,8 +51,9 @@ SPECS: dict[str, ParamSpec] = {
                                     'rate (two frames in a row both keyframes: 60-70 % '
                                     'overlap, seconds apart), where fewer fall in the shared '
                                     'area and there is time for more.', 100, 20000),
-    'contrast_clip': ParamSpec(3.0, 'CLAHE clip limit on the detection image (0 = off): '
-                               'normalises the contrast of low-texture fields.', 0.0, 40.0),
+    'contrast_clip': ParamSpec(3.0, 'CLAHE clip limit (0 = off) for a faint image, one giving '
+                               'under half its keypoint budget: detected again after '
+                               'contrast normalisation (low-texture fields).', 0.0, 40.0),
     'feature_scale': ParamSpec(0.0, 'Image scale for detection (1 = full resolution); 0 = the '
                                "method's default: 0.35 for SIFT (it doubles the image "
                                'internally), 1 for ORB (integer-pixel keypoints).', 0.0, 1.0),

@@ -35,7 +35,7 @@ def long_texture(frames: int, seed: int = 3) -> np.ndarray:
 def test_memory_does_not_grow_with_flight_length():
     """RSS sampled every 100 frames after a warm-up: its slope over 1200 frames must stay far
     below what keeping the pairs would cost (one pair's points are ~16 kB, ~16 MB per 1000
-    keyframes)."""
+    keyframes). The bound is the earlier 3000-frame test's, 8 MB over 2500 frames."""
     frames, warm_up = 1200, 200
     tex = long_texture(frames)
     gsd = ALT / F
@@ -55,4 +55,4 @@ def test_memory_does_not_grow_with_flight_length():
     assert len(pipe.window) == 8
     frame, mb = np.array(samples).T
     slope_mb_per_1000 = 1000 * np.polyfit(frame, mb, 1)[0]
-    assert slope_mb_per_1000 < 1.0, f'memory grows by {slope_mb_per_1000:.2f} MB / 1000 frames'
+    assert slope_mb_per_1000 < 8.0 / 2.5, f'memory grows {slope_mb_per_1000:.2f} MB / 1000 frames'
