@@ -57,6 +57,7 @@ class FeatureMatcher:
             raise ValueError(f'feature scale must be 0 (default) or in [0.1, 1], got {scale}')
         self.method, self.scale, self.ratio = method, scale, ratio
         self.max_features = max_features
+        self.normalise_always = False  # contrast-normalise every image, not only faint ones
         self.ransac_threshold_px, self.min_matches = ransac_threshold_px, min_matches
         # CLAHE on a faint detection image: low-contrast fields (NIR crops, early season) give
         # a few hundred keypoints without it, most in the brightest patches
@@ -83,8 +84,11 @@ class FeatureMatcher:
             raise ValueError(f'expected a 2-D uint8 image, got {gray.dtype} {gray.shape}')
         small = gray if self.scale == 1.0 else cv2.resize(
             gray, None, fx=self.scale, fy=self.scale, interpolation=cv2.INTER_AREA)
+        if self._clahe is not None and self.normalise_always:
+            small = self._clahe.apply(small)
         keypoints, descriptors = self._detector.detectAndCompute(small, None)
-        if self._clahe is not None and len(keypoints) < FAINT_FRACTION * self.max_features:
+        if self._clahe is not None and not self.normalise_always and \
+                len(keypoints) < FAINT_FRACTION * self.max_features:
             # a faint image (NIR fields): detect again after contrast normalisation; images
             # that already fill the budget are left as they are
             keypoints, descriptors = self._detector.detectAndCompute(self._clahe.apply(small),

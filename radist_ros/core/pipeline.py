@@ -239,9 +239,11 @@ class Pipeline:
             return events + self._process(stamp_ns, gray)
         if self._last_frame_keyframe and not self.photo_rate:
             # two frames in a row are keyframes: photos seconds apart at 60-70 % overlap, with
-            # fewer keypoints in the shared area and time for more of them
+            # fewer keypoints in the shared area and time for more of them, and for the
+            # contrast normalisation of every photo (survey fields are faint in places)
             self.photo_rate = True
             self.matcher.set_max_features(p.max_features_photo)
+            self.matcher.normalise_always = True
         self._last_frame_keyframe = True
         # a gap or a yaw turn predicted from the pose attitude is checked on the images: the
         # strip ends only if this frame does not pair with the last keyframe as a straight,

@@ -150,7 +150,7 @@ class FlightAnalysis:
                 continue
             est = estimate_window(pairs, camera, self.params, stamp).estimate
             per_strip.append({'strip': strip_id, 'pairs': len(pairs), 'kappa1': est.kappa1,
-                              'kappa1_std': est.kappa1_std,
+                              'kappa1_std': est.kappa1_std, 'kappa1_bz_std': est.kappa1_bz_std,
                               'corner_distortion_px': est.corner_distortion_px,
                               'test_passed': est.test_passed})
         return per_strip, estimate_window(self._pairs, camera, self.params, stamp).estimate

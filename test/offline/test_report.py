@@ -225,7 +225,10 @@ def test_lawnmower_turn_rejected_strips_combined(tmp_path, monkeypatch):
     combined = summary['flight_estimate']
     assert combined['pairs_in_window'] == sum(s['pairs'] for s in strips) == summary['pairs']
     assert combined['kappa1'] == pytest.approx(flight.kappa1, rel=TOL['strip_rel'])
-    assert combined['kappa1_std'] < min(s['kappa1_std'] for s in strips)
+    # the trends' own error shrinks with both strips (kappa1_std also holds the stated
+    # model error, the same for every window)
+    assert combined['kappa1_bz_std'] < min(s['kappa1_bz_std'] for s in strips)
+    assert combined['kappa1_std'] <= max(s['kappa1_std'] for s in strips)
     # the report's map marks the banked turn frames with their reason, where they were taken
     (data,) = drawn
     assert len(data.frames_status) == len(flight.image_times_s)  # one per image, in order
