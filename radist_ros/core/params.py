@@ -36,8 +36,9 @@ SPECS: dict[str, ParamSpec] = {
                              '(0-1).', 0.1, 0.9),
     'max_heading_change_deg': ParamSpec(10.0, 'Change of flight direction or camera yaw that '
                                         'ends a strip (deg).', 1.0, 90.0),
-    'ground_altitude_m': ParamSpec(0.0, 'Ground height in the pose frame (m); height above '
-                                   'ground = pose z - this.', -10000.0, 10000.0),
+    'ground_altitude_m': ParamSpec(0.0, 'Ground height in the pose frame (m): height above '
+                                   'ground = pose z - this until the first pair gives it from '
+                                   'the images (B / b_x).', -10000.0, 10000.0),
     'max_pose_gap_s': ParamSpec(0.5, 'Largest gap between the poses around an image stamp (s).',
                                 0.0, 10.0),
     'max_pending_frames': ParamSpec(8, 'Frames held while their pose has not arrived yet; '
