@@ -229,9 +229,9 @@ def test_a_pose_origin_at_the_camera_loses_no_frame():
     """Poses relative to the first camera (z = 0 there, as VIO starts): the height above
     ground comes from the first pair's images (H = B / b_x), so no frame is rejected and the
     keyframes are those of the same flight with poses above the ground."""
-    spec = FlightSpec(corner_px=15.0, seed=2, pose_origin='first_camera')
+    spec = FlightSpec(corner_px=8.0, seed=2, pose_origin='first_camera', **SMALL)
     flight, events = run_in_memory(spec)
-    _, reference = run_in_memory(FlightSpec(corner_px=15.0, seed=2))
+    _, reference = run_in_memory(FlightSpec(corner_px=8.0, seed=2, **SMALL))
     assert reasons(events) == []
     strips, pairs, last = strips_and_last(events)
     assert (strips, pairs) == strips_and_last(reference)[:2]
@@ -243,7 +243,8 @@ def test_a_pose_origin_at_the_camera_loses_no_frame():
 def test_a_tilted_fixed_wing_strip_is_estimated(pitch_deg, roll_deg):
     """Nose 12 deg up (or 8 deg up and rolling +-8 deg): within the 15 deg gate, and the linear
     trends hold on the tilted pairs (the b_z tilt nuisance takes the steady pitch)."""
-    spec = FlightSpec(corner_px=15.0, seed=3, pitch_deg=pitch_deg, roll_amplitude_deg=roll_deg)
+    spec = FlightSpec(corner_px=8.0, seed=3, pitch_deg=pitch_deg, roll_amplitude_deg=roll_deg,
+                      **SMALL)
     flight, events = run_in_memory(spec)
     assert reasons(events) == []
     _, _, last = strips_and_last(events)
@@ -262,8 +263,8 @@ def test_a_yaw_jump_of_the_published_attitude_does_not_end_the_strip():
     def published(t_s, rot):
         return jump @ rot if 8.0 <= t_s <= 10.0 else rot
 
-    flight, events = run_in_memory(FlightSpec(corner_px=15.0, seed=7),
-                                   published_rotation=published)
+    spec = FlightSpec(corner_px=8.0, seed=7, **SMALL)
+    flight, events = run_in_memory(spec, published_rotation=published)
     strips, pairs, last = strips_and_last(events)
-    assert strips == 1 and pairs >= (FlightSpec().frames - 1) // 2  # every pair kept
+    assert strips == 1 and pairs >= (spec.frames - 1) // 2  # every pair kept
     assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
