@@ -70,9 +70,12 @@ class FeatureMatcher:
             self._detector = cv2.ORB_create(nfeatures=max_features, fastThreshold=10)
             self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
 
-    def set_max_features(self, max_features: int) -> None:
-        """Change the keypoint budget per image (the pipeline raises it at photo rate)."""
+    def use_photo_regime(self, max_features: int) -> None:
+        """Photos seconds apart: ``max_features`` keypoints per image, and every image
+        contrast-normalised (survey fields are faint in places), not only faint ones.
+        """
         self.max_features = max_features
+        self.normalise_always = True
         if self.method == 'sift':
             self._detector.setNFeatures(max_features)
         else:

@@ -242,8 +242,7 @@ class Pipeline:
             # fewer keypoints in the shared area and time for more of them, and for the
             # contrast normalisation of every photo (survey fields are faint in places)
             self.photo_rate = True
-            self.matcher.set_max_features(p.max_features_photo)
-            self.matcher.normalise_always = True
+            self.matcher.use_photo_regime(p.max_features_photo)
         self._last_frame_keyframe = True
         # a gap or a yaw turn predicted from the pose attitude is checked on the images: the
         # strip ends only if this frame does not pair with the last keyframe as a straight,
