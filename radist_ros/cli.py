@@ -36,7 +36,8 @@ def _simulate(args) -> int:
                       gps_noise_m=args.gps_noise_m, gps_alt_drift_m=args.gps_alt_drift_m,
                       pose_origin=args.pose_origin, frame_overlap=args.frame_overlap,
                       frame_period_s=args.frame_period_s,
-                      texture_contrast=args.texture_contrast)
+                      texture_contrast=args.texture_contrast,
+                      line_delay_us=args.line_delay_us)
     if spec.frames < 3:
         raise UserError('--frames must be at least 3')
     if spec.strips < 1:
@@ -149,6 +150,12 @@ def _print_summary(summary: dict, out: Path) -> None:
     if flight and summary['strips'] > 1:
         print(f'all {summary["strips"]} strips combined: kappa1 = {flight["kappa1"]:.6g} +- '
               f'{flight["kappa1_std"]:.2g} over {flight["pairs_in_window"]} pairs')
+    refined = summary.get('refined_estimate')
+    if refined:
+        print(f'cross-check, {refined["method"]}: kappa1 = {refined["kappa1"]:.6g} +- '
+              f'{refined["kappa1_std"]:.2g}, corner {refined["corner_distortion_px"]:.2f} px over '
+              f'{refined["tracks"]} tie points; {refined["reason"]}, '
+              f'{"agrees with" if refined["agrees"] else "disagrees with"} the trends')
     truth = summary.get('truth_kappa1')
     if truth is not None:
         error = summary['kappa1'] - truth
@@ -251,6 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--frame-period-s', type=float, default=1.0, help='time between images, s')
     sim.add_argument('--texture-contrast', type=float, default=1.0, help='terrain contrast '
                      'factor (below 1: low-texture fields)')
+    sim.add_argument('--line-delay-us', type=float, default=0.0, help='rolling shutter: '
+                     'readout delay per image row, microseconds (0: global shutter; about '
+                     '30 for a consumer drone camera at 1280x960)')
     sim.add_argument('--storage', choices=bagio.STORAGES, default='mcap', help='rosbag2 mcap or '
                      'sqlite3 folder, or a ROS 1 .bag file (default mcap)')
     sim.add_argument('--encoding', choices=IMAGE_ENCODINGS + COMPRESSED_FORMATS,

@@ -56,6 +56,7 @@ TOL = {
     'map_m': 0.5,               # the report map's image centres against the truth, m
     'bz_first_order_rel': 2e-3,  # the b_z fit is first order in the accumulated angle
     'exif_position_rel': 2e-3,  # 10 m steps through EXIF degrees-minutes-seconds
+    'adjustment_exact_rel': 1e-3,  # the adjustment of exact points (solver tolerance)
 }
 
 

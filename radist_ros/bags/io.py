@@ -115,8 +115,12 @@ def camera_info_msg(stamp_ns: int, width: int, height: int, K: np.ndarray,
 
 
 def pose_msg(stamp_ns: int, position_m: np.ndarray, map_from_optical: np.ndarray,
-             frame_id: str = 'map'):
-    """geometry_msgs/PoseStamped of the camera optical frame in ``frame_id``."""
+             frame_id: str = 'map', attitude_known: bool | None = None):
+    """geometry_msgs/PoseStamped of the camera optical frame in ``frame_id``; with
+    ``attitude_known`` given, a PoseWithCovarianceStamped whose rotation variances are -1 when
+    it is false (orientation not measured, :func:`~radist_ros.bags.messages.attitude_unknown`)
+    and whose covariance is otherwise zero (not stated).
+    """
     t = TYPESTORE.types
     q = quaternion_xyzw_from_matrix(map_from_optical)
     pose = t['geometry_msgs/msg/Pose'](
@@ -124,7 +128,14 @@ def pose_msg(stamp_ns: int, position_m: np.ndarray, map_from_optical: np.ndarray
                                               z=float(position_m[2])),
         orientation=t['geometry_msgs/msg/Quaternion'](x=float(q[0]), y=float(q[1]),
                                                       z=float(q[2]), w=float(q[3])))
-    return t[POSE_TYPES[0]](header=header_msg(stamp_ns, frame_id), pose=pose)
+    if attitude_known is None:
+        return t[POSE_TYPES[0]](header=header_msg(stamp_ns, frame_id), pose=pose)
+    covariance = np.zeros((6, 6))
+    if not attitude_known:
+        covariance[3:, 3:] = -np.eye(3)
+    return t[POSE_TYPES[1]](header=header_msg(stamp_ns, frame_id),
+                            pose=t['geometry_msgs/msg/PoseWithCovariance'](
+                                pose=pose, covariance=covariance.reshape(-1)))
 
 
 class BagWriter:

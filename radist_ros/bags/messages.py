@@ -16,6 +16,8 @@ NS_PER_S = 1_000_000_000
 IMAGE_TYPE = 'sensor_msgs/msg/Image'
 COMPRESSED_TYPE = 'sensor_msgs/msg/CompressedImage'
 CAMERA_INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
+# rotation variance (rad^2) from which a pose's orientation counts as unknown: 90 deg, 1 sigma
+UNKNOWN_ROTATION_VARIANCE = (np.pi / 2)**2
 POSE_TYPES = ('geometry_msgs/msg/PoseStamped', 'geometry_msgs/msg/PoseWithCovarianceStamped',
               'nav_msgs/msg/Odometry')
 
@@ -107,19 +109,32 @@ def camera_from_info(msg) -> Camera | None:
     return Camera(int(msg.width), int(msg.height), K, D)
 
 
-def pose_from_msg(msg, msgtype: str) -> tuple[int, np.ndarray, np.ndarray]:
-    """(stamp_ns, position_m, quaternion_xyzw) of PoseStamped, PoseWithCovarianceStamped or
-    Odometry (the pose of ``child_frame_id`` in ``header.frame_id``).
+def attitude_unknown(covariance) -> bool:
+    """True when a 6x6 pose covariance (x y z, then rotation about x y z) marks the orientation
+    as not measured: a negative first rotation variance (as sensor_msgs/Imu marks it) or a
+    rotation sigma of 90 deg or more.
     """
+    rotation_variance = float(np.asarray(covariance, float).reshape(6, 6)[3, 3])
+    return rotation_variance < 0 or rotation_variance >= UNKNOWN_ROTATION_VARIANCE
+
+
+def pose_from_msg(msg, msgtype: str) -> tuple[int, np.ndarray, np.ndarray, bool]:
+    """(stamp_ns, position_m, quaternion_xyzw, attitude_known) of PoseStamped,
+    PoseWithCovarianceStamped or Odometry (the pose of ``child_frame_id`` in
+    ``header.frame_id``); ``attitude_known`` is false when the covariance says so
+    (:func:`attitude_unknown`).
+    """
+    known = True
     if msgtype == POSE_TYPES[0]:
         pose = msg.pose
     elif msgtype in POSE_TYPES[1:]:
         pose = msg.pose.pose
+        known = not attitude_unknown(msg.pose.covariance)
     else:
         raise ValueError(f'not a pose type: {msgtype}')
     p, q = pose.position, pose.orientation
     return (stamp_ns(msg.header), np.array([p.x, p.y, p.z], float),
-            np.array([q.x, q.y, q.z, q.w], float))
+            np.array([q.x, q.y, q.z, q.w], float), known)
 
 
 def set_stamp(time_msg, stamp_ns_: int) -> None:

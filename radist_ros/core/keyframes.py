@@ -93,12 +93,13 @@ class KeyframeSelector:
         ``tilt_margin_deg`` widens the tilt gate by the pose attitude's own error, when the
         images have shown it to be worse than stated (the published tilt is then that uncertain).
         """
-        tilt_deg = np.degrees(tilt_from_nadir_rad(pose.map_from_optical))
-        if tilt_deg > self.max_tilt_deg + tilt_margin_deg:
+        if pose.attitude_known and np.degrees(tilt_from_nadir_rad(pose.map_from_optical)) > \
+                self.max_tilt_deg + tilt_margin_deg:
             return KeyframeDecision('reject', 'tilt')
         if self.last is None:
             return KeyframeDecision('keyframe', new_strip=True)
-        if _angle_between(_yaw_axis(pose), _yaw_axis(self._strip_first)) > \
+        if pose.attitude_known and self._strip_first.attitude_known and \
+                _angle_between(_yaw_axis(pose), _yaw_axis(self._strip_first)) > \
                 self.max_heading_change_deg:
             return KeyframeDecision('keyframe', 'yaw', new_strip=True)
         displacement = pose.position_m - self.last.position_m

@@ -78,6 +78,12 @@ SPECS: dict[str, ParamSpec] = {
     'straight_flight_sigma_deg': ParamSpec(0.2, 'Attitude change between keyframes allowed by '
                                            'the straight, vertical flight assumption (deg).',
                                            0.001, 10.0),
+    'level_flight_sigma_rel': ParamSpec(0.01, 'Departure of the camera heights from a straight '
+                                        'line along a strip (level flight or a steady climb) '
+                                        'allowed in the adjustment, as a fraction of the '
+                                        'height above ground, 1 sigma.', 1e-5, 1.0),
+    'refine_adjustment': ParamSpec(True, 'After a replay, adjust the whole flight (poses, tie '
+                                   'points, kappa1) as a cross-check of the linear trends.'),
     'attitude_check_factor': ParamSpec(3.0, 'Drop the attitude when image and pose rotations '
                                        'differ by more than this many stated sigmas.', 1.0, 100.0),
     'model_error_rel': ParamSpec(0.01, 'Type-B uncertainty added to kappa1_std, as a fraction '

@@ -132,9 +132,13 @@ class Pipeline:
                                          p.target_overlap, p.min_overlap,
                                          p.max_heading_change_deg, p.ground_altitude_m)
 
-    def add_pose(self, stamp_ns: int, position_m, quaternion_xyzw) -> list:
-        """Buffer a pose of the pose frame (mount applied here); process frames it unblocks."""
-        reason = self.poses.add(stamp_ns, position_m, quaternion_xyzw)
+    def add_pose(self, stamp_ns: int, position_m, quaternion_xyzw,
+                 attitude_known: bool = True) -> list:
+        """Buffer a pose of the pose frame (mount applied here); process frames it unblocks.
+        A pose whose ``attitude_known`` is false gives the position only: the tilt and yaw
+        tests and the phi reference then rest on the images.
+        """
+        reason = self.poses.add(stamp_ns, position_m, quaternion_xyzw, attitude_known)
         if reason:
             self.poses_rejected[reason] += 1
         return self._drain(final=False)
@@ -303,8 +307,12 @@ class Pipeline:
         measured = baseline_angle_rad(left, right)
         angle = measured if strip.angle_rad is None else strip.angle_rad
         turn_rad = np.radians(p.max_heading_change_deg)
-        if verify_strip and abs(np.angle(np.exp(1j * (measured - angle)))) > turn_rad:
-            return fail('')  # the images turned too: a new strip
+        # the travel direction in the strip's frame: the baseline as this left image sees it,
+        # turned back by the camera's yaw since the strip began (fixed-wing photos swing
+        # 15-20 deg about the optical axis within a straight strip)
+        travel = measured + strip.state.angles[2]
+        if verify_strip and abs(np.angle(np.exp(1j * (travel - angle)))) > turn_rad:
+            return fail('')  # the flight turned: a new strip
         left, right = align_points(left, angle), align_points(right, angle)
         shift = image_scale_baseline(left, right)
         if skip_above is not None:
@@ -319,12 +327,13 @@ class Pipeline:
                 return []
         if shift < 1e-3:
             return fail('no_parallax')
-        rz = rotation_about_z(angle)
-        relative = rz.T @ photo_relative_rotation(prev.pose.map_from_optical,
-                                                  keyframe.pose.map_from_optical) @ rz
+        pose_angles = None  # the pose topic's relative rotation, when both attitudes are known
+        if prev.pose.attitude_known and keyframe.pose.attitude_known:
+            rz = rotation_about_z(angle)
+            pose_angles = phi_omega_kappa_from_rotation(rz.T @ photo_relative_rotation(
+                prev.pose.map_from_optical, keyframe.pose.map_from_optical) @ rz)
         pair = PairData(strip.strip_id, prev.stamp_ns, keyframe.stamp_ns, left, right,
-                        matches.idx_left, matches.idx_right,
-                        phi_omega_kappa_from_rotation(relative),
+                        matches.idx_left, matches.idx_right, pose_angles,
                         index_in_strip=strip.state.pairs + 1)
         kappa1_applied = self.latest_estimate.kappa1 if self.latest_estimate else 0.0
         orient_pair(pair, kappa1_applied, self.camera.K[0, 0], p.robust_scale_px)
@@ -332,8 +341,6 @@ class Pipeline:
             return fail('orientation_failed')
         if not self._plausible(pair.ro, prev.pose, keyframe.pose):
             return fail('implausible_orientation')
-        if verify_strip and abs(pair.ro.kappa_rad) > turn_rad:
-            return fail('')  # the camera turned about its axis: a new strip
         strip.angle_rad = angle
         if strip.last_pair is not None:
             s = scale_transfer(strip.last_pair, pair)
@@ -359,7 +366,8 @@ class Pipeline:
 
     def _plausible(self, ro, left: CameraPose, right: CameraPose) -> bool:
         """The pair's relative tilt ``arccos(cos phi cos omega)`` is within the two cameras'
-        tilts from nadir plus three attitude sigmas each - or within
+        tilts from nadir (the tilt gate for an unknown attitude) plus three attitude sigmas
+        each - or within
         :data:`MIN_RELATIVE_TILT_BOUND_DEG`, whichever is larger, so that a gimbal publishing
         its commanded angle (tilt ~0) cannot starve the
         strip - and ``|b_y|, |b_z| <= 0.5 b_x``.
@@ -367,12 +375,17 @@ class Pipeline:
         p = self.params
         slack_rad = 2.0 * np.radians(ATTITUDE_SLACK_SIGMAS * p.attitude_accuracy_deg
                                      + self.tilt_margin_deg)
-        bound_rad = max(tilt_from_nadir_rad(left.map_from_optical)
-                        + tilt_from_nadir_rad(right.map_from_optical) + slack_rad,
+        bound_rad = max(self._tilt_bound_rad(left) + self._tilt_bound_rad(right) + slack_rad,
                         np.radians(MIN_RELATIVE_TILT_BOUND_DEG + self.tilt_margin_deg))
         relative_tilt = np.arccos(np.clip(np.cos(ro.phi_rad) * np.cos(ro.omega_rad), -1, 1))
         return bool(relative_tilt <= bound_rad and
                     max(abs(ro.by), abs(ro.bz)) <= MAX_BASE_RATIO * abs(ro.bx))
+
+    def _tilt_bound_rad(self, pose: CameraPose) -> float:
+        """The camera's tilt from nadir: the pose's, or the tilt gate when it is unknown."""
+        if pose.attitude_known:
+            return tilt_from_nadir_rad(pose.map_from_optical)
+        return float(np.radians(self.params.max_tilt_deg))
 
     def _estimate(self, stamp_ns: int) -> Estimate:
         """The running window's estimate, with the debounced flag."""

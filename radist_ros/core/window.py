@@ -5,15 +5,22 @@ post-flight analysis (one strip, a whole flight) alike. It keeps no state: the d
 and the widened tilt gate belong to :class:`radist_ros.core.pipeline.Pipeline`.
 """
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from .adjustment import adjust_window
 from .conventions import corner_distortion_px, kappa1_from_corner_px, opencv_k1_from_kappa1
 from .estimation import AttitudeDecision, decide_attitude_reference, detection_test, fit_trends
 from .params import Params
 from .records import Camera, Estimate, PairData
 from .refinement import refine
+
+# a prior whose RMS residual exceeds this many of its sigmas is contradicted by the images
+PRIOR_RMS_LIMIT = 3.0
+# the refined and linear estimates disagree beyond this many combined sigmas
+AGREEMENT_SIGMAS = 3.0
 
 # the kappa1 of this corner shift is the scale below which a pair's correction counts as
 # current however far the estimate wanders in the noise (see refinement.is_stale)
@@ -68,3 +75,67 @@ def estimate_window(pairs: list[PairData], camera: Camera, params: Params,
         test_passed=test.passed, test_failed=tuple(test.failed), detected=test.passed,
         prior_kappa1=prior, kappa1_total=total)
     return WindowResult(estimate, decision)
+
+
+@dataclass(frozen=True)
+class RefinedEstimate:
+    """The self-calibrating adjustment of a window (:func:`~radist_ros.core.adjustment.
+    adjust_window`) beside the linear estimate it started from.
+
+    ``trusted``: converged, and neither prior (straight flight or the pose attitude for phi,
+    level flight for the heights) is contradicted by its residuals (RMS within
+    :data:`PRIOR_RMS_LIMIT` sigmas); ``reason`` says which failed. ``agrees``: within
+    :data:`AGREEMENT_SIGMAS` combined sigmas of the linear estimate. Corner values in px,
+    ``r_ideal - r_dist`` at the image corner (+ = barrel), kappa1 in the paper's convention.
+    """
+
+    kappa1: float
+    kappa1_std: float
+    corner_distortion_px: float
+    corner_distortion_std_px: float
+    method: str
+    tracks: int
+    observations: int
+    rms_px: float
+    phi_prior_rms: float
+    height_prior_rms: float
+    trusted: bool
+    reason: str
+    agrees: bool
+    seconds: float
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear: Estimate,
+                  attitude: AttitudeDecision) -> RefinedEstimate | None:
+    """Adjust ``pairs`` from the ``linear`` estimate with the same phi reference it used
+    (``attitude``); None when the window has too few tie points.
+    """
+    p, cam = params, camera
+    phi_sigma = np.radians(np.sqrt(2.0) * p.attitude_accuracy_deg if attitude.used
+                           else p.straight_flight_sigma_deg)
+    started = time.perf_counter()
+    result = adjust_window(pairs, cam.K[0, 0], linear.kappa1, phi_sigma, attitude.used,
+                           p.level_flight_sigma_rel, p.robust_scale_px)
+    if result is None:
+        return None
+    failed = [name for name, rms in (('phi reference', result.phi_prior_rms),
+                                     ('level flight', result.height_prior_rms))
+              if rms > PRIOR_RMS_LIMIT]
+    reason = ('did not converge' if not result.converged else
+              f'contradicted: {", ".join(failed)}' if failed else 'priors hold')
+    gap = abs(result.kappa1 - linear.kappa1)
+    agrees = bool(gap <= AGREEMENT_SIGMAS * np.hypot(result.kappa1_std, linear.kappa1_std))
+    return RefinedEstimate(
+        kappa1=result.kappa1, kappa1_std=result.kappa1_std,
+        corner_distortion_px=corner_distortion_px(result.kappa1, cam.width, cam.height, cam.K),
+        corner_distortion_std_px=abs(corner_distortion_px(result.kappa1_std, cam.width,
+                                                          cam.height, cam.K)),
+        method='refined/kappa1/' + ('attitude_reference' if attitude.used
+                                    else 'straight_flight'),
+        tracks=result.tracks, observations=result.observations, rms_px=result.rms_px,
+        phi_prior_rms=result.phi_prior_rms, height_prior_rms=result.height_prior_rms,
+        trusted=result.converged and not failed, reason=reason, agrees=agrees,
+        seconds=time.perf_counter() - started)

@@ -23,7 +23,7 @@ from ..core.conventions import (
 from ..core.params import Params
 from ..core.records import Camera, Estimate, PairData, PairRecord, Rejection
 from ..core.refinement import orient_pair
-from ..core.window import estimate_window
+from ..core.window import RefinedEstimate, estimate_window, refine_window
 
 SKIPPED = 'skipped'  # status of a frame neither used nor rejected (overlap, or a lone strip start)
 KEYFRAME = 'keyframe'
@@ -136,13 +136,16 @@ class FlightAnalysis:
             strips.setdefault(pair.strip_id, []).append(pair)
         return strips
 
-    def combined_estimates(self, camera: Camera | None) -> tuple[list[dict], Estimate | None]:
+    def combined_estimates(self, camera: Camera | None
+                           ) -> tuple[list[dict], Estimate | None, RefinedEstimate | None]:
         """Each strip of two pairs or more on its own, then all pairs of the flight together
-        (the per-pair increments combine across strips, Duan eq. 10 summed over strips).
-        ``test_passed`` is each one's detection test, without hysteresis.
+        (the per-pair increments combine across strips, Duan eq. 10 summed over strips), and
+        the self-calibrating adjustment of the whole flight (``refine_adjustment``).
+        ``test_passed`` is each one's detection test, without hysteresis; the flight's also
+        fails (``refined_disagrees``) when a trusted adjustment contradicts it.
         """
         if camera is None or len(self._pairs) < 2:
-            return [], None
+            return [], None, None
         stamp = self._pairs[-1].stamp_right_ns
         per_strip = []
         for strip_id, pairs in sorted(self.strips().items()):
@@ -153,7 +156,14 @@ class FlightAnalysis:
                               'kappa1_std': est.kappa1_std, 'kappa1_bz_std': est.kappa1_bz_std,
                               'corner_distortion_px': est.corner_distortion_px,
                               'test_passed': est.test_passed})
-        return per_strip, estimate_window(self._pairs, camera, self.params, stamp).estimate
+        flight = estimate_window(self._pairs, camera, self.params, stamp)
+        estimate, refined = flight.estimate, None
+        if self.params.refine_adjustment:
+            refined = refine_window(self._pairs, camera, self.params, estimate, flight.attitude)
+        if refined is not None and refined.trusted and not refined.agrees:
+            estimate = replace(estimate, test_passed=False, detected=False,
+                               test_failed=estimate.test_failed + ('refined_disagrees',))
+        return per_strip, estimate, refined
 
     def report_data(self, title: str, summary: dict, truth_kappa1: float | None,
                     camera: Camera | None, best: Estimate | None, t0_ns: int) -> ReportData:

@@ -131,7 +131,7 @@ def _attitude(xmp: dict[str, float]) -> tuple[tuple[float, float, float] | None,
     airframe = [f'sensefly:{a}' for a in ('Heading', 'PitchAngle', 'RollAngle')]
     if all(k in xmp for k in airframe):  # no gimbal: the camera is fixed in the airframe
         return tuple(xmp[k] for k in airframe), 'sensefly_airframe'
-    return None, 'none'
+    return None, 'unknown'
 
 
 def read_tags(path: Path) -> PhotoTags:
@@ -234,6 +234,8 @@ def camera_map_from_optical(tags: PhotoTags) -> np.ndarray:
 
 
 IMAGE_SUFFIXES = ('.jpg', '.jpeg')
+# the orientation written for a photo without attitude tags (marked unknown in its pose)
+NADIR_PLACEHOLDER = np.diag([1.0, -1.0, -1.0])  # map_from_optical: x east, y south, z down
 TOPICS = {'image': '/camera/image_raw/compressed', 'camera_info': '/camera/camera_info',
           'pose': '/camera/pose'}
 
@@ -254,15 +256,11 @@ def import_images(folder: Path, out: Path, width_px: int | None = None,
     photos, skipped = [], {}
     for path in files:
         try:
-            tags = read_tags(path)
-            if tags.attitude_deg is None:
-                raise GeotagError(f'{path.name}: no attitude tags (DJI gimbal or flight, '
-                                  'senseFly camera)')
-            photos.append(tags)
+            photos.append(read_tags(path))
         except GeotagError as err:
             skipped[path.name] = str(err)
     if not photos:
-        raise GeotagError(f'{folder}: no photo with a position and an attitude '
+        raise GeotagError(f'{folder}: no photo with a position '
                           f'({next(iter(skipped.values()))})')
     photos.sort(key=lambda t: (t.stamp_ns, t.path.name))
     first = photos[0]
@@ -273,6 +271,9 @@ def import_images(folder: Path, out: Path, width_px: int | None = None,
         ground_alt_m = first.alt_m - first.relative_alt_m
     origin = (first.lat_deg, first.lon_deg, ground_alt_m)
     f_full, focal_source = focal_px(first, sensor_width_mm)
+    # photos without attitude tags (compact cameras with GPS) keep their positions; their
+    # poses say the orientation is unknown and carry a nadir, north-up placeholder
+    some_unknown = any(tags.attitude_deg is None for tags in photos)
     last_ns, imported = None, []
     with bagio.BagWriter(out, storage) as writer:
         for tags in photos:
@@ -288,16 +289,18 @@ def import_images(folder: Path, out: Path, width_px: int | None = None,
             f = f_full * scale
             K = camera_matrix(f, f, (w - 1) / 2, (h - 1) / 2)
             position = enu_from_geodetic(tags.lat_deg, tags.lon_deg, tags.alt_m, origin)
-            rotation = camera_map_from_optical(tags)
+            known = tags.attitude_deg is not None
+            rotation = camera_map_from_optical(tags) if known else NADIR_PLACEHOLDER
             writer.write(TOPICS['camera_info'], CAMERA_INFO_TYPE, stamp,
                          bagio.camera_info_msg(stamp, w, h, K))
-            writer.write(TOPICS['pose'], POSE_TYPES[0], stamp,
-                         bagio.pose_msg(stamp, position, rotation))
+            writer.write(TOPICS['pose'], POSE_TYPES[1] if some_unknown else POSE_TYPES[0],
+                         stamp, bagio.pose_msg(stamp, position, rotation,
+                                               attitude_known=known if some_unknown else None))
             writer.write(TOPICS['image'], COMPRESSED_TYPE, stamp,
                          bagio.encoded_image_msg(stamp, bytes(data)))
             imported.append({'file': tags.path.name, 'stamp_ns': stamp,
                              'enu_m': [round(float(v), 3) for v in position],
-                             'attitude_deg': list(tags.attitude_deg),
+                             'attitude_deg': list(tags.attitude_deg) if known else None,
                              'attitude_source': tags.attitude_source})
     return {'bag': str(out), 'images': len(imported), 'skipped': skipped,
             'width_px': w, 'height_px': h, 'focal_px': f, 'focal_source': focal_source,

@@ -34,6 +34,7 @@ from ..core.conventions import CONVENTIONS
 from ..core.params import Params
 from ..core.pipeline import Pipeline
 from ..core.records import Estimate, PairRecord
+from ..core.window import RefinedEstimate
 from .analysis import FlightAnalysis, ReportData
 from .report import write_report
 from .simulate import truth_path
@@ -89,6 +90,7 @@ class Replay:
         self.error = ''
         self.strip_estimates: list[dict] = []
         self.flight_estimate: Estimate | None = None
+        self.refined: RefinedEstimate | None = None
 
     @property
     def pairs(self) -> list[PairRecord]:
@@ -109,9 +111,9 @@ class Replay:
                 pipe.set_camera(camera)
             return
         if topic == topics.pose:
-            stamp, position, quaternion = pose_from_msg(msg, msgtype)
+            stamp, position, quaternion, attitude_known = pose_from_msg(msg, msgtype)
             analysis.add_pose_position(stamp, position)
-            analysis.collect(pipe.add_pose(stamp, position, quaternion))
+            analysis.collect(pipe.add_pose(stamp, position, quaternion, attitude_known))
             return
         stamp = stamp_ns(msg.header)
         analysis.saw_frame(stamp)
@@ -124,8 +126,8 @@ class Replay:
 
     def finish(self) -> None:
         self.analysis.collect(self.pipeline.flush())
-        self.strip_estimates, self.flight_estimate = self.analysis.combined_estimates(
-            self.pipeline.camera)
+        self.strip_estimates, self.flight_estimate, self.refined = \
+            self.analysis.combined_estimates(self.pipeline.camera)
 
     def summary(self) -> dict:
         pipe = self.pipeline
@@ -158,6 +160,7 @@ class Replay:
             'strips': len({p.strip_id for p in self.pairs}),
             'strip_estimates': self.strip_estimates,
             'flight_estimate': self.flight_estimate.as_dict() if self.flight_estimate else None,
+            'refined_estimate': self.refined.as_dict() if self.refined else None,
             'conventions': CONVENTIONS,
             'last_estimate': last.as_dict() if last else None,
         }

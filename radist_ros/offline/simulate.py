@@ -17,7 +17,10 @@ flight); GPS noise (``gps_noise_m`` per axis, varying over seconds) and an altit
 linearly by ``gps_alt_drift_m`` over the flight, in the published poses only; a pose origin at
 the first camera (``pose_origin='first_camera'``, as VIO odometry starts) instead of on the
 ground below it; photo-rate capture (``frame_overlap`` 0.6-0.7, ``frame_period_s`` 1-3 s); and a
-low-contrast texture (``texture_contrast`` < 1, early-season NIR fields).
+low-contrast texture (``texture_contrast`` < 1, early-season NIR fields); and a rolling shutter
+(``line_delay_us`` per image row: row ``v`` is exposed ``(v - cy) line_delay`` after the stamp,
+which is the centre row's time, while the camera moves on; its attitude is held at the
+stamp's).
 
 With ``strips > 1`` the flight is a lawnmower: parallel strips of ``frames`` images each, flown
 alternately out and back ``strip_spacing_m`` apart, joined by half-circle turns in which the
@@ -90,6 +93,7 @@ class FlightSpec:
     gps_alt_drift_m: float = 0.0
     pose_origin: str = 'ground'
     texture_contrast: float = 1.0
+    line_delay_us: float = 0.0
 
     @property
     def strip_spacing_m(self) -> float:
@@ -269,15 +273,19 @@ class Flight:
         """uint8 image of frame ``index`` (true attitude, distorted camera, sensor noise)."""
         spec = self.spec
         rot = self.true_rotation(self.image_times_s[index], self._image_wander[index])
-        centre = self.position(self.image_times_s[index])
+        rows = np.arange(spec.height, dtype=float) - spec.K[1, 2]
+        # (height, 1, 3): each row's camera centre (the same for all rows without a rolling
+        # shutter)
+        centre = self.position(self.image_times_s[index]
+                               + rows * spec.line_delay_us * 1e-6)[:, None, :]
         rays = self._rays @ rot.T
         dz = rays[:, 2].reshape(spec.height, spec.width)
         dx = rays[:, 0].reshape(spec.height, spec.width)
         dy = rays[:, 1].reshape(spec.height, spec.width)
         ground = np.zeros_like(dz, dtype=np.float32)
         for _ in range(4):
-            t = (ground - centre[2]) / dz
-            east, north = centre[0] + t * dx, centre[1] + t * dy
+            t = (ground - centre[..., 2]) / dz
+            east, north = centre[..., 0] + t * dx, centre[..., 1] + t * dy
             ground = self._ground_height(east, north)
         col = ((east - self.x0) / self.texel_m).astype(np.float32)
         row = ((self.y1 - north) / self.texel_m).astype(np.float32)

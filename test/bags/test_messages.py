@@ -130,8 +130,8 @@ def test_every_pose_type_gives_stamp_position_quaternion(pose_type):
            messages.POSE_TYPES[2]: lambda: t[pose_type](
                header=stamped.header, child_frame_id='base_link', pose=with_cov, twist=twist),
            }[pose_type]()
-    stamp, position, q = messages.pose_from_msg(through_cdr(msg, pose_type), pose_type)
-    assert stamp == 7 and np.array_equal(position, [1.0, 2.0, 3.0])
+    stamp, position, q, known = messages.pose_from_msg(through_cdr(msg, pose_type), pose_type)
+    assert stamp == 7 and np.array_equal(position, [1.0, 2.0, 3.0]) and known
     assert np.allclose(np.abs(q), np.abs(quaternion_xyzw_from_matrix(rot)), atol=TOL['geometry'])
     with pytest.raises(ValueError, match='not a pose type'):
         messages.pose_from_msg(msg, 'std_msgs/msg/Header')

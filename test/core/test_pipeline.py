@@ -84,11 +84,13 @@ def test_a_new_calibration_restarts_the_window(small_flight):
     assert len(pipe.window) == 0 and pipe.latest_estimate is None
 
 
-def run_in_memory(spec, params=None, on_pair=None, published_rotation=None, pipes=None):
+def run_in_memory(spec, params=None, on_pair=None, published_rotation=None, pipes=None,
+                  attitude_known=True):
     """Feed a simulated flight to a Pipeline without a bag: (flight, events).
 
     ``published_rotation(t_s, map_from_optical)`` replaces the published attitude; the
-    pipeline is appended to ``pipes`` when given.
+    pipeline is appended to ``pipes`` when given; ``attitude_known`` false publishes
+    positions only (the attitude marked unknown, a nadir placeholder in its place).
     """
     flight = Flight(spec)
     pipe = Pipeline(params or make_params(), Camera(spec.width, spec.height, spec.K),
@@ -99,7 +101,10 @@ def run_in_memory(spec, params=None, on_pair=None, published_rotation=None, pipe
     for (stamp, position, rot), t_s in zip(flight.poses(), flight.pose_times_s, strict=True):
         if published_rotation is not None:
             rot = published_rotation(t_s, rot)
-        events += pipe.add_pose(stamp, position, quaternion_xyzw_from_matrix(rot))
+        if not attitude_known:
+            rot = NADIR_NORTH_UP
+        events += pipe.add_pose(stamp, position, quaternion_xyzw_from_matrix(rot),
+                                attitude_known)
     for stamp, gray in flight.images():
         events += pipe.add_image(stamp, gray)
     return flight, events + pipe.flush()
@@ -250,6 +255,20 @@ def test_a_tilted_fixed_wing_strip_is_estimated(pitch_deg, roll_deg):
     _, _, last = strips_and_last(events)
     assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
     assert abs(last.kappa1 - flight.kappa1) < TOL['sigma_cover'] * last.kappa1_std
+
+
+@pytest.mark.slow
+def test_positions_without_an_attitude_rest_on_the_images():
+    """A compact camera with GPS and no attitude, nose 12 deg up: no frame is refused on a
+    tilt it cannot know, the phi reference is the straight-flight assumption, and kappa1 is
+    found (the b_z trend and the image rotations carry it)."""
+    spec = FlightSpec(corner_px=8.0, seed=3, pitch_deg=12.0, **SMALL)
+    flight, events = run_in_memory(spec, attitude_known=False)
+    assert reasons(events) == []
+    _, _, last = strips_and_last(events)
+    assert last.method.endswith('/straight_flight')
+    assert last.attitude_reason == 'no pose attitude for every pair'
+    assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
 
 
 @pytest.mark.slow

@@ -10,11 +10,13 @@ from conftest import DATA, ROOT, TOL
 from PIL import Image
 from rosbags.highlevel import AnyReader
 
+from radist_ros.bags.messages import POSE_TYPES, attitude_unknown, pose_from_msg
 from radist_ros.cli import main
 from radist_ros.offline.geotag import (
     GeotagError,
     enu_from_geodetic,
     focal_px,
+    import_images,
     map_from_optical,
     read_tags,
 )
@@ -27,7 +29,8 @@ XMP = ('<x:xmpmeta xmlns:x="adobe:ns:meta/"><rdf:RDF '
        'drone-dji:GimbalPitchDegree="-90.00"/></rdf:RDF></x:xmpmeta>')
 
 
-def write_photo(path, lat, lon, alt, when, yaw=45.0, rel=40.0, gps=True, model='FC300S'):
+def write_photo(path, lat, lon, alt, when, yaw=45.0, rel=40.0, gps=True, model='FC300S',
+                xmp=True):
     rng = np.random.default_rng(zlib.crc32(path.name.encode()))
     img = Image.fromarray((rng.random((90, 160, 3)) * 255).astype(np.uint8))
     exif = Image.Exif()
@@ -41,7 +44,7 @@ def write_photo(path, lat, lon, alt, when, yaw=45.0, rel=40.0, gps=True, model='
             deg, rest = divmod(value * 3600, 3600)
             g[key] = (deg, *divmod(rest, 60))
         g[5], g[6] = 0, alt  # altitude reference 0 = above sea level
-    img.save(path, exif=exif, xmp=XMP.format(rel=rel, yaw=yaw).encode())
+    img.save(path, exif=exif, **({'xmp': XMP.format(rel=rel, yaw=yaw).encode()} if xmp else {}))
     return path
 
 
@@ -116,6 +119,27 @@ def test_import_folder_into_a_bag(tmp_path, capsys):
     assert info.k[0] == pytest.approx(3.61 / 6.17 * 160)
     assert main(['import-images', str(tmp_path / 'missing'), '--out', str(tmp_path / 'x')]) == 1
     assert 'radist: error:' in capsys.readouterr().err
+
+
+def test_photos_without_attitude_tags_import_with_the_attitude_unknown(tmp_path):
+    """A compact camera with GPS writes no attitude: the photos keep their positions and
+    their poses say the orientation is not measured (rotation variance -1)."""
+    folder = tmp_path / 'photos'
+    folder.mkdir()
+    for i in range(3):
+        write_photo(folder / f'IMG_{i}.JPG', 46.8426 + i * 10 / 111_180, -91.9945, 198.0,
+                    f'2016:06:23 16:32:{10 + 7 * i:02d}', xmp=False)
+    imported = import_images(folder, tmp_path / 'bag', ground_alt_m=120.0)
+    assert imported['images'] == 3 and not imported['skipped']
+    assert [p['attitude_source'] for p in imported['photos']] == ['unknown'] * 3
+    with AnyReader([tmp_path / 'bag']) as reader:
+        poses = [(c.msgtype, reader.deserialize(raw, c.msgtype))
+                 for c, _, raw in reader.messages() if c.topic == '/camera/pose']
+    assert {msgtype for msgtype, _ in poses} == {POSE_TYPES[1]}
+    for msgtype, msg in poses:
+        assert attitude_unknown(msg.pose.covariance)
+        assert pose_from_msg(msg, msgtype)[3] is False
+        assert msg.pose.pose.position.z == pytest.approx(78.0, abs=TOL['enu_mm'])
 
 
 @pytest.mark.slow

@@ -1,0 +1,87 @@
+"""The self-calibrating adjustment against strips of known truth: exact geometry (vertical and
+tilted), noisy points with and without the priors that break the critical configuration, and
+the track selection."""
+
+import numpy as np
+import pytest
+from conftest import TOL
+
+from radist_ros.core.adjustment import _Problem, adjust_window
+from radist_ros.core.chaining import scale_transfer
+from radist_ros.core.conventions import distort_points, rotation_from_phi_omega_kappa
+from radist_ros.core.records import PairData
+from radist_ros.core.refinement import orient_pair
+
+FOCAL_PX = 1000.0
+KAPPA1 = 0.03  # about 15 px at the corner of a 1280x960 image at f = 1000 px
+
+
+def strip_pairs(pitch_rad=0.0, noise_px=0.0, cameras=6, base=0.35, seed=0):
+    """Oriented pairs of a straight, level strip at height 1 over gently rough ground, seen
+    through a kappa1 lens (paper convention); every camera pitched by ``pitch_rad``."""
+    rng = np.random.default_rng(seed)
+    n = 6000
+    ground = np.column_stack([rng.uniform(-0.8, base * (cameras - 1) + 0.8, n),
+                              rng.uniform(-0.7, 0.7, n), rng.uniform(-1.05, -0.95, n)])
+    rotation = rotation_from_phi_omega_kappa(pitch_rad, 0.0, 0.0)
+    frames = []
+    for j in range(cameras):
+        local = (ground - [j * base, 0.0, 0.0]) @ rotation  # R^T (X - C)
+        ideal = local[:, :2] / -local[:, 2:3]
+        seen = (np.abs(ideal[:, 0]) < 0.58) & (np.abs(ideal[:, 1]) < 0.44)
+        distorted = distort_points(ideal[seen], KAPPA1)
+        distorted += rng.normal(0.0, noise_px / FOCAL_PX, distorted.shape)
+        frames.append(dict(zip(np.flatnonzero(seen), distorted)))
+    pairs = []
+    for k in range(cameras - 1):
+        ids = np.array(sorted(set(frames[k]) & set(frames[k + 1])))
+        pair = PairData(1, k, k + 1, np.array([frames[k][i] for i in ids]),
+                        np.array([frames[k + 1][i] for i in ids]), ids, ids, None,
+                        index_in_strip=k + 1)
+        orient_pair(pair, 0.0, FOCAL_PX, 1.0)
+        if pairs:
+            pair.scale = pairs[-1].scale * scale_transfer(pairs[-1], pair)
+        pairs.append(pair)
+    return pairs
+
+
+@pytest.mark.parametrize('pitch_deg', [0.0, 12.0])
+def test_an_exact_strip_gives_kappa1_vertical_or_tilted(pitch_deg):
+    """No vertical-pair approximation: a strip pitched 12 deg is as exact as a vertical one."""
+    pairs = strip_pairs(np.radians(pitch_deg))
+    result = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01)
+    assert result.converged and result.cameras == 6 and result.tracks > 1000
+    assert result.kappa1 == pytest.approx(KAPPA1, rel=TOL['adjustment_exact_rel'])
+    assert result.rms_px < 0.01
+    assert result.phi_prior_rms < 1.0 and result.height_prior_rms < 1.0
+
+
+def test_without_the_priors_kappa1_trades_for_a_dome():
+    """Straight nadir strip, 0.3 px noise: with the straight and level flight priors kappa1 is
+    found within 2 sigma; with both priors loosened a hundredfold the adjustment is confidently
+    wrong, even started at the truth: more than 3 of its own sigmas off (the critical
+    configuration of parallel nadir images, where the images alone trade kappa1 for a
+    dome)."""
+    pairs = strip_pairs(noise_px=0.3, seed=1)
+    tight = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01)
+    assert abs(tight.kappa1 - KAPPA1) < TOL['sigma_cover'] * tight.kappa1_std
+    assert tight.sigma_px == pytest.approx(0.3, rel=TOL['noise_std_rel'])
+    loose = adjust_window(pairs, FOCAL_PX, KAPPA1, np.radians(20.0), False, 1.0)
+    assert abs(loose.kappa1 - KAPPA1) > 3.0 * loose.kappa1_std
+
+
+def test_track_selection_keeps_the_three_fold_points_first():
+    pairs = strip_pairs()
+    full = _Problem(pairs, FOCAL_PX, 1e-3, False, 0.01, False, max_tracks=10**6)
+    capped = _Problem(pairs, FOCAL_PX, 1e-3, False, 0.01, False, max_tracks=2000)
+    long_full = np.sum(np.bincount(full.track) > 2)
+    assert capped.n_tracks == 2000 and long_full < 2000 < full.n_tracks
+    assert np.sum(np.bincount(capped.track) > 2) == long_full
+    assert capped.track.max() == capped.n_tracks - 1 and len(capped.obs) == len(capped.cams)
+
+
+def test_too_few_tie_points_give_no_result():
+    pairs = strip_pairs(cameras=2)
+    pairs[0].left, pairs[0].right = pairs[0].left[:20], pairs[0].right[:20]
+    pairs[0].idx_left, pairs[0].idx_right = pairs[0].idx_left[:20], pairs[0].idx_right[:20]
+    assert adjust_window(pairs, FOCAL_PX, 0.0, 1e-3, False, 0.01) is None
