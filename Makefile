@@ -50,6 +50,7 @@ coverage: $(ROS_STAMP) $(CHROMIUM)
 	. $(ROS)/env.sh && $(BIN)/python -m pytest -q test --cov=radist_ros --cov-report=term
 
 bench: $(STAMP)
+	$(BIN)/pip install -q -r requirements-bench.txt  # pycolmap: benchmark-only
 	$(BIN)/python scripts/bench_accuracy.py
 	$(BIN)/python scripts/bench_latency.py
 	$(BIN)/python scripts/bench_throughput.py

@@ -3,10 +3,17 @@ and compared with the COLMAP block reference as pixel profiles.
 
 Strips: Seneca A, B, C (senseFly Swinglet, NIR, fixed wing; `strips` of its info.json) each on
 its own, and the Brighton Beach survey (DJI Phantom 3, three strips) as one flight. Each is
-imported with `radist import-images --width 1600` and replayed with `config/monitor.yaml`.
-Per strip: the corner correction +- sigma against the reference's, the RMS of the profile
-difference over the image (centre to corner), the detection, frames used and rejected by
-reason, run time. A pycolmap self-calibration of the same single strip is not in this table yet.
+imported with `radist import-images --width 1600` and replayed with the default parameters.
+Per strip: the published corner correction +- sigma (the self-calibrating adjustment when
+trusted, else the linear trends) against the reference's, the RMS of the profile difference
+over the image (centre to corner), the detection, the linear trends and the adjustment on
+their own, frames used and rejected by reason, run time; and beside it pycolmap's
+self-calibration of the same single strip (benchmark-only: `pip install -r
+requirements-bench.txt`; the column says so when it is absent).
+
+A second table holds the tie points apart from the estimator: the adjustment of
+:mod:`radist_ros.core.adjustment` run on COLMAP's own tie points of a strip, once with its
+multi-view tracks and once with the same observations split into two-view tracks.
 
     python scripts/bench_real.py [--data ../shared/data]
 
@@ -27,8 +34,18 @@ from bench_accuracy import update_benchmarks_md  # noqa: E402
 from bench_common import machine  # noqa: E402
 
 from radist_ros.bags.io import BagError  # noqa: E402
-from radist_ros.core.conventions import polynomial_profile_px, radial_profile_px  # noqa: E402
+from radist_ros.core.adjustment import adjust_window  # noqa: E402
+from radist_ros.core.chaining import scale_transfer  # noqa: E402
+from radist_ros.core.conventions import (  # noqa: E402
+    camera_matrix,
+    corner_radius_norm,
+    polynomial_profile_px,
+    radial_profile_px,
+)
+from radist_ros.core.orientation import align_points, baseline_angle_rad  # noqa: E402
 from radist_ros.core.params import make_params  # noqa: E402
+from radist_ros.core.records import PairData  # noqa: E402
+from radist_ros.core.refinement import orient_pair  # noqa: E402
 from radist_ros.offline.geotag import import_images  # noqa: E402
 from radist_ros.offline.replay import replay_bag  # noqa: E402
 
@@ -74,6 +91,52 @@ def run_strip(photos: list[Path], work: Path) -> tuple[dict, dict, float]:
     return imported, summary, time.perf_counter() - started
 
 
+def colmap_column(photos: list[Path], focal_px: float, ref_corner_px: float) -> tuple[str, dict]:
+    """Pycolmap's single-strip self-calibration as 'corner px (registered/images, s)'."""
+    try:
+        from colmap_strip import colmap_strip
+        result = colmap_strip(photos, WIDTH_PX, focal_px)
+    except ImportError:
+        return 'pycolmap not installed', {}
+    if not result['registered']:
+        return 'no model', result
+    corner = float(np.hypot(WIDTH_PX - 1, result['height_px'] - 1) / 2)
+    ours = polynomial_profile_px([result['k1'], result['k2']], np.array([corner]),
+                                 result['f_px'])[0]
+    return (f'{ours:.1f} ({result["registered"]}/{result["images"]} images, f '
+            f'{result["f_px"]:.0f} px, {result["seconds"]:.0f} s)'), result
+
+
+def colmap_tie_points(result: dict, focal_px: float, linked: bool) -> tuple[float, float]:
+    """The adjustment (straight-flight phi prior 10 deg, level flight 20 %: the images carry
+    kappa1) on COLMAP's tie points of consecutive registered images: corner px and sigma.
+    With ``linked`` false each pair's observations get keypoint ids of their own, so no
+    track spans three images.
+    """
+    cx, cy = WIDTH_PX / 2, result['height_px'] / 2  # COLMAP: pixel corners at integers
+    frames = [{pid: np.array([(u - cx) / focal_px, -(v - cy) / focal_px])
+               for pid, (u, v) in image.items()} for image in result['tracks']]
+    pairs, angle = [], None
+    for k in range(len(frames) - 1):
+        ids = np.array(sorted(set(frames[k]) & set(frames[k + 1])))
+        if len(ids) < 20:
+            continue
+        left = np.array([frames[k][i] for i in ids])
+        right = np.array([frames[k + 1][i] for i in ids])
+        angle = baseline_angle_rad(left, right) if angle is None else angle
+        offset = (0, 0) if linked else (2 * k * 10**7, (2 * k + 1) * 10**7)
+        pair = PairData(1, k, k + 1, align_points(left, angle), align_points(right, angle),
+                        ids + offset[0], ids + offset[1], None, index_in_strip=k + 1)
+        orient_pair(pair, 0.0, focal_px, 1.0)
+        if pairs and pairs[-1].stamp_right_ns == k:
+            pair.scale = pairs[-1].scale * (scale_transfer(pairs[-1], pair) or 1.0)
+        pairs.append(pair)
+    fit = adjust_window(pairs, focal_px, 0.0, np.radians(10.0), False, 0.2)
+    K = camera_matrix(focal_px, focal_px, cx, cy)
+    r3f = corner_radius_norm(WIDTH_PX, result['height_px'], K)**3 * focal_px
+    return fit.kappa1 * r3f, fit.kappa1_std * r3f
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--data', type=Path, default=ROOT.parent / 'shared' / 'data')
@@ -83,9 +146,12 @@ def main():
     panel['Brighton Beach (3 strips)'] = (
         args.data / 'brighton_beach', sorted((args.data / 'brighton_beach' / 'images').glob(
             '*.[jJ][pP][gG]')))
-    lines = ['| strip | photos | corner, px (+-1 sigma) | reference corner, px | profile RMS, px '
-             '| within 2 sigma | detected | keyframes / pairs / strips | rejected | replay, s |',
-             '|---|---|---|---|---|---|---|---|---|---|']
+    lines = ['| strip | photos | published corner, px (+-1 sigma) | method | reference '
+             'corner, px | profile RMS, px | within 2 sigma | within max(3 px, 15 %) | detected '
+             '| linear trends, px | adjustment, px | pycolmap single strip, px | keyframes / '
+             'pairs / strips | rejected | replay, s |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+    ties = []
     for name, (data, photos) in panel.items():
         with tempfile.TemporaryDirectory() as tmp:
             imported, s, seconds = run_strip(photos, Path(tmp))
@@ -94,19 +160,40 @@ def main():
         radii = np.linspace(0.0, corner, 200)
         ref = reference_px(data, radii)
         est = s['flight_estimate'] or s['last_estimate']
+        linear, refined = s['last_estimate'], s.get('refined_estimate')
         if est:
             ours = radial_profile_px(est['kappa1'], radii, f)
             sigma = abs(est['corner_distortion_std_px'])
             rms = float(np.sqrt(np.mean((ours - ref)**2)))
             got = f'{est["corner_distortion_px"]:.1f} +- {sigma:.1f}'
-            within = abs(est['corner_distortion_px'] - ref[-1]) <= 2 * sigma
-            detected = est['test_passed']
+            gap = abs(est['corner_distortion_px'] - ref[-1])
+            within, close = gap <= 2 * sigma, gap <= max(3.0, 0.15 * abs(ref[-1]))
+            detected, method = est['test_passed'], est['method']
         else:
-            got, rms, within, detected = 'none', float('nan'), False, False
+            got, rms, within, close, detected, method = 'none', float('nan'), False, False, \
+                False, 'none'
+        trends = (f'{linear["corner_distortion_px"]:.1f} +- '
+                  f'{abs(linear["corner_distortion_std_px"]):.1f}' if linear else 'none')
+        adjusted = (f'{refined["corner_distortion_px"]:.1f} +- '
+                    f'{refined["corner_distortion_std_px"]:.1f} ({refined["reason"]})'
+                    if refined else 'too few tie points')
+        colmap, result = colmap_column(photos, f, ref[-1])
+        if result.get('registered', 0) >= 3 and name.startswith('Seneca'):
+            ties.append((name, result, f))
         rejected = ', '.join(f'{k} {v}' for k, v in sorted(s['frames_rejected'].items()))
-        lines.append(f'| {name} | {len(photos)} | {got} | {ref[-1]:.1f} | {rms:.1f} | {within} '
-                     f'| {detected} | {s["frames_used"]} / {s["pairs"]} / {s["strips"]} | '
+        lines.append(f'| {name} | {len(photos)} | {got} | {method} | {ref[-1]:.1f} | {rms:.1f} '
+                     f'| {within} | {close} | {detected} | {trends} | {adjusted} | {colmap} | '
+                     f'{s["frames_used"]} / {s["pairs"]} / {s["strips"]} | '
                      f'{rejected or "none"} | {seconds:.1f} |')
+    tie_lines = ['| strip | COLMAP tie points, multi-view tracks: corner px | the same split '
+                 'into two-view tracks | reference |', '|---|---|---|---|']
+    for name, result, f in ties:
+        ref = reference_px(args.data / 'seneca', np.array([np.hypot(WIDTH_PX - 1,
+                                                                    result['height_px'] - 1)
+                                                           / 2]))[0]
+        cells = [f'{c:.1f} +- {e:.1f}' for c, e in (colmap_tie_points(result, f, True),
+                                                    colmap_tie_points(result, f, False))]
+        tie_lines.append(f'| {name} | {cells[0]} | {cells[1]} | {ref:.1f} |')
     section = '\n'.join([
         '## Real panel (default parameters)', '',
         'Command: `python scripts/bench_real.py`. Each strip imported at 1600 px width and '
@@ -115,8 +202,17 @@ def main():
         'the image corner in px, + = barrel (the paper\'s sign); the reference is the COLMAP '
         'self-calibration of the whole block (`info.json`), evaluated at its own focal length. '
         'Target (real-flights issue): within max(3 px, 15 %) of the reference, the reference '
-        'within 2 sigma, detected. A pycolmap single-strip column is not there yet.',
-        f'Machine: {machine()}.', '', *lines, ''])
+        'within 2 sigma, detected. `linear trends`: the running estimate at the last keyframe '
+        '(Duan\'s phi and b_z trends); `adjustment`: the self-calibrating adjustment of all '
+        'pairs, with why it is or is not trusted; pycolmap: the same photos alone, RADIAL, '
+        'focal free from the EXIF value, principal point fixed (the tool a user would reach '
+        'for).',
+        f'Machine: {machine()}.', '', *lines, '',
+        'Tie points apart from the estimator: the adjustment run on COLMAP\'s tie points of '
+        'the strip (from the pycolmap run above, consecutive registered images, our EXIF '
+        'focal; phi prior 10 deg, level flight 20 %: the images carry kappa1), with its '
+        'multi-view tracks and with the same observations split into two-view tracks.', '',
+        *tie_lines, ''])
     update_benchmarks_md(section + '\n', 'real_panel')
     print(section)
 

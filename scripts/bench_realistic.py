@@ -5,7 +5,9 @@ steady pitch (5-12 deg) and roll oscillation (0-8 deg), 1 m of GPS noise, a GPS 
 of 0-30 m over the strip, a pose origin at the first camera for every other seed, photo-rate
 capture (62-72 % forward overlap, 2 s apart, 14 photos), a terrain contrast of 0.4-1, 0.3 deg
 of attitude wander published 1 deg off, and a heading of 0-180 deg. Each strip runs the default
-Pipeline fed in memory, like the accuracy benchmark.
+Pipeline fed in memory, like the accuracy benchmark; its pairs are then estimated as a replay
+does after the flight (`FlightAnalysis`): the linear trends over all of them and the
+self-calibrating adjustment (`refined`, published when trusted).
 
     python scripts/bench_realistic.py [--jobs 2]
 
@@ -29,6 +31,7 @@ from bench_common import feed_flight, machine  # noqa: E402
 from radist_ros.core.params import make_params  # noqa: E402
 from radist_ros.core.pipeline import Pipeline  # noqa: E402
 from radist_ros.core.records import Camera  # noqa: E402
+from radist_ros.offline.analysis import FlightAnalysis  # noqa: E402
 from radist_ros.offline.simulate import Flight, FlightSpec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -55,14 +58,22 @@ def run_strip(case):
     seed, corner = case
     spec = realistic_spec(seed, corner)
     flight = Flight(spec)
-    pipe = Pipeline(make_params(), Camera(spec.width, spec.height, spec.K))
+    params = make_params()
+    analysis = FlightAnalysis(params)
+    pipe = Pipeline(params, Camera(spec.width, spec.height, spec.K),
+                    on_pair=analysis.keep_pair)
     est = feed_flight(pipe, flight)
+    _, published, refined = analysis.combined_estimates(pipe.camera)
     row = {'seed': seed, 'corner_px': corner, 'truth': flight.kappa1,
            'spec': {k: getattr(spec, k) for k in ('pitch_deg', 'roll_amplitude_deg',
                                                    'gps_alt_drift_m', 'pose_origin',
                                                    'frame_overlap', 'texture_contrast',
                                                    'heading_deg')},
-           'frames_rejected': dict(pipe.frames_rejected), 'keyframes': pipe.keyframes}
+           'frames_rejected': dict(pipe.frames_rejected), 'keyframes': pipe.keyframes,
+           'refined': refined.as_dict() if refined else None,
+           'flight': {'kappa1': published.kappa1, 'kappa1_std': published.kappa1_std,
+                      'method': published.method, 'detected': published.test_passed}
+           if published else None}
     if est is None:
         return {**row, 'kappa1': float('nan'), 'kappa1_std': float('nan'), 'detected': False,
                 'pairs': 0, 'method': 'none'}
@@ -92,6 +103,7 @@ def report(results) -> str:
         f'|error| / sigma median {np.nanmedian(z):.2f}, max {np.nanmax(z):.2f}.',
         f'- Pairs per strip: median {int(np.median([r["pairs"] for r in results]))} '
         f'(of 13: the photos after the first).',
+        *refined_lines(results),
     ]
     for r in results:
         if (r['corner_px'] == 0) == r['detected'] or not np.isfinite(r['kappa1']):
@@ -99,6 +111,33 @@ def report(results) -> str:
                          f'kappa1 {r["kappa1"]:.4g} (truth {r["truth"]:.4g}), {r["pairs"]} '
                          f'pairs, rejected {r["frames_rejected"] or "none"}, {r["spec"]}')
     return '\n'.join(lines) + '\n'
+
+
+def refined_lines(results) -> list[str]:
+    """The self-calibrating adjustment of each strip's pairs and the estimate a replay
+    publishes after the flight (the adjustment when trusted, else the linear trends).
+    """
+    rows = [r for r in results if r['refined']]
+    trusted = [r for r in rows if r['refined']['trusted']]
+    seconds = np.median([r['refined']['seconds'] for r in rows])
+    lines = [f'- Self-calibrating adjustment after the flight: {len(rows)} strips adjusted, '
+             f'{len(trusted)} trusted; median {seconds:.1f} s.']
+    for name, pick in (('adjustment', lambda r: r['refined']),
+                       ('published', lambda r: r['flight'])):
+        chosen = [(r, pick(r)) for r in results if pick(r) and r['corner_px'] >= 10]
+        err = [abs(e['kappa1'] - r['truth']) / r['truth'] for r, e in chosen]
+        z = [abs(pick(r)['kappa1'] - r['truth']) / pick(r)['kappa1_std'] for r in results
+             if pick(r)]
+        lines.append(f'  - {name}: >= 10 px median |error| {100 * np.median(err):.1f} %, '
+                     f'worst {100 * np.max(err):.1f} %; within 2 sigma {sum(v < 2 for v in z)} '
+                     f'of {len(z)}')
+    published = [r for r in results if r['flight']]
+    lines.append(f'  - published after the flight: 0 px without detection '
+                 f'{sum(not r["flight"]["detected"] for r in published if r["corner_px"] == 0)}'
+                 f' of {sum(r["corner_px"] == 0 for r in published)}, >= 5 px detected '
+                 f'{sum(r["flight"]["detected"] for r in published if r["corner_px"] >= 5)} of '
+                 f'{sum(r["corner_px"] >= 5 for r in published)}')
+    return lines
 
 
 def main():

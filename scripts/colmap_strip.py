@@ -19,7 +19,9 @@ import cv2
 
 
 def colmap_strip(photos: list[Path], width_px: int, focal_px: float, seed: int = 1) -> dict:
-    """Reconstruct ``photos``; returns f, k1, k2 (COLMAP RADIAL), registered count, seconds."""
+    """Reconstruct ``photos``; returns f, k1, k2 (COLMAP RADIAL), registered count, seconds,
+    and ``tracks``: per registered image in name order, {point3D id: (u, v) px}.
+    """
     import pycolmap  # benchmark-only requirement
 
     started = time.perf_counter()
@@ -52,9 +54,12 @@ def colmap_strip(photos: list[Path], width_px: int, focal_px: float, seed: int =
         model = max(models.values(), key=lambda m: m.num_reg_images())
         camera = next(iter(model.cameras.values()))
         f, _, _, k1, k2 = camera.params
+        tracks = [{int(p.point3D_id): tuple(map(float, p.xy)) for p in image.points2D
+                   if p.has_point3D()}
+                  for image in sorted(model.images.values(), key=lambda i: i.name)]
         return {'f_px': float(f), 'k1': float(k1), 'k2': float(k2),
                 'registered': int(model.num_reg_images()), 'images': len(photos),
-                'seconds': seconds}
+                'seconds': seconds, 'tracks': tracks, 'height_px': height_px}
 
 
 def main():
@@ -63,7 +68,9 @@ def main():
     parser.add_argument('--width', type=int, default=1600)
     parser.add_argument('--focal-px', type=float, required=True)
     args = parser.parse_args()
-    print(json.dumps(colmap_strip(args.photos, args.width, args.focal_px)))
+    result = colmap_strip(args.photos, args.width, args.focal_px)
+    result.pop('tracks', None)
+    print(json.dumps(result))
 
 
 if __name__ == '__main__':

@@ -6,11 +6,12 @@ adjustment instead, so no vertical-pair approximation is left and tilted frames 
 strips pitched 5-15 deg) are exact:
 
 - **reprojection**: every keypoint of every keyframe of a track (tie points of two or more
-  keyframes, linked through the keypoint indices of consecutive pairs), in the aligned
-  photogrammetric frame (normalized, y up, camera looking along -z). The observation is
-  corrected with the paper's model, ``x_ideal = x_dist (1 + kappa1 r_dist^2)``
-  (:data:`radist_ros.core.conventions.CONVENTIONS`), so no iteration is needed; residuals are
-  in px (``focal_px``), down-weighted by a soft-L1 loss, gross errors trimmed and solved again;
+  keyframes, linked through the keypoint indices of consecutive pairs and the pipeline's skip
+  matches), in the aligned photogrammetric frame (normalized, y up, camera looking along -z).
+  The observation is corrected with the paper's model, ``x_ideal = x_dist (1 + kappa1
+  r_dist^2)`` (:data:`radist_ros.core.conventions.CONVENTIONS`), and the error is carried
+  back to the distorted image (px, ``focal_px``); gross errors are trimmed and the rest
+  weighted by their robust sigma;
 - **phi reference**: the relative phi of consecutive keyframes equals the pose topic's (when the
   attitude check accepted it) or zero (straight flight), with ``phi_sigma_rad`` per pair - the
   phi trend's reference;
@@ -20,19 +21,24 @@ strips pitched 5-15 deg) are exact:
 
 Without these priors a straight nadir strip is a critical configuration (kappa1 trades for a
 dome, docs/facts.md). The gauge: each strip's first keyframe is fixed (identity, origin) and
-its second keyframe's along-track position is held by a stiff prior (the model scale).
+its second keyframe's along-track position is held by a soft prior (the model scale).
 
-Solved with scipy's ``least_squares`` (trust-region reflective, sparse finite-difference
-Jacobian from ``jac_sparsity``); kappa1's standard deviation comes from the Schur complement
-of the normal matrix at the solution, scaled by the reduced chi-square when above one.
+Solved with scipy's ``least_squares`` on the poses and kappa1 alone (variable projection):
+each evaluation places every tie point where its rays meet best (a closed form), so the
+unknowns are six per keyframe, not three more per point. The full problem with the points as
+unknowns (trust-region reflective, sparse finite-difference Jacobian) did not converge in
+3000 evaluations on a six-keyframe strip; this one converges in seconds
+(docs/benchmarks.md). A first robust solve (soft-L1) finds the gross errors, then
+Levenberg-Marquardt on the trimmed, weighted observations; kappa1's standard deviation
+comes from the Jacobian at the solution, scaled by the reduced chi-square when above one.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import diags, lil_matrix
-from scipy.sparse.linalg import spsolve
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation
 
 from .chaining import StripState
@@ -44,8 +50,11 @@ MIN_TRACKS = 30
 MAX_TRACKS = 1500
 # a relative cost change of 1e-5 moves kappa1 by less than 1e-3 of itself (simulated strip)
 FTOL = 1e-5
-MAX_EVALUATIONS = 100
-ROBUST_SCALE_SIGMAS = 2.0  # soft-L1 scale once residuals are in observation sigmas
+# the robust first solve only has to get near enough to tell the gross errors: a limit on
+# its evaluations (each a finite-difference Jacobian of the poses) keeps it to seconds
+ROBUST_EVALUATIONS = 30
+MAX_EVALUATIONS = 100  # per unknown (Levenberg-Marquardt's finite differences count too)
+TRIM_ROUNDS = 2  # solve, trim gross errors and reweight, twice; then the final solve
 # the scale gauge (second keyframe's along-track position), model units: kappa1 does not
 # depend on the scale, so a soft gauge is enough and keeps the problem well conditioned
 SCALE_GAUGE_SIGMA = 1e-3
@@ -55,7 +64,8 @@ CAMERA_PARAMS = 6  # rotation vector (rad) and centre (model units)
 
 @dataclass(frozen=True)
 class AdjustmentResult:
-    """kappa1 (paper convention, on top of the points as imaged) with its standard deviation.
+    """kappa1 (paper convention, on top of the points as imaged) with its standard deviation;
+    with ``with_kappa2`` the model is ``x_ideal = x_dist (1 + kappa1 r^2 + kappa2 r^4)``.
 
     ``rms_px`` is the reprojection RMS of the inliers; ``chi2_red`` the reduced chi-square
     with the observation sigma ``sigma_px`` (robust, from the first solve); ``phi_prior_rms``
@@ -65,6 +75,7 @@ class AdjustmentResult:
 
     kappa1: float
     kappa1_std: float
+    kappa2: float  # the r^4 term of the same correction model, 0 unless fitted
     cameras: int
     tracks: int
     observations: int
@@ -112,46 +123,69 @@ def _chains(pairs: list[PairData]) -> list[tuple[_Chain, list[PairData]]]:
 
 
 def _tracks(run: list[PairData], first_camera: int):
-    """Tie points of a run: keypoints linked through consecutive pairs' keypoint indices.
+    """Tie points of a run: (camera, track, xy) per observation.
 
-    Returns observations (camera, track, x, y) and, per track, an initial point from the
-    first pair that sees it. A keypoint index is unique per keyframe, so a track is the chain
-    ``pair k right idx == pair k+1 left idx``.
+    A node is a keypoint of a keyframe (keypoint indices are unique per keyframe); edges are
+    the matches of consecutive pairs and the skip matches of a pair (the keyframe before its
+    left one with its right one, :class:`~radist_ros.core.records.PairData`). A track is a
+    connected component (scipy's ``connected_components``); one that holds two keypoints of
+    the same keyframe is a false match somewhere and is left out.
     """
-    cams, tracks, xs, ys, first_seen = [], [], [], [], []
-    open_tracks: dict[int, int] = {}  # keypoint index in the current keyframe -> track
+    node_of: dict[tuple[int, int], int] = {}
+    xy: list[np.ndarray] = []
+    cam_of: list[int] = []
+    edges: list[tuple[int, int]] = []
+
+    def node(cam: int, keypoint: int, point: np.ndarray) -> int:
+        key = (cam, keypoint)
+        if key not in node_of:
+            node_of[key] = len(xy)
+            xy.append(point)
+            cam_of.append(cam)
+        return node_of[key]
+
     for k, pair in enumerate(run):
-        left_cam, right_cam = first_camera + k, first_camera + k + 1
-        next_open = {}
-        for i, (il, ir) in enumerate(zip(pair.idx_left, pair.idx_right)):
-            track = open_tracks.get(int(il))
-            if track is None:
-                track = len(first_seen)
-                first_seen.append((k, i))
-                cams.append(left_cam)
-                tracks.append(track)
-                xs.append(pair.left[i, 0])
-                ys.append(pair.left[i, 1])
-            cams.append(right_cam)
-            tracks.append(track)
-            xs.append(pair.right[i, 0])
-            ys.append(pair.right[i, 1])
-            next_open[int(ir)] = track
-        open_tracks = next_open
-    return np.array(cams), np.array(tracks), np.column_stack([xs, ys]), first_seen
+        for il, ir, pl, pr in zip(pair.idx_left, pair.idx_right, pair.left, pair.right):
+            edges.append((node(k, int(il), pl), node(k + 1, int(ir), pr)))
+        if k > 0 and pair.skip_idx_left is not None:
+            for il, ir, pl, pr in zip(pair.skip_idx_left, pair.skip_idx_right, pair.skip_left,
+                                      pair.skip_right):
+                edges.append((node(k - 1, int(il), pl), node(k + 1, int(ir), pr)))
+    n = len(xy)
+    if not edges:
+        return np.empty(0, int), np.empty(0, int), np.empty((0, 2))
+    e = np.array(edges)
+    graph = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    cams = np.array(cam_of)
+    # a component seeing one keyframe twice: drop it
+    per_camera = np.unique(np.column_stack([label, cams]), axis=0)[:, 0]
+    size = np.bincount(label)
+    distinct = np.bincount(per_camera, minlength=len(size))
+    good = (distinct == size) & (size >= 2)
+    keep = good[label]
+    _, track = np.unique(label[keep], return_inverse=True)
+    order = np.lexsort((cams[keep], track))
+    return (cams[keep][order] + first_camera, track[order], np.array(xy)[keep][order])
 
 
-def _initial_points(run: list[PairData], chain: _Chain, first_seen) -> np.ndarray:
-    """Each track's point from the depth below the left camera of the first pair seeing it."""
-    points = np.empty((len(first_seen), 3))
-    for t, (k, i) in enumerate(first_seen):
-        pair = run[k]
-        x, y = pair.left[i] * (1.0 + pair.kappa1_applied * np.sum(pair.left[i]**2))
-        depth = pair.depth_left[i] if pair.depth_left is not None else 1.0
-        if not np.isfinite(depth) or depth <= 0:
-            depth = 1.0
-        points[t] = chain.centres[k] + pair.scale * depth * chain.rotations[k] @ [x, y, -1.0]
-    return points
+def _intersect_rays(rotations: np.ndarray, centres: np.ndarray, cams: np.ndarray,
+                   track: np.ndarray, ideal: np.ndarray, n_tracks: int) -> np.ndarray:
+    """Each track's point nearest (least squares) to the rays of all its observations.
+
+    ``ideal`` are the observations after the distortion correction, in the photogrammetric
+    frame (ray ``(x, y, -1)``); the point minimises the squared distances to the rays, a
+    closed form of two or more views: ``X = (sum A_i)^-1 sum A_i C_i``, ``A_i = I - d_i d_i^T``.
+    """
+    rays = np.einsum('nij,nj->ni', rotations[cams],
+                     np.column_stack([ideal, -np.ones(len(ideal))]))
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    projector = (np.eye(3) - rays[:, :, None] * rays[:, None, :]).reshape(-1, 9)
+    weighted = np.einsum('nij,nj->ni', projector.reshape(-1, 3, 3), centres[cams])
+    # per-track sums (bincount is far faster than np.add.at)
+    normal = np.stack([np.bincount(track, projector[:, k], n_tracks) for k in range(9)], 1)
+    rhs = np.stack([np.bincount(track, weighted[:, k], n_tracks) for k in range(3)], 1)
+    return np.linalg.solve(normal.reshape(-1, 3, 3), rhs[:, :, None])[:, :, 0]
 
 
 class _Problem:
@@ -168,34 +202,31 @@ class _Problem:
         self.n_dist = 2 if with_kappa2 else 1
         self.chains = _chains(pairs)
         self.cam_offset, self.line_offset = [], []   # per chain: first free camera parameter
-        cams, tracks, obs, points, self.camera_fixed = [], [], [], [], []
+        cams, tracks, obs = [], [], []
         self.R0, self.C0 = [], []
         n_cam = 0
         n_track = 0
         index = self.n_dist
         for chain, run in self.chains:
-            c, t, xy, first_seen = _tracks(run, n_cam)
+            c, t, xy = _tracks(run, n_cam)
             cams.append(c)
             tracks.append(t + n_track)
             obs.append(xy)
-            points.append(_initial_points(run, chain, first_seen))
             self.R0 += chain.rotations
             self.C0 += chain.centres
-            self.camera_fixed += [True] + [False] * (len(chain.stamps) - 1)
             self.cam_offset.append(index - CAMERA_PARAMS)  # camera 0 of the chain is fixed
             index += CAMERA_PARAMS * (len(chain.stamps) - 1)
             self.line_offset.append(index)
             index += 2
             n_cam += len(chain.stamps)
-            n_track += len(first_seen)
+            n_track += int(t.max()) + 1 if len(t) else 0
         self.n_cameras = n_cam
-        self.point_offset = index
+        self.n_pose_params = index
         self.cams = np.concatenate(cams)
         self.track = np.concatenate(tracks)
         self.obs = np.concatenate(obs)
-        self.points0 = np.concatenate(points)
+        self.n_tracks = n_track
         self._keep_tracks(max_tracks)
-        self.n_tracks = len(self.points0)
         self.weight = np.ones(len(self.obs))  # 1 / sigma_px, 0 for trimmed observations
         # which prior each prior residual belongs to, in the order residuals() appends them
         self.prior_group = np.concatenate([
@@ -208,7 +239,7 @@ class _Problem:
         together), evenly spread over the rest: the solve time grows with the points while
         kappa1's precision saturates (a few thousand points over the image suffice).
         """
-        n = len(self.points0)
+        n = self.n_tracks
         if n <= max_tracks:
             return
         length = np.bincount(self.track, minlength=n)
@@ -224,11 +255,11 @@ class _Problem:
         mask = new_id[self.track] >= 0
         self.cams, self.obs = self.cams[mask], self.obs[mask]
         self.track = new_id[self.track[mask]]
-        self.points0 = self.points0[keep]
+        self.n_tracks = len(keep)
 
     @property
     def n_params(self) -> int:
-        return self.point_offset + 3 * self.n_tracks
+        return self.n_pose_params
 
     def initial(self, kappa1: float) -> np.ndarray:
         x = np.zeros(self.n_params)
@@ -242,7 +273,6 @@ class _Problem:
             along = np.array([c[0] for c in chain.centres])
             x[line_offset:line_offset + 2] = np.polyfit(along, heights, 1)[::-1] \
                 if len(along) > 1 else (0.0, 0.0)
-        x[self.point_offset:] = self.points0.ravel()
         return x
 
     def poses(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -259,14 +289,26 @@ class _Problem:
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         rotations, centres = self.poses(x)
-        points = x[self.point_offset:].reshape(-1, 3)
         r2 = np.sum(self.obs**2, axis=1)
-        factor = 1.0 + x[0] * r2 + (x[1] * r2**2 if self.n_dist == 2 else 0.0)
+        kappa2 = x[1] if self.n_dist == 2 else 0.0
+        factor = 1.0 + x[0] * r2 + kappa2 * r2**2
         ideal = self.obs * factor[:, None]
+        points = _intersect_rays(rotations, centres, self.cams, self.track, ideal,
+                                 self.n_tracks)
         local = np.einsum('nji,nj->ni', rotations[self.cams],
                           points[self.track] - centres[self.cams])
         predicted = -local[:, :2] / local[:, 2:3]
-        reprojection = ((ideal - predicted) * (self.focal_px * self.weight)[:, None]).ravel()
+        # back to the image as distorted: the correction stretches an error radially by
+        # d r_ideal / d r_dist and tangentially by the factor itself. Left in the corrected
+        # frame, the residuals would shrink with kappa1 and pull it towards zero (-20 % on a
+        # simulated strip with 0.3 px of noise)
+        error = ideal - predicted
+        radial_dir = self.obs / np.maximum(np.sqrt(r2), 1e-12)[:, None]
+        radial = np.sum(error * radial_dir, axis=1)
+        tangential = error - radial[:, None] * radial_dir
+        stretch = 1.0 + 3.0 * x[0] * r2 + 5.0 * kappa2 * r2**2
+        error = radial[:, None] * radial_dir / stretch[:, None] + tangential / factor[:, None]
+        reprojection = (error * (self.focal_px * self.weight)[:, None]).ravel()
         priors = []
         for (chain, _), line_offset, first in zip(self.chains, self.line_offset,
                                                   self.first_cam):
@@ -284,54 +326,6 @@ class _Problem:
             priors.append((centres[first + 1, 0] - chain.centres[1][0]) / SCALE_GAUGE_SIGMA)
         return np.concatenate([reprojection, priors])
 
-    def sparsity(self) -> lil_matrix:
-        n_obs = len(self.obs)
-        n_prior = sum(2 * len(ch.stamps) for ch, _ in self.chains)
-        sparse = lil_matrix((2 * n_obs + n_prior, self.n_params), dtype=int)
-        rows = np.arange(n_obs)
-        for axis in range(2):
-            r = 2 * rows + axis
-            sparse[r, 0] = 1
-            if self.n_dist == 2:
-                sparse[r, 1] = 1
-            for k in range(3):
-                sparse[r, self.point_offset + 3 * self.track + k] = 1
-        camera_columns = self._camera_columns()
-        for cam in range(self.n_cameras):
-            cols = camera_columns[cam]
-            if cols is None:
-                continue
-            r = rows[self.cams == cam]
-            for col in cols:
-                sparse[2 * r, col] = 1
-                sparse[2 * r + 1, col] = 1
-        row = 2 * n_obs
-        for (chain, _), line_offset, first in zip(self.chains, self.line_offset,
-                                                  self.first_cam):
-            n = len(chain.stamps)
-            for j in range(1, n):
-                for cam in (first + j - 1, first + j):
-                    if camera_columns[cam] is not None:
-                        sparse[row, camera_columns[cam][:3]] = 1
-                row += 1
-            for j in range(n):
-                sparse[row, [line_offset, line_offset + 1]] = 1
-                if camera_columns[first + j] is not None:
-                    sparse[row, camera_columns[first + j][3:]] = 1
-                row += 1
-            sparse[row, camera_columns[first + 1][3]] = 1
-            row += 1
-        return sparse
-
-    def _camera_columns(self) -> list[list[int] | None]:
-        columns: list[list[int] | None] = []
-        for (chain, _), cam_offset in zip(self.chains, self.cam_offset):
-            columns.append(None)
-            for j in range(1, len(chain.stamps)):
-                columns.append(list(range(cam_offset + CAMERA_PARAMS * j,
-                                          cam_offset + CAMERA_PARAMS * (j + 1))))
-        return columns
-
 
 def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
                   phi_sigma_rad: float, use_pose_phi: bool, height_sigma_rel: float,
@@ -344,56 +338,52 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
     first keyframe, and every run shares kappa1.
 
     A first solve (px, soft-L1 at ``robust_scale_px``) gives the observation sigma (robust)
-    and trims gross errors; the second weights the observations by it. The priors keep their
-    stated sigmas: widening them to what their residuals show lets a straight nadir strip
-    fall into its critical configuration (on Brighton Beach the corner went from -15 to
-    -89 px, docs/benchmarks.md); their RMS residuals are reported instead, and a prior the
-    residuals contradict is the caller's reason not to trust the estimate.
+    and trims gross errors (beyond ``max(3 robust_scale_px, 5 sigma)``); the next solves
+    weight the observations by it, trimming again once. The priors keep their stated
+    sigmas; their RMS residuals are reported, and a prior the residuals contradict is the
+    caller's to judge (:func:`radist_ros.core.window.refine_window`).
     """
     problem = _Problem(pairs, focal_px, phi_sigma_rad, use_pose_phi, height_sigma_rel,
                        with_kappa2, max_tracks)
     if problem.n_tracks < MIN_TRACKS:
         return None
-    sparsity = problem.sparsity()
     x = problem.initial(kappa1_initial)
     n_obs = len(problem.obs)
-    scale = robust_scale_px
-    for round_ in range(2):
-        result = least_squares(problem.residuals, x, jac_sparsity=sparsity, method='trf',
-                               loss='soft_l1', f_scale=scale,
-                               x_scale='jac', ftol=FTOL, max_nfev=MAX_EVALUATIONS)
+    for round_ in range(TRIM_ROUNDS + 1):
+        if round_ == 0:  # gross errors are still in: a robust loss
+            result = least_squares(problem.residuals, x, method='trf', tr_solver='exact',
+                                   loss='soft_l1', f_scale=robust_scale_px, x_scale='jac',
+                                   ftol=FTOL, max_nfev=ROBUST_EVALUATIONS)
+        else:  # trimmed and weighted: plain least squares, Levenberg-Marquardt (MINPACK)
+            result = least_squares(problem.residuals, x, method='lm', x_scale='jac',
+                                   ftol=FTOL, max_nfev=MAX_EVALUATIONS * len(x))
         x = result.x
         inlier = problem.weight > 0
         errors = result.fun[:2 * n_obs].reshape(-1, 2)[inlier] / problem.weight[inlier, None]
         norm = np.hypot(errors[:, 0], errors[:, 1])
-        if round_ == 0:
-            # the norm of a 2-D Gaussian error is Rayleigh: its median is 1.1774 sigma; the
-            # residuals are smaller than the errors by the redundancy (a point seen twice
-            # keeps one of its four coordinates)
-            redundancy = 1.0 - problem.n_params / (2.0 * n_obs)
-            sigma_px = max(float(np.median(norm)) / RAYLEIGH_MEDIAN / np.sqrt(
-                max(redundancy, 0.1)), 1e-3)
-            keep = np.zeros_like(inlier)
-            keep[inlier] = norm <= max(3.0 * robust_scale_px, GROSS_ERROR_SIGMAS * sigma_px)
-            problem.weight = np.where(keep, 1.0 / sigma_px, 0.0)
-            scale = ROBUST_SCALE_SIGMAS
-            continue
+        if round_ == TRIM_ROUNDS:
+            break
+        # the norm of a 2-D Gaussian error is Rayleigh: its median is 1.1774 sigma; the
+        # residuals are smaller than the errors by the redundancy (a point seen twice keeps
+        # one of its four coordinates)
+        redundancy = 1.0 - (problem.n_params + 3 * problem.n_tracks) / (2.0 * n_obs)
+        sigma_px = max(float(np.median(norm)) / RAYLEIGH_MEDIAN / np.sqrt(
+            max(redundancy, 0.1)), 1e-3)
+        keep = np.zeros_like(inlier)
+        keep[inlier] = norm <= max(3.0 * robust_scale_px, GROSS_ERROR_SIGMAS * sigma_px)
+        problem.weight = np.where(keep, 1.0 / sigma_px, 0.0)
     priors = result.fun[2 * n_obs:]
     prior_rms = {group: float(np.sqrt(np.mean(priors[problem.prior_group == group]**2)))
                  if np.any(problem.prior_group == group) else 0.0
                  for group in ('phi', 'height')}
-    jac = result.jac.tocsc()
-    normal = (jac.T @ jac).tocsc()
-    # tracks whose observations were all trimmed leave empty columns: a vanishing ridge
-    normal = normal + diags(np.full(problem.n_params, 1e-12 * normal.diagonal().max()))
-    unit = np.zeros(problem.n_params)
-    unit[0] = 1.0
     used = int(np.sum(problem.weight > 0))
-    dof = max(2 * used + len(result.fun) - 2 * n_obs - problem.n_params, 1)
+    dof = max(2 * used + len(result.fun) - 2 * n_obs - problem.n_params - 3 * problem.n_tracks,
+              1)
     chi2_red = 2.0 * result.cost / dof
-    variance = float(spsolve(normal, unit)[0]) * max(1.0, chi2_red)
+    variance = float(np.linalg.pinv(result.jac.T @ result.jac)[0, 0]) * max(1.0, chi2_red)
     return AdjustmentResult(
         kappa1=float(x[0]), kappa1_std=float(np.sqrt(max(variance, 0.0))),
+        kappa2=float(x[1]) if problem.n_dist == 2 else 0.0,
         cameras=problem.n_cameras, tracks=problem.n_tracks, observations=used,
         rms_px=float(np.sqrt(np.mean(norm**2))), sigma_px=sigma_px, chi2_red=float(chi2_red),
         phi_prior_rms=prior_rms['phi'], height_prior_rms=prior_rms['height'],

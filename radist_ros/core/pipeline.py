@@ -71,6 +71,7 @@ class _Candidate:
 @dataclass
 class _Strip:
     strip_id: int
+    before_last: _Keyframe | None = None  # the keyframe before the last one (skip matches)
     angle_rad: float | None = None
     state: StripState = field(default_factory=StripState.start)
     last_pair: PairData | None = None
@@ -342,6 +343,9 @@ class Pipeline:
         if not self._plausible(pair.ro, prev.pose, keyframe.pose):
             return fail('implausible_orientation')
         strip.angle_rad = angle
+        if self.photo_rate and strip.before_last is not None:
+            self._match_skip(pair, strip.before_last, keyframe, angle)
+        strip.before_last = prev
         if strip.last_pair is not None:
             s = scale_transfer(strip.last_pair, pair)
             pair.scale = strip.last_pair.scale * (s if s is not None else 1.0)
@@ -363,6 +367,25 @@ class Pipeline:
                             float(strip.state.centre[0]), float(strip.state.centre[2]), phi_n)
         estimate = self._estimate(keyframe.stamp_ns)
         return [record, estimate]
+
+    def _match_skip(self, pair: PairData, before: _Keyframe, keyframe: _Keyframe,
+                    angle_rad: float) -> None:
+        """Match the keyframe before ``pair``'s left one with its right one (k-1 with k+1).
+
+        At photo overlap (60-70 %) few keypoints of the middle image pass the ratio test in
+        both of its pairs, so few tie points see three keyframes; these matches close the
+        triangle. The self-calibrating adjustment needs them: on Seneca strip A the same COLMAP
+        tie points split into two-view tracks give a corner of 6 +- 3 px instead of 15 +- 1 px
+        (docs/benchmarks.md). A failed match leaves the pair without them.
+        """
+        matches = self.matcher.match(before.features, keyframe.features)
+        if not matches.ok:
+            return
+        pair.skip_idx_left, pair.skip_idx_right = matches.idx_left, matches.idx_right
+        pair.skip_left = align_points(self._photo(before.features.points_px[matches.idx_left]),
+                                      angle_rad)
+        pair.skip_right = align_points(
+            self._photo(keyframe.features.points_px[matches.idx_right]), angle_rad)
 
     def _plausible(self, ro, left: CameraPose, right: CameraPose) -> bool:
         """The pair's relative tilt ``arccos(cos phi cos omega)`` is within the two cameras'

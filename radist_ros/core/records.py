@@ -85,6 +85,9 @@ class PairData:
     and before ``kappa1_applied``; ``idx_*`` index the keyframes' keypoints (tie points of
     three keyframes share them); ``pose_angles`` are (phi, omega, kappa) of the pose topic's
     relative rotation in the same frame; ``scale`` carries the strip's model scale.
+    ``skip_*`` are matches of the keyframe before ``left``'s with ``right``'s (indices into
+    their keypoints, points as imaged in the same frame), when the pipeline made them: they
+    tie three keyframes together for the adjustment.
     """
 
     strip_id: int
@@ -101,6 +104,10 @@ class PairData:
     depth_right: np.ndarray | None = None
     scale: float = 1.0
     index_in_strip: int = 1
+    skip_idx_left: np.ndarray | None = None
+    skip_idx_right: np.ndarray | None = None
+    skip_left: np.ndarray | None = None
+    skip_right: np.ndarray | None = None
 
     def observation(self) -> PairObservation:
         pose = self.pose_angles or (None, None, None)

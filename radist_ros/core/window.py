@@ -6,9 +6,10 @@ and the widened tilt gate belong to :class:`radist_ros.core.pipeline.Pipeline`.
 """
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy import stats
 
 from .adjustment import adjust_window
 from .conventions import corner_distortion_px, kappa1_from_corner_px, opencv_k1_from_kappa1
@@ -82,9 +83,8 @@ class RefinedEstimate:
     """The self-calibrating adjustment of a window (:func:`~radist_ros.core.adjustment.
     adjust_window`) beside the linear estimate it started from.
 
-    ``trusted``: converged, and neither prior (straight flight or the pose attitude for phi,
-    level flight for the heights) is contradicted by its residuals (RMS within
-    :data:`PRIOR_RMS_LIMIT` sigmas); ``reason`` says which failed. ``agrees``: within
+    ``trusted``: converged, and kappa1 does not rest on a prior its residuals contradict
+    (:func:`refine_window`); ``reason`` says why or why not. ``agrees``: within
     :data:`AGREEMENT_SIGMAS` combined sigmas of the linear estimate. Corner values in px,
     ``r_ideal - r_dist`` at the image corner (+ = barrel), kappa1 in the paper's convention.
     """
@@ -111,31 +111,80 @@ class RefinedEstimate:
 def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear: Estimate,
                   attitude: AttitudeDecision) -> RefinedEstimate | None:
     """Adjust ``pairs`` from the ``linear`` estimate with the same phi reference it used
-    (``attitude``); None when the window has too few tie points.
+    (``attitude``) and level flight; None when the window has too few tie points.
+
+    A prior whose RMS residual exceeds :data:`PRIOR_RMS_LIMIT` of its sigmas is contradicted
+    (a fixed wing's attitude changes degrees between photos; the straight-flight sigma is
+    0.2 deg). The window is then adjusted again with that prior widened to what its residuals
+    show: when kappa1 moves by more than a sigma it rests on the contradicted prior (a nadir
+    strip, the critical configuration) and is not trusted; when it stays, the tilts and the
+    tie points determine it (fixed-wing strips) and the larger of the two sigmas is kept.
     """
     p, cam = params, camera
     phi_sigma = np.radians(np.sqrt(2.0) * p.attitude_accuracy_deg if attitude.used
                            else p.straight_flight_sigma_deg)
+    height_sigma = p.level_flight_sigma_rel
     started = time.perf_counter()
-    result = adjust_window(pairs, cam.K[0, 0], linear.kappa1, phi_sigma, attitude.used,
-                           p.level_flight_sigma_rel, p.robust_scale_px)
+
+    def adjust(phi_sigma_rad, height_sigma_rel):
+        return adjust_window(pairs, cam.K[0, 0], linear.kappa1, phi_sigma_rad, attitude.used,
+                             height_sigma_rel, p.robust_scale_px)
+
+    result = adjust(phi_sigma, height_sigma)
     if result is None:
         return None
-    failed = [name for name, rms in (('phi reference', result.phi_prior_rms),
-                                     ('level flight', result.height_prior_rms))
-              if rms > PRIOR_RMS_LIMIT]
-    reason = ('did not converge' if not result.converged else
-              f'contradicted: {", ".join(failed)}' if failed else 'priors hold')
+    contradicted = [name for name, rms in (('phi reference', result.phi_prior_rms),
+                                           ('level flight', result.height_prior_rms))
+                    if rms > PRIOR_RMS_LIMIT]
+    std, trusted = result.kappa1_std, result.converged
+    reason = 'priors hold' if result.converged else 'did not converge'
+    if contradicted and result.converged:
+        widened = adjust(phi_sigma * max(result.phi_prior_rms, 1.0),
+                         height_sigma * max(result.height_prior_rms, 1.0))
+        moved = abs(widened.kappa1 - result.kappa1)
+        std = max(std, widened.kappa1_std)
+        trusted = widened.converged and moved <= std
+        corner_moved = abs(corner_distortion_px(moved, cam.width, cam.height, cam.K))
+        reason = (f'{" and ".join(contradicted)} contradicted (RMS '
+                  f'{result.phi_prior_rms:.1f} / {result.height_prior_rms:.1f} sigma); '
+                  f'widened, the corner moves {corner_moved:.1f} px: '
+                  + ('kappa1 does not rest on it' if trusted else 'kappa1 rests on it'))
     gap = abs(result.kappa1 - linear.kappa1)
-    agrees = bool(gap <= AGREEMENT_SIGMAS * np.hypot(result.kappa1_std, linear.kappa1_std))
+    agrees = bool(gap <= AGREEMENT_SIGMAS * np.hypot(std, linear.kappa1_std))
     return RefinedEstimate(
-        kappa1=result.kappa1, kappa1_std=result.kappa1_std,
+        kappa1=result.kappa1, kappa1_std=std,
         corner_distortion_px=corner_distortion_px(result.kappa1, cam.width, cam.height, cam.K),
-        corner_distortion_std_px=abs(corner_distortion_px(result.kappa1_std, cam.width,
-                                                          cam.height, cam.K)),
+        corner_distortion_std_px=abs(corner_distortion_px(std, cam.width, cam.height, cam.K)),
         method='refined/kappa1/' + ('attitude_reference' if attitude.used
                                     else 'straight_flight'),
         tracks=result.tracks, observations=result.observations, rms_px=result.rms_px,
         phi_prior_rms=result.phi_prior_rms, height_prior_rms=result.height_prior_rms,
-        trusted=result.converged and not failed, reason=reason, agrees=agrees,
+        trusted=bool(trusted), reason=reason, agrees=agrees,
         seconds=time.perf_counter() - started)
+
+
+def published_refined(linear: Estimate, refined: RefinedEstimate, camera: Camera,
+                      params: Params) -> Estimate:
+    """The estimate to publish from a trusted adjustment: its kappa1, sigma and method, the
+    linear trends kept beside it (``kappa1_phi``, ``kappa1_bz``), and its own detection test:
+    kappa1 differs from zero (two-sided normal test, ``p < detect_p_value``), the corner
+    shift is at least ``detect_min_corner_px`` and the window has ``detect_min_pairs``.
+    """
+    p, cam = params, camera
+    failed = []
+    if linear.pairs_in_window < p.detect_min_pairs:
+        failed.append(f'{linear.pairs_in_window} pairs < {p.detect_min_pairs}')
+    p_value = float(2.0 * stats.norm.sf(abs(refined.kappa1) / refined.kappa1_std))
+    if not p_value < p.detect_p_value:
+        failed.append(f'p {p_value:.3g} >= {p.detect_p_value:g}')
+    if not abs(refined.corner_distortion_px) >= p.detect_min_corner_px:
+        failed.append(f'corner {abs(refined.corner_distortion_px):.2f} px < '
+                      f'{p.detect_min_corner_px:g} px')
+    total = linear.prior_kappa1 + refined.kappa1
+    return replace(
+        linear, kappa1=refined.kappa1, kappa1_std=refined.kappa1_std,
+        k1_opencv=opencv_k1_from_kappa1(total, cam.width, cam.height, cam.K),
+        corner_distortion_px=refined.corner_distortion_px,
+        corner_distortion_std_px=refined.corner_distortion_std_px, method=refined.method,
+        p_value=p_value, test_passed=not failed, test_failed=tuple(failed),
+        detected=not failed, kappa1_total=total)

@@ -4,7 +4,8 @@ What a drone writes into each JPEG, and how it is read here:
 
 - EXIF GPS latitude / longitude (WGS84) and altitude; DateTimeOriginal (+ SubSecTimeOriginal),
   a local clock without a time zone, taken as UTC; FocalLength (mm), FocalPlaneXResolution when
-  the camera writes it, Model.
+  the camera writes it (scaled from ExifImageWidth to the stored width: resized photos keep it),
+  Model.
 - DJI XMP ``drone-dji:`` GimbalYaw/Pitch/RollDegree (the camera's own attitude: yaw clockwise
   from north, pitch -90 = nadir, roll about the viewing direction), Flight*Degree (the airframe)
   and RelativeAltitude (m above the take-off point). XMP ``Camera:Yaw/Pitch/Roll`` (namespace
@@ -79,7 +80,7 @@ class PhotoTags:
     alt_m: float
     relative_alt_m: float | None
     focal_mm: float | None
-    focal_plane_px_per_mm: float | None
+    focal_plane_px_per_mm: float | None  # of the image as stored
     model: str
     # yaw, pitch, roll of the camera (gimbal), or heading, pitch, roll of the airframe
     attitude_deg: tuple[float, float, float] | None
@@ -160,6 +161,12 @@ def read_tags(path: Path) -> PhotoTags:
     plane = None
     if 0xA20E in sub and sub.get(0xA210) in (2, 3, 4):  # px per inch / cm / mm
         plane = float(sub[0xA20E]) / {2: 25.4, 3: 10.0, 4: 1.0}[sub[0xA210]]
+        # the resolution is that of the frame the camera wrote (ExifImageWidth); a photo
+        # resized afterwards keeps the tag (Seneca: 4000 px in EXIF, 3600 px stored, so the
+        # focal would come out 11 % long)
+        exif_width = float(sub.get(0xA002, 0) or 0)
+        if exif_width > 0:
+            plane *= width / exif_width
     xmp = _xmp(xmp_packet)
     attitude, source = _attitude(xmp)
     return PhotoTags(

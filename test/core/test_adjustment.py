@@ -56,18 +56,26 @@ def test_an_exact_strip_gives_kappa1_vertical_or_tilted(pitch_deg):
     assert result.phi_prior_rms < 1.0 and result.height_prior_rms < 1.0
 
 
-def test_without_the_priors_kappa1_trades_for_a_dome():
-    """Straight nadir strip, 0.3 px noise: with the straight and level flight priors kappa1 is
-    found within 2 sigma; with both priors loosened a hundredfold the adjustment is confidently
-    wrong, even started at the truth: more than 3 of its own sigmas off (the critical
-    configuration of parallel nadir images, where the images alone trade kappa1 for a
-    dome)."""
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_noisy_points_give_kappa1_within_its_sigma(seed):
+    """Straight nadir strip, 0.3 px of noise: kappa1 within 2 sigma and the noise measured.
+    Residuals left in the corrected frame would shrink with kappa1 and pull it low (about
+    -20 %, 2.4 sigma, on these strips)."""
+    pairs = strip_pairs(noise_px=0.3, seed=seed)
+    result = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01)
+    assert abs(result.kappa1 - KAPPA1) < TOL['sigma_cover'] * result.kappa1_std
+    assert result.sigma_px == pytest.approx(0.3, rel=TOL['noise_std_rel'])
+
+
+def test_the_priors_carry_part_of_kappa1_on_a_nadir_strip():
+    """The same strip with the straight and level flight priors loosened a hundredfold:
+    kappa1's sigma grows by half at least (parallel nadir images are a weak configuration for
+    self-calibration; the three-fold tie points and the relief still hold kappa1 here)."""
     pairs = strip_pairs(noise_px=0.3, seed=1)
     tight = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01)
-    assert abs(tight.kappa1 - KAPPA1) < TOL['sigma_cover'] * tight.kappa1_std
-    assert tight.sigma_px == pytest.approx(0.3, rel=TOL['noise_std_rel'])
-    loose = adjust_window(pairs, FOCAL_PX, KAPPA1, np.radians(20.0), False, 1.0)
-    assert abs(loose.kappa1 - KAPPA1) > 3.0 * loose.kappa1_std
+    loose = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(20.0), False, 1.0)
+    assert loose.kappa1_std > 1.5 * tight.kappa1_std
+    assert abs(loose.kappa1 - KAPPA1) < 3.0 * loose.kappa1_std
 
 
 def test_track_selection_keeps_the_three_fold_points_first():

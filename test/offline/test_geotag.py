@@ -121,6 +121,25 @@ def test_import_folder_into_a_bag(tmp_path, capsys):
     assert 'radist: error:' in capsys.readouterr().err
 
 
+def test_focal_plane_resolution_follows_a_resize(tmp_path):
+    """FocalPlaneXResolution belongs to the frame the camera wrote (ExifImageWidth): a photo
+    resized to 90 % afterwards (as Seneca's 3600 px JPEGs of a 4000 px frame) has a focal of
+    90 % in pixels, not the full frame's."""
+    path = write_photo(tmp_path / 'IMG_0.JPG', 46.8, -91.9, 198.0, '2016:06:23 16:32:10')
+    with Image.open(path) as image:
+        exif = image.getexif()
+        sub = exif.get_ifd(0x8769)
+        sub[0xA20E], sub[0xA210] = 1000000 / 61, 2  # px per inch of the camera's frame
+        sub[0xA002] = round(image.size[0] / 0.9)
+        image.save(path, exif=exif)
+    tags = read_tags(path)
+    per_mm_of_frame = 1000000 / 61 / 25.4
+    assert tags.focal_plane_px_per_mm == pytest.approx(
+        per_mm_of_frame * tags.width_px / round(tags.width_px / 0.9), rel=TOL['geometry'])
+    f, source = focal_px(tags)
+    assert f == pytest.approx(3.61 * tags.focal_plane_px_per_mm) and 'FocalPlane' in source
+
+
 def test_photos_without_attitude_tags_import_with_the_attitude_unknown(tmp_path):
     """A compact camera with GPS writes no attitude: the photos keep their positions and
     their poses say the orientation is not measured (rotation variance -1)."""

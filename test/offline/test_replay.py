@@ -41,8 +41,16 @@ def test_default_strip_within_5_percent(tmp_path, capsys, storage, encoding, def
     keyframes = (FlightSpec().frames + 1) // 2
     assert summary['frames_used'] == keyframes and summary['frames_rejected'] == {}
     assert abs(summary['kappa1'] - default_truth) < TOL['sigma_cover'] * summary['kappa1_std']
+    # after the flight: the self-calibrating adjustment, trusted and published
+    refined, flight = summary['refined_estimate'], summary['flight_estimate']
+    assert refined['trusted'] and refined['agrees'] and refined['reason'] == 'priors hold'
+    assert flight['method'] == refined['method'] == 'refined/kappa1/attitude_reference'
+    assert refined['kappa1'] == pytest.approx(default_truth, rel=TOL['strip_rel'])
+    assert abs(refined['kappa1'] - default_truth) < TOL['sigma_cover'] * refined['kappa1_std']
+    assert flight['test_passed'] and flight['kappa1'] == refined['kappa1']
     out = capsys.readouterr().out
     assert 'truth:' in out and 'kappa1 =' in out
+    assert 'cross-check, refined/kappa1/attitude_reference' in out
     with open(tmp_path / 'out' / 'estimates.csv') as f:
         rows = list(csv.DictReader(f))
     assert [int(r['index_in_strip']) for r in rows] == list(range(1, keyframes))
@@ -70,6 +78,8 @@ def test_distortion_free_strip_is_not_detected(tmp_path):
     summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
     assert summary['detected'] is False
     assert abs(summary['corner_distortion_px']) < 1.0
+    flight = summary['flight_estimate']  # the adjustment, if trusted: no false flag either
+    assert not flight['test_passed'] and abs(flight['corner_distortion_px']) < 1.0
 
 
 def test_bad_attitude_is_dropped_with_reason(tmp_path, small_flight):
