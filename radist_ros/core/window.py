@@ -18,6 +18,9 @@ from .params import Params
 from .records import Camera, Estimate, PairData
 from .refinement import refine
 
+# the adjustment's unknowns grow with the keyframes and its finite-difference Jacobian with
+# their square: a flight is adjusted over its longest strips up to this many keyframes
+MAX_ADJUSTED_KEYFRAMES = 40
 # a prior whose RMS residual exceeds this many of its sigmas is contradicted by the images
 PRIOR_RMS_LIMIT = 3.0
 # the refined and linear estimates disagree beyond this many combined sigmas
@@ -106,6 +109,26 @@ class RefinedEstimate:
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
+
+
+def adjustment_pairs(pairs: list[PairData], max_keyframes: int = MAX_ADJUSTED_KEYFRAMES
+                     ) -> list[PairData]:
+    """The pairs a flight's adjustment takes: whole strips, the longest first, while their
+    keyframes fit in ``max_keyframes`` (the longest strip's last pairs when even it does not),
+    in flight order.
+    """
+    strips: dict[int, list[PairData]] = {}
+    for pair in pairs:
+        strips.setdefault(pair.strip_id, []).append(pair)
+    chosen, keyframes = set(), 0
+    for strip_id, run in sorted(strips.items(), key=lambda s: -len(s[1])):
+        if keyframes + len(run) + 1 <= max_keyframes:
+            chosen.add(strip_id)
+            keyframes += len(run) + 1
+    if not chosen:  # one strip longer than the budget: its newest pairs
+        longest = max(strips.values(), key=len)
+        return longest[-(max_keyframes - 1):]
+    return [p for p in pairs if p.strip_id in chosen]
 
 
 def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear: Estimate,

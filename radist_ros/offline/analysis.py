@@ -23,7 +23,13 @@ from ..core.conventions import (
 from ..core.params import Params
 from ..core.records import Camera, Estimate, PairData, PairRecord, Rejection
 from ..core.refinement import orient_pair
-from ..core.window import RefinedEstimate, estimate_window, published_refined, refine_window
+from ..core.window import (
+    RefinedEstimate,
+    adjustment_pairs,
+    estimate_window,
+    published_refined,
+    refine_window,
+)
 
 SKIPPED = 'skipped'  # status of a frame neither used nor rejected (overlap, or a lone strip start)
 KEYFRAME = 'keyframe'
@@ -140,9 +146,10 @@ class FlightAnalysis:
                            ) -> tuple[list[dict], Estimate | None, RefinedEstimate | None]:
         """Each strip of two pairs or more on its own, then all pairs of the flight together
         (the per-pair increments combine across strips, Duan eq. 10 summed over strips), and
-        the self-calibrating adjustment of the whole flight (``refine_adjustment``): when it
-        is trusted it is the flight's estimate (``method`` refined/...), the linear trends its
-        initial value and cross-check; otherwise the linear estimate is, beside it.
+        the self-calibrating adjustment of the flight (``refine_adjustment``, its longest
+        strips): when it is trusted and more precise than the linear trends it is the flight's
+        estimate (``method`` refined/...), the trends its initial value and cross-check;
+        otherwise the linear estimate is, the adjustment beside it.
         ``test_passed`` is each one's detection test, without hysteresis.
         """
         if camera is None or len(self._pairs) < 2:
@@ -160,8 +167,9 @@ class FlightAnalysis:
         flight = estimate_window(self._pairs, camera, self.params, stamp)
         estimate, refined = flight.estimate, None
         if self.params.refine_adjustment:
-            refined = refine_window(self._pairs, camera, self.params, estimate, flight.attitude)
-        if refined is not None and refined.trusted:
+            refined = refine_window(adjustment_pairs(self._pairs), camera, self.params,
+                                    estimate, flight.attitude)
+        if refined is not None and refined.trusted and refined.kappa1_std < estimate.kappa1_std:
             estimate = published_refined(estimate, refined, camera, self.params)
         return per_strip, estimate, refined
 

@@ -1,6 +1,6 @@
 """The self-calibrating adjustment against strips of known truth: exact geometry (vertical and
 tilted), noisy points with and without the priors that break the critical configuration, and
-the track selection."""
+the track selection and which strips of a long flight are adjusted."""
 
 import numpy as np
 import pytest
@@ -11,6 +11,7 @@ from radist_ros.core.chaining import scale_transfer
 from radist_ros.core.conventions import distort_points, rotation_from_phi_omega_kappa
 from radist_ros.core.records import PairData
 from radist_ros.core.refinement import orient_pair
+from radist_ros.core.window import adjustment_pairs
 
 FOCAL_PX = 1000.0
 KAPPA1 = 0.03  # about 15 px at the corner of a 1280x960 image at f = 1000 px
@@ -93,3 +94,15 @@ def test_too_few_tie_points_give_no_result():
     pairs[0].left, pairs[0].right = pairs[0].left[:20], pairs[0].right[:20]
     pairs[0].idx_left, pairs[0].idx_right = pairs[0].idx_left[:20], pairs[0].idx_right[:20]
     assert adjust_window(pairs, FOCAL_PX, 0.0, 1e-3, False, 0.01) is None
+
+
+def test_a_long_flight_is_adjusted_over_its_longest_strips():
+    """Whole strips, the longest first, within the keyframe budget; a strip longer than the
+    budget gives its newest pairs."""
+    pairs = [PairData(strip, k, k + 1, np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1),
+                      np.zeros(1), None)
+             for strip, count in ((1, 3), (2, 10), (3, 30), (4, 5)) for k in range(count)]
+    chosen = adjustment_pairs(pairs, max_keyframes=40)
+    assert [p.strip_id for p in chosen] == [3] * 30 + [4] * 5  # 31 + 6 keyframes, then 4 > 40
+    long = [p for p in pairs if p.strip_id == 3]
+    assert adjustment_pairs(long, max_keyframes=20) == long[-19:]

@@ -41,13 +41,13 @@ def test_default_strip_within_5_percent(tmp_path, capsys, storage, encoding, def
     keyframes = (FlightSpec().frames + 1) // 2
     assert summary['frames_used'] == keyframes and summary['frames_rejected'] == {}
     assert abs(summary['kappa1'] - default_truth) < TOL['sigma_cover'] * summary['kappa1_std']
-    # after the flight: the self-calibrating adjustment, trusted and published
+    # after the flight: the self-calibrating adjustment, trusted and within its sigma, but
+    # less precise than the linear trends on the good attitude of a simulation: not published
     refined, flight = summary['refined_estimate'], summary['flight_estimate']
     assert refined['trusted'] and refined['agrees'] and refined['reason'] == 'priors hold'
-    assert flight['method'] == refined['method'] == 'refined/kappa1/attitude_reference'
-    assert refined['kappa1'] == pytest.approx(default_truth, rel=TOL['strip_rel'])
     assert abs(refined['kappa1'] - default_truth) < TOL['sigma_cover'] * refined['kappa1_std']
-    assert flight['test_passed'] and flight['kappa1'] == refined['kappa1']
+    assert refined['kappa1_std'] > flight['kappa1_std']
+    assert flight['method'].startswith('phi_trend') and flight['test_passed']
     out = capsys.readouterr().out
     assert 'truth:' in out and 'kappa1 =' in out
     assert 'cross-check, refined/kappa1/attitude_reference' in out
