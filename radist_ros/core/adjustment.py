@@ -190,7 +190,8 @@ def _intersect_rays(rotations: np.ndarray, centres: np.ndarray, cams: np.ndarray
 
 class _Problem:
     """Unknowns and residuals of one window; the layout of the parameter vector is
-    ``[kappa1, kappa2?, per chain: (camera 1..n: rotvec, centre), (line a, c)], points``.
+    ``[kappa1, kappa2?, per chain: (camera 1..n: rotvec, centre), (line a, c)]``. The tie
+    points are not unknowns: every evaluation places them (:func:`_intersect_rays`).
     """
 
     def __init__(self, pairs: list[PairData], focal_px: float, phi_sigma_rad: float,
@@ -221,7 +222,7 @@ class _Problem:
             n_cam += len(chain.stamps)
             n_track += int(t.max()) + 1 if len(t) else 0
         self.n_cameras = n_cam
-        self.n_pose_params = index
+        self.n_params = index
         self.cams = np.concatenate(cams)
         self.track = np.concatenate(tracks)
         self.obs = np.concatenate(obs)
@@ -237,7 +238,7 @@ class _Problem:
     def _keep_tracks(self, max_tracks: int) -> None:
         """Keep at most ``max_tracks`` tracks, the longest first (they tie three keyframes
         together), evenly spread over the rest: the solve time grows with the points while
-        kappa1's precision saturates (a few thousand points over the image suffice).
+        kappa1's precision saturates (on the simulated strips, 1000 to 1500 of them).
         """
         n = self.n_tracks
         if n <= max_tracks:
@@ -256,10 +257,6 @@ class _Problem:
         self.cams, self.obs = self.cams[mask], self.obs[mask]
         self.track = new_id[self.track[mask]]
         self.n_tracks = len(keep)
-
-    @property
-    def n_params(self) -> int:
-        return self.n_pose_params
 
     def initial(self, kappa1: float) -> np.ndarray:
         x = np.zeros(self.n_params)
