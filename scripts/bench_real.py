@@ -4,8 +4,8 @@ and compared with the COLMAP block reference as pixel profiles.
 Strips: Seneca A, B, C (senseFly Swinglet, NIR, fixed wing; `strips` of its info.json) each on
 its own, and the Brighton Beach survey (DJI Phantom 3, three strips) as one flight. Each is
 imported with `radist import-images --width 1600` and replayed with the default parameters.
-Per strip: the published corner correction +- sigma (the self-calibrating adjustment when
-trusted, else the linear trends) against the reference's, the RMS of the profile difference
+Per strip: the published corner correction +- sigma (the linear trends over all pairs,
+`flight_estimate`) against the reference's, the RMS of the profile difference
 over the image (centre to corner), the detection, the linear trends and the adjustment on
 their own, frames used and rejected by reason, run time; and beside it pycolmap's
 self-calibration of the same single strip (benchmark-only: `pip install -r

@@ -7,7 +7,7 @@ capture (62-72 % forward overlap, 2 s apart, 14 photos), a terrain contrast of 0
 of attitude wander published 1 deg off, and a heading of 0-180 deg. Each strip runs the default
 Pipeline fed in memory, like the accuracy benchmark; its pairs are then estimated as a replay
 does after the flight (`FlightAnalysis`): the linear trends over all of them and the
-self-calibrating adjustment (`refined`, published when trusted).
+self-calibrating adjustment (`refined`, a cross-check beside the published trends).
 
     python scripts/bench_realistic.py [--jobs 2]
 
@@ -115,7 +115,7 @@ def report(results) -> str:
 
 def refined_lines(results) -> list[str]:
     """The self-calibrating adjustment of each strip's pairs and the estimate a replay
-    publishes after the flight (the adjustment when trusted, else the linear trends).
+    publishes after the flight (the linear trends over all pairs).
     """
     rows = [r for r in results if r['refined']]
     trusted = [r for r in rows if r['refined']['trusted']]

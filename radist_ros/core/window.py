@@ -6,10 +6,9 @@ and the widened tilt gate belong to :class:`radist_ros.core.pipeline.Pipeline`.
 """
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from .adjustment import adjust_window
 from .conventions import corner_distortion_px, kappa1_from_corner_px, opencv_k1_from_kappa1
@@ -185,29 +184,3 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
         trusted=bool(trusted), reason=reason, agrees=agrees,
         seconds=time.perf_counter() - started)
 
-
-def published_refined(linear: Estimate, refined: RefinedEstimate, camera: Camera,
-                      params: Params) -> Estimate:
-    """The estimate to publish from a trusted adjustment: its kappa1, sigma and method, the
-    linear trends kept beside it (``kappa1_phi``, ``kappa1_bz``), and its own detection test:
-    kappa1 differs from zero (two-sided normal test, ``p < detect_p_value``), the corner
-    shift is at least ``detect_min_corner_px`` and the window has ``detect_min_pairs``.
-    """
-    p, cam = params, camera
-    failed = []
-    if linear.pairs_in_window < p.detect_min_pairs:
-        failed.append(f'{linear.pairs_in_window} pairs < {p.detect_min_pairs}')
-    p_value = float(2.0 * stats.norm.sf(abs(refined.kappa1) / refined.kappa1_std))
-    if not p_value < p.detect_p_value:
-        failed.append(f'p {p_value:.3g} >= {p.detect_p_value:g}')
-    if not abs(refined.corner_distortion_px) >= p.detect_min_corner_px:
-        failed.append(f'corner {abs(refined.corner_distortion_px):.2f} px < '
-                      f'{p.detect_min_corner_px:g} px')
-    total = linear.prior_kappa1 + refined.kappa1
-    return replace(
-        linear, kappa1=refined.kappa1, kappa1_std=refined.kappa1_std,
-        k1_opencv=opencv_k1_from_kappa1(total, cam.width, cam.height, cam.K),
-        corner_distortion_px=refined.corner_distortion_px,
-        corner_distortion_std_px=refined.corner_distortion_std_px, method=refined.method,
-        p_value=p_value, test_passed=not failed, test_failed=tuple(failed),
-        detected=not failed, kappa1_total=total)

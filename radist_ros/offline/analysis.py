@@ -23,13 +23,7 @@ from ..core.conventions import (
 from ..core.params import Params
 from ..core.records import Camera, Estimate, PairData, PairRecord, Rejection
 from ..core.refinement import orient_pair
-from ..core.window import (
-    RefinedEstimate,
-    adjustment_pairs,
-    estimate_window,
-    published_refined,
-    refine_window,
-)
+from ..core.window import RefinedEstimate, adjustment_pairs, estimate_window, refine_window
 
 SKIPPED = 'skipped'  # status of a frame neither used nor rejected (overlap, or a lone strip start)
 KEYFRAME = 'keyframe'
@@ -147,9 +141,9 @@ class FlightAnalysis:
         """Each strip of two pairs or more on its own, then all pairs of the flight together
         (the per-pair increments combine across strips, Duan eq. 10 summed over strips), and
         the self-calibrating adjustment of the flight (``refine_adjustment``, its longest
-        strips): when it is trusted and more precise than the linear trends it is the flight's
-        estimate (``method`` refined/...), the trends its initial value and cross-check;
-        otherwise the linear estimate is, the adjustment beside it.
+        strips), beside it as a cross-check and not published: on the realistic simulated
+        block its sigma covered the truth on 18 of 24 strips, one 17 sigma off
+        (docs/benchmarks.md).
         ``test_passed`` is each one's detection test, without hysteresis.
         """
         if camera is None or len(self._pairs) < 2:
@@ -169,8 +163,6 @@ class FlightAnalysis:
         if self.params.refine_adjustment:
             refined = refine_window(adjustment_pairs(self._pairs), camera, self.params,
                                     estimate, flight.attitude)
-        if refined is not None and refined.trusted and refined.kappa1_std < estimate.kappa1_std:
-            estimate = published_refined(estimate, refined, camera, self.params)
         return per_strip, estimate, refined
 
     def report_data(self, title: str, summary: dict, truth_kappa1: float | None,

@@ -41,8 +41,8 @@ def test_default_strip_within_5_percent(tmp_path, capsys, storage, encoding, def
     keyframes = (FlightSpec().frames + 1) // 2
     assert summary['frames_used'] == keyframes and summary['frames_rejected'] == {}
     assert abs(summary['kappa1'] - default_truth) < TOL['sigma_cover'] * summary['kappa1_std']
-    # after the flight: the self-calibrating adjustment, trusted and within its sigma, but
-    # less precise than the linear trends on the good attitude of a simulation: not published
+    # after the flight: the self-calibrating adjustment, trusted and within its sigma, a
+    # cross-check beside the published trends (less precise than them on a simulation)
     refined, flight = summary['refined_estimate'], summary['flight_estimate']
     assert refined['trusted'] and refined['agrees'] and refined['reason'] == 'priors hold'
     assert abs(refined['kappa1'] - default_truth) < TOL['sigma_cover'] * refined['kappa1_std']
