@@ -375,7 +375,7 @@ class Pipeline:
         At photo overlap (60-70 %) few keypoints of the middle image pass the ratio test in
         both of its pairs, so few tie points see three keyframes; these matches close the
         triangle. The self-calibrating adjustment needs them: on the Seneca strips the same
-        COLMAP tie points split into two-view tracks moved the corner by 6-17 px, many sigmas
+        COLMAP tie points split into two-view tracks moved the corner by up to 18 px
         (docs/benchmarks.md). A failed match leaves the pair without them.
         """
         matches = self.matcher.match(before.features, keyframe.features)
