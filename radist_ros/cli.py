@@ -186,7 +186,7 @@ def _play(args) -> int:
     from .ros.play import main as play_main
 
     return play_main(Path(args.bag), args.rate, args.topics, args.loop, args.wait_s,
-                     args.ros_args)
+                     args.reliability, args.ros_args)
 
 
 def _monitor(args) -> int:
@@ -351,6 +351,9 @@ def build_parser() -> argparse.ArgumentParser:
     ply.add_argument('--loop', action='store_true', help='start again at the end')
     ply.add_argument('--wait-s', type=float, default=2.0, help='wait up to this long for every '
                      'topic to have a subscriber before playing (s, default 2)')
+    ply.add_argument('--reliability', choices=('reliable', 'best_effort'), default='reliable',
+                     help='QoS of the publishers: reliable (default, as ros2 bag play) or '
+                     'best_effort (as most camera drivers and MAVROS)')
     ply.set_defaults(func=_play)
     return parser
 

@@ -22,9 +22,7 @@ from radist_msgs.msg import DistortionEstimate
 
 ROOT = Path(__file__).resolve().parent.parent
 REMAP = ['-r', 'image:=/camera/image_raw', '-r', 'camera_info:=/camera/camera_info',
-         '-r', 'pose:=/camera/pose',
-         # 1.2 MB frames between processes over UDP: best effort loses fragments
-         '-p', 'image_reliability:=reliable']
+         '-r', 'pose:=/camera/pose']  # default QoS: the subscriptions follow the publishers
 
 
 def main() -> int:

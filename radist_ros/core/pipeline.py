@@ -172,6 +172,17 @@ class Pipeline:
             events += self._keyframe(candidate, new_strip=False)
         return events
 
+    def with_params(self, params: Params) -> 'Pipeline':
+        """A new pipeline on ``params`` (an empty window) that keeps this one's camera and its
+        frame and pose counters, so a parameter change does not reset what users watch.
+        """
+        new = Pipeline(params, self.camera, self._on_pair)
+        new.frames_received, new.keyframes = self.frames_received, self.keyframes
+        new.frames_skipped, new.frames_dropped = self.frames_skipped, self.frames_dropped
+        new.frames_rejected = self.frames_rejected.copy()
+        new.poses_rejected = self.poses_rejected.copy()
+        return new
+
     def reset(self) -> None:
         """Forget the window, the strips and the verdict (e.g. after a lens change)."""
         self.window.clear()

@@ -2,7 +2,13 @@
 
 Executor callbacks only convert cheap things (poses) and enqueue; one worker thread owns the
 Pipeline, decodes images and does all geometry. The image queue is bounded and drops its oldest
-entry when full (the newest frame wins); the drops are counted and reported on /diagnostics.
+entry when full (the newest frame wins); the drops are counted and reported on /diagnostics, and
+so are frames lost before the node (gaps in the image stamps, ``frames_lost_upstream``).
+
+Every subscription follows its publishers' QoS by default (``*_reliability: auto``, as ``ros2
+bag record`` does; :mod:`.qos`), so best-effort drivers (MAVROS, sensor-data cameras) and reliable
+ones both connect, and reliable cameras deliver every frame. Frames that arrive before the first
+CameraInfo wait for it up to ``camera_info_wait_s``.
 
 Topics (relative to the node, remappable): subscribes ``image`` (sensor_msgs/Image) or
 ``image/compressed`` (``image_transport: compressed``), ``camera_info``, ``pose``
@@ -28,7 +34,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -46,9 +52,11 @@ from ..bags.messages import (
     pose_from_msg,
     stamp_ns,
 )
+from ..core.frame_gaps import FrameGaps
 from ..core.params import SPECS, ParamsError, ParamSpec, check_value, make_params
 from ..core.pipeline import Pipeline
 from ..core.records import Estimate, PairRecord, Rejection
+from .qos import MODES, FollowingSubscription
 
 POSE_CLASSES = {'pose': (PoseStamped, 'geometry_msgs/msg/PoseStamped'),
               'pose_with_covariance': (PoseWithCovarianceStamped,
@@ -61,11 +69,16 @@ NODE_SPECS: dict[str, ParamSpec] = {
                                  choices=('raw', 'compressed')),
     'pose_type': ParamSpec('pose', 'Message type on pose: PoseStamped, '
                            'PoseWithCovarianceStamped or Odometry.', choices=tuple(POSE_CLASSES)),
-    'image_reliability': ParamSpec('best_effort', 'QoS reliability of the image subscription '
-                                   '(sensor-data QoS otherwise). Large images crossing processes '
-                                   'over UDP lose fragments best-effort: use reliable when '
-                                   'frames_received on /diagnostics lags the camera.',
-                                   choices=('best_effort', 'reliable')),
+    'image_reliability': ParamSpec('auto', 'QoS reliability of the image subscription. auto: '
+                                   'follow the publishers (reliable when all of them are, best '
+                                   'effort otherwise), as ros2 bag record does.', choices=MODES),
+    'pose_reliability': ParamSpec('auto', 'QoS reliability of the pose subscription (auto as '
+                                  'for images; MAVROS publishes best effort).', choices=MODES),
+    'camera_info_reliability': ParamSpec('auto', 'QoS reliability of the camera_info '
+                                         'subscription (auto as for images).', choices=MODES),
+    'camera_info_wait_s': ParamSpec(2.0, 'Frames that arrive before the first CameraInfo wait '
+                                    'this long for it, then are rejected as no_camera_info (s).',
+                                    0.0, 60.0),
     'queue_size': ParamSpec(2, 'Images waiting for the worker; the oldest is dropped when full.',
                             1, 100),
     'pose_queue_depth': ParamSpec(1000, 'Poses buffered for the worker (subscription depth and '
@@ -78,6 +91,10 @@ NODE_SPECS: dict[str, ParamSpec] = {
                                'on /diagnostics (s).', 0.1, 3600.0),
 }
 LOG_THROTTLE_S = 5.0
+QOS_FOLLOW_PERIOD_S = 0.2  # how often the subscriptions look at their publishers
+IMAGE_DEPTH = 5            # the sensor-data depth; the worker's queue bounds the rest
+HELD_FRAMES = 32           # decoded frames waiting for the first CameraInfo (1.2 MB each)
+CAMERA_INFO_DEPTH = 10     # only the newest CameraInfo is used, so a short queue loses nothing
 
 
 def _descriptor(name: str, spec: ParamSpec, read_only: bool) -> ParameterDescriptor:
@@ -110,14 +127,20 @@ class MonitorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._lock = threading.Lock()          # guards the pipeline
+        self._stats_lock = threading.Lock()    # guards the counters /diagnostics reads
         self._wake = threading.Condition()
         self._images: deque = deque(maxlen=node_values['queue_size'])
+        self._held: deque = deque(maxlen=HELD_FRAMES)  # decoded, waiting for a CameraInfo
         self._poses: deque = deque(maxlen=node_values['pose_queue_depth'])
         self._camera_info = None
+        self._camera_info_wait_ns = int(node_values['camera_info_wait_s'] * 1e9)
         self._new_params = None
         self._dropped = 0
+        self._gaps = FrameGaps()
+        self._lost_reported = self._dds_lost_reported = 0
         self._rejections: Counter[str] = Counter()
         self._last_rejection = ''
+        self._pipe_stats = self._pipeline_stats()
         self._last_input = {'image': None, 'pose': None, 'camera_info': None}
         self._latency_s = deque(maxlen=50)
         self._estimate: Estimate | None = None
@@ -126,18 +149,20 @@ class MonitorNode(Node):
 
         compressed = node_values['image_transport'] == 'compressed'
         self._compressed = compressed
-        image_qos = QoSProfile(**{k: getattr(qos_profile_sensor_data, k)
-                                  for k in ('history', 'depth', 'durability')})
-        image_qos.reliability = ReliabilityPolicy.RELIABLE \
-            if node_values['image_reliability'] == 'reliable' else ReliabilityPolicy.BEST_EFFORT
-        self.create_subscription(CompressedImage if compressed else Image,
-                                 'image/compressed' if compressed else 'image',
-                                 self._on_image, image_qos)
-        # only the newest CameraInfo is used, so a short queue loses nothing
-        self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, 10)
         pose_cls, self._pose_type = POSE_CLASSES[node_values['pose_type']]
-        self.create_subscription(pose_cls, 'pose', self._on_pose,
-                                 node_values['pose_queue_depth'])
+        self._inputs = {
+            'image': FollowingSubscription(
+                self, CompressedImage if compressed else Image,
+                'image/compressed' if compressed else 'image', self._on_image, IMAGE_DEPTH,
+                node_values['image_reliability']),
+            'pose': FollowingSubscription(self, pose_cls, 'pose', self._on_pose,
+                                          node_values['pose_queue_depth'],
+                                          node_values['pose_reliability']),
+            'camera_info': FollowingSubscription(self, CameraInfo, 'camera_info',
+                                                 self._on_camera_info, CAMERA_INFO_DEPTH,
+                                                 node_values['camera_info_reliability']),
+        }
+        self.create_timer(QOS_FOLLOW_PERIOD_S, self._follow_publishers)
 
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._pub_estimate = self.create_publisher(DistortionEstimate, '~/estimate', 10)
@@ -150,10 +175,28 @@ class MonitorNode(Node):
         self._stale_ns = int(node_values['stale_input_s'] * 1e9)
         self._worker = threading.Thread(target=self._work, name='radist_worker', daemon=True)
         self._worker.start()
+        self._log_start(node_values)
+
+    def _log_start(self, node_values: dict) -> None:
+        """Say at start-up what the node listens to and with which settings."""
+        subs = ', '.join(f'{role} {sub.topic} ({sub.mode})'
+                         for role, sub in self._inputs.items())
+        p = self._pipeline.params
+        intrinsics = 'parameters fx/fy/cx/cy' if p.fx > 0 else 'camera_info'
+        self.get_logger().info(
+            f'{self.get_fully_qualified_name()}: subscribing {subs}; intrinsics from '
+            f'{intrinsics}; node parameters {node_values}; pipeline parameters '
+            f'{ {n: self.get_parameter(n).value for n in SPECS} }')
 
     # -- executor thread: enqueue only --------------------------------------------------------
+    def _follow_publishers(self) -> None:
+        for sub in self._inputs.values():
+            sub.follow()
+
     def _on_image(self, msg) -> None:
         self._last_input['image'] = time.monotonic_ns()
+        with self._stats_lock:
+            self._gaps.add(stamp_ns(msg.header))
         with self._wake:
             if len(self._images) == self._images.maxlen:
                 self._dropped += 1
@@ -168,7 +211,9 @@ class MonitorNode(Node):
 
     def _on_camera_info(self, msg) -> None:
         self._last_input['camera_info'] = time.monotonic_ns()
-        self._camera_info = msg
+        with self._wake:
+            self._camera_info = msg
+            self._wake.notify()
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         values = {}
@@ -208,41 +253,79 @@ class MonitorNode(Node):
             try:
                 with self._lock:
                     if new_params is not None:
-                        self._pipeline = Pipeline(make_params(new_params))
-                        self.get_logger().info('parameters changed: window restarted')
+                        self._pipeline = self._pipeline.with_params(make_params(new_params))
+                        self.get_logger().info('parameters changed: window restarted '
+                                               '(counters kept)')
                     events = []
                     for pose in poses:
                         events += self._pipeline.add_pose(*pose)
                     if image is not None:
-                        events += self._process_image(image)
-                self._publish(events)
+                        events += self._decode(image)
+                    for stamp, gray, t0 in self._ready_frames():
+                        events += self._process_frame(stamp, gray, t0)
+                    stats = self._pipeline_stats()
+                self._publish(events, stats)
             except Exception as err:  # keep monitoring whatever one frame did
                 self.get_logger().error(f'frame skipped after an internal error: {err!r}')
 
-    def _process_image(self, msg) -> list:
+    def _decode(self, msg) -> list:
+        """Decode ``msg`` to 8-bit gray and hold it for :meth:`_ready_frames`; a frame that
+        cannot be decoded is rejected at once (no CameraInfo is needed to tell).
+        """
+        stamp, t0 = stamp_ns(msg.header), time.perf_counter()
+        try:
+            gray = compressed_to_gray(msg) if self._compressed else image_to_gray(msg)
+        except ImageError as err:
+            return [self._pipeline.reject_frame(stamp, err.reason)]
+        with self._wake:
+            if len(self._held) == self._held.maxlen:
+                self._dropped += 1
+        self._held.append((time.monotonic_ns(), stamp, gray, t0))
+        return []
+
+    def _ready_frames(self) -> list:
+        """The held frames to process now, oldest first: all of them once there is a camera,
+        otherwise those that waited ``camera_info_wait_s`` for a CameraInfo (to be rejected).
+        """
         info = self._camera_info
         if info is not None:
             camera = camera_from_info(info)
             if camera is not None:
                 self._pipeline.set_camera(camera)
-        t0 = time.perf_counter()
-        stamp = stamp_ns(msg.header)
-        try:
-            gray = compressed_to_gray(msg) if self._compressed else image_to_gray(msg)
-        except ImageError as err:
-            return [self._pipeline.reject_frame(stamp, err.reason)]
+        no_camera = self._pipeline.camera is None and self._pipeline.params.fx <= 0
+        deadline = time.monotonic_ns() - self._camera_info_wait_ns
+        ready = []
+        while self._held and (not no_camera or self._held[0][0] <= deadline):
+            ready.append(self._held.popleft()[1:])
+        return ready
+
+    def _pipeline_stats(self) -> dict:
+        """The pipeline's counters, copied (under ``_lock``) for the diagnostics timer."""
+        pipe = self._pipeline
+        return {'frames_received': pipe.frames_received, 'keyframes': pipe.keyframes,
+                'frames_dropped': pipe.frames_dropped,
+                'frames_rejected': dict(pipe.frames_rejected),
+                'poses_rejected': dict(pipe.poses_rejected)}
+
+    def _process_frame(self, stamp: int, gray, t0: float) -> list:
         events = self._pipeline.add_image(stamp, gray)
         if any(isinstance(e, Estimate) for e in events):
-            self._latency_s.append(time.perf_counter() - t0)
+            with self._stats_lock:
+                self._latency_s.append(time.perf_counter() - t0)
         return events
 
-    def _publish(self, events) -> None:
+    def _publish(self, events, stats: dict) -> None:
+        with self._stats_lock:
+            self._pipe_stats = stats
+            for event in events:
+                if isinstance(event, Rejection):
+                    self._rejections[event.reason] += 1
+                    self._last_rejection = event.reason
         for event in events:
             if isinstance(event, Rejection):
-                self._rejections[event.reason] += 1
-                self._last_rejection = event.reason
-                self.get_logger().warning(f'frame {event.stamp_ns} rejected: {event.reason}',
-                                          throttle_duration_sec=LOG_THROTTLE_S)
+                self.get_logger().warning(
+                    f'frame at {event.stamp_ns / 1e9:.3f} s (stamp) rejected: {event.reason}',
+                    throttle_duration_sec=LOG_THROTTLE_S)
             elif isinstance(event, PairRecord):
                 msg = RelativeOrientation()
                 fill_relative_orientation_msg(msg, event)
@@ -281,43 +364,71 @@ class MonitorNode(Node):
         self._pub_diag.publish(self.diagnostics())
 
     def diagnostics(self) -> DiagnosticArray:
-        """One DiagnosticStatus: OK, WARN (distortion detected, frames rejected) or ERROR."""
-        pipe, est = self._pipeline, self._estimate
+        """One DiagnosticStatus: OK, WARN (distortion detected, frames rejected or lost, a QoS
+        problem) or ERROR (no recent image or pose). Keys are listed in the README.
+        """
+        est = self._estimate
         now = time.monotonic_ns()
         stale = [k for k, t in self._last_input.items()
                  if t is None or now - t > self._stale_ns]
-        rejected = dict(self._rejections)
-        self._rejections.clear()
+        with self._stats_lock:
+            stats = self._pipe_stats
+            rejected = dict(self._rejections)
+            self._rejections.clear()
+            last_rejection = self._last_rejection
+            latency_s = sorted(self._latency_s)
+            lost, period_s, steady = self._gaps.lost, self._gaps.period_s, self._gaps.steady
+            lost_new = lost - self._lost_reported if steady else 0
+            self._lost_reported = lost
+        dds_lost = self._inputs['image'].samples_lost
+        dds_lost_new, self._dds_lost_reported = dds_lost - self._dds_lost_reported, dds_lost
+        problems = [p for p in (sub.problem() for sub in self._inputs.values()) if p]
         if 'image' in stale or 'pose' in stale:
-            level, text = DiagnosticStatus.ERROR, 'no recent ' + ' / '.join(
-                k for k in stale if k != 'camera_info')
+            level, text = DiagnosticStatus.ERROR, '; '.join(['no recent ' + ' / '.join(
+                k for k in stale if k != 'camera_info'), *problems])
+        elif problems:
+            level, text = DiagnosticStatus.WARN, '; '.join(problems)
         elif est is not None and est.detected:
             level, text = DiagnosticStatus.WARN, (
                 f'radial distortion detected: kappa1 {est.kappa1:.4g} +- {est.kappa1_std:.2g}, '
                 f'corner {est.corner_distortion_px:.1f} px: the calibration no longer holds')
-        elif rejected:
-            level, text = DiagnosticStatus.WARN, 'frames rejected: ' + ', '.join(
-                f'{k} {v}' for k, v in sorted(rejected.items()))
+        elif rejected or lost_new > 0 or dds_lost_new > 0:
+            level, text = DiagnosticStatus.WARN, ', '.join(
+                [f'frames rejected: {k} {v}' for k, v in sorted(rejected.items())] +
+                ([f'{lost_new} frames lost before the node (gaps in the image stamps)']
+                 if lost_new > 0 else []) +
+                ([f'{dds_lost_new} image samples lost in transport (middleware)']
+                 if dds_lost_new > 0 else []))
         else:
             level, text = DiagnosticStatus.OK, ('monitoring' if est else 'waiting for keyframes')
         values = {
             'frames_in_window': est.frames_in_window if est else 0,
-            'frames_received': pipe.frames_received, 'keyframes': pipe.keyframes,
-            'frames_dropped': self._dropped + pipe.frames_dropped,
-            'last_rejection': self._last_rejection,
+            'frames_received': stats['frames_received'], 'keyframes': stats['keyframes'],
+            'frames_dropped': self._dropped + stats['frames_dropped'],
+            'frames_lost_upstream': lost,
+            'frame_rate_hz': f'{1 / period_s:.3g}' if period_s else 'none',
+            'frame_rate_steady': steady,
+            'last_rejection': last_rejection,
             'kappa1': f'{est.kappa1:.6g}' if est else 'none',
             'kappa1_std': f'{est.kappa1_std:.3g}' if est else 'none',
             'corner_distortion_px': f'{est.corner_distortion_px:.2f}' if est else 'none',
             'detected': bool(est.detected) if est else False,
             'method': est.method if est else 'none',
-            'latency_ms': f'{1000 * sorted(self._latency_s)[len(self._latency_s) // 2]:.0f}'
-                          if self._latency_s else 'none',
+            'latency_ms': f'{1000 * latency_s[len(latency_s) // 2]:.0f}' if latency_s else 'none',
             'stale_inputs': ','.join(stale),
         }
-        values.update({f'rejected.{k}': v for k, v in pipe.frames_rejected.items()})
-        values.update({f'poses_rejected.{k}': v for k, v in pipe.poses_rejected.items()})
-        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: radial distortion',
-                                  message=text, hardware_id='camera')
+        for role, sub in self._inputs.items():
+            values[f'qos.{role}'] = f'{sub.topic} {sub.describe_qos()} ({sub.mode}), ' \
+                                    f'{sub.publishers} publisher(s)'
+            values[f'dds_samples_lost.{role}'] = sub.samples_lost
+        values.update({f'rejected.{k}': v for k, v in stats['frames_rejected'].items()})
+        values.update({f'poses_rejected.{k}': v for k, v in stats['poses_rejected'].items()})
+        info = self._camera_info
+        status = DiagnosticStatus(level=level,
+                                  name=f'{self.get_fully_qualified_name()}: radial distortion',
+                                  message=text,
+                                  hardware_id=info.header.frame_id if info is not None and
+                                  info.header.frame_id else 'camera')
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()

@@ -16,7 +16,7 @@ from domain_coordinator import domain_id  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import CompressedImage, Image  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -90,10 +90,10 @@ def wait_until(predicate, timeout_s=60.0):
     return False
 
 
-def play_and_settle(node, probe, bag, rate=3.0, frames=25):
+def play_and_settle(node, probe, bag, rate=3.0, frames=25, reliability='reliable'):
     """Play the bag, wait until the worker has taken every frame and the probe holds the
     node's latest estimate."""
-    play(probe.node, bag, rate=rate, wait_for_subscribers_s=5.0)
+    play(probe.node, bag, rate=rate, wait_for_subscribers_s=5.0, reliability=reliability)
     assert wait_until(lambda: node._pipeline.frames_received >= frames and not node._images)
     time.sleep(0.5)  # the bag's trailing poses
     with node._lock:  # the worker has finished the frame it held
@@ -275,7 +275,21 @@ def test_runtime_parameters_and_corrected_camera_info(bags):
 def test_overload_drops_oldest_and_counts(bags):
     path, _ = bags['raw15']
     with monitor_graph(queue_size=1, diagnostics_period_s=0.2) as (node, probe):
+        errors, done = [], threading.Event()
+
+        def read_diagnostics():  # as a second executor thread would, while the worker writes
+            while not done.is_set():
+                try:
+                    node.diagnostics()
+                except Exception as err:  # noqa: BLE001 - any error is the finding
+                    errors.append(repr(err))
+
+        reader = threading.Thread(target=read_diagnostics, daemon=True)
+        reader.start()
         play(probe.node, path, rate=40.0, wait_for_subscribers_s=5.0)
+        done.set()
+        reader.join(timeout=10)
+        assert not errors, errors[:3]
         assert wait_until(lambda: not node._images, 30)
         time.sleep(0.5)
         assert wait_until(lambda: int(probe.last_diag_values()['frames_dropped']) > 0, 10)
@@ -309,7 +323,7 @@ def test_monitor_subprocess_takes_ros_args():
         ctx.try_shutdown()
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=20)
-    assert got and got[-1].status[0].name == 'watcher: radial distortion'
+    assert got and got[-1].status[0].name == '/uav1/watcher: radial distortion'
     assert got[-1].status[0].level == DiagnosticStatus.ERROR  # no images, no poses yet
     assert proc.returncode == 0 and 'Traceback' not in err
 
@@ -324,3 +338,62 @@ def test_play_topic_filter_and_unknown_topic(bags):
         assert sent == 25  # one CameraInfo per image, nothing else
         with pytest.raises(BagError, match='not in bag'):
             play(probe.node, path, topics=['/nope'])
+
+
+def test_best_effort_publishers_connect_and_a_forced_mismatch_is_named(bags):
+    """MAVROS-style best-effort poses and camera: the default (auto) subscriptions follow them;
+    forcing a reliable image subscription hears nothing and /diagnostics says why."""
+    path, truth = bags['raw15']
+    with monitor_graph() as (node, probe):
+        play_and_settle(node, probe, path, reliability='best_effort')
+        assert probe.estimates[-1].kappa1 == pytest.approx(truth, rel=TOL['strip_rel'])
+        values = probe.last_diag_values()
+        assert 'best_effort/volatile (auto), 1 publisher' in values['qos.pose']
+        assert 'best_effort/volatile (auto), 1 publisher' in values['qos.image']
+    with monitor_graph(image_reliability='reliable', diagnostics_period_s=0.2) as (node, probe):
+        pub = probe.node.create_publisher(Image, '/camera/image_raw', qos_profile_sensor_data)
+        assert wait_until(lambda: probe.diagnostics and
+                          'incompatible QoS (RELIABILITY)' in
+                          probe.diagnostics[-1].status[0].message,
+                          20)
+        assert pub.get_subscription_count() == 0 and node._pipeline.frames_received == 0
+
+
+def test_counters_survive_a_parameter_change(bags):
+    path, _ = bags['raw0']
+    with monitor_graph(diagnostics_period_s=0.2) as (node, probe):
+        play_and_settle(node, probe, path)
+        received = node._pipeline.frames_received
+        node.set_parameters([Parameter('detect_min_corner_px', value=4.0)])
+        assert wait_until(lambda: node._pipeline.params.detect_min_corner_px == 4.0, 10)
+        assert node._pipeline.frames_received == received == 25
+        time.sleep(0.5)
+        assert probe.last_diag_values()['frames_received'] == '25'
+
+
+def test_frames_wait_for_the_first_camera_info():
+    """A frame ahead of the first CameraInfo waits for it (camera_info_wait_s) instead of being
+    rejected; without any CameraInfo it goes on to the pipeline once the wait is over (to be
+    rejected there as no_camera_info when its poses come)."""
+    from sensor_msgs.msg import CameraInfo
+
+    frame = Image(height=4, width=4, encoding='mono8', step=4, data=bytes(16))
+    frame.header.stamp.sec = 1
+    with monitor_graph(diagnostics_period_s=0.2, camera_info_wait_s=5.0) as (node, probe):
+        pub = probe.node.create_publisher(Image, '/camera/image_raw', 10)
+        pub_info = probe.node.create_publisher(CameraInfo, '/camera/camera_info', 10)
+        assert wait_until(lambda: pub.get_subscription_count() and
+                          pub_info.get_subscription_count(), 10)
+        pub.publish(frame)
+        time.sleep(1.0)
+        assert node._pipeline.frames_received == 0  # held, not rejected
+        pub_info.publish(CameraInfo(height=4, width=4, k=[4.0, 0, 2, 0, 4.0, 2, 0, 0, 1]))
+        assert wait_until(lambda: node._pipeline.frames_received == 1, 10)
+        assert 'no_camera_info' not in node._pipeline.frames_rejected
+    with monitor_graph(diagnostics_period_s=0.2, camera_info_wait_s=0.5) as (node, probe):
+        pub = probe.node.create_publisher(Image, '/camera/image_raw', 10)
+        assert wait_until(lambda: pub.get_subscription_count(), 10)
+        pub.publish(frame)
+        time.sleep(0.2)
+        assert node._pipeline.frames_received == 0
+        assert wait_until(lambda: node._pipeline.frames_received == 1, 10)
