@@ -58,6 +58,7 @@ bench: $(STAMP)
 	$(BIN)/python scripts/bench_brighton.py
 	$(BIN)/python scripts/bench_realistic.py
 	$(BIN)/python scripts/bench_real.py
+	$(BIN)/python scripts/bench_change.py
 
 clean:
 	rm -rf build out $(VENV)

@@ -36,6 +36,9 @@
     detect_min_pairs: 3
     hysteresis_on: 2
     hysteresis_off: 3
+    change_detection: true
+    change_min_corner_px: 3.0
+    change_false_alarms_per_1000: 0.5
     fx: 0.0
     fy: 0.0
     cx: 0.0

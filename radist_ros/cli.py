@@ -37,7 +37,12 @@ def _simulate(args) -> int:
                       pose_origin=args.pose_origin, frame_overlap=args.frame_overlap,
                       frame_period_s=args.frame_period_s,
                       texture_contrast=args.texture_contrast,
-                      line_delay_us=args.line_delay_us)
+                      line_delay_us=args.line_delay_us, change_at_frame=args.change_at_frame,
+                      corner_px_after=args.corner_px_after or 0.0)
+    if (args.change_at_frame is None) != (args.corner_px_after is None):
+        raise UserError('a lens change needs both --change-at-frame and --corner-px-after')
+    if args.change_at_frame is not None and not 1 <= args.change_at_frame:
+        raise UserError('--change-at-frame must be at least 1 (the first frame is 0)')
     if spec.frames < 3:
         raise UserError('--frames must be at least 3')
     if spec.strips < 1:
@@ -53,7 +58,11 @@ def _simulate(args) -> int:
     truth = flight.truth()
     print(f'wrote {out} ({len(flight.image_times_s)} frames in {spec.strips} strip(s), '
           f'{args.storage}, {encoding}); truth in {truth_path(out)}: '
-          f'kappa1 = {truth["kappa1"]:.6g}, corner {truth["corner_distortion_px"]:.2f} px')
+          f'kappa1 = {truth["kappa1"]:.6g}, corner {truth["corner_distortion_px"]:.2f} px'
+          + (f'; from frame {truth["change"]["at_frame"]} kappa1 = '
+             f'{truth["change"]["kappa1_after"]:.6g}, corner '
+             f'{truth["change"]["corner_distortion_px_after"]:.2f} px'
+             if truth['change'] else ''))
     return 0
 
 
@@ -146,6 +155,10 @@ def _print_summary(summary: dict, out: Path) -> None:
     print(f'method {summary["method"]}; {summary["frames_used"]} keyframes in '
           f'{summary["strips"]} strip(s), rejected: {rejected or "none"}')
     print(f'summary: {out / "summary.json"}, report: {out / "report.html"}')
+    for change in summary.get('lens_changes', []):
+        print(f'lens change between {change["before_s"]:.1f} s and {change["after_s"]:.1f} s '
+              f'(found at {change["found_s"]:.1f} s): corner {change["corner_before_px"]:.2f} px '
+              f'-> {change["corner_after_px"]:.2f} px; the estimate is of the new lens')
     flight = summary.get('flight_estimate')
     if flight and summary['strips'] > 1:
         print(f'all {summary["strips"]} strips combined: kappa1 = {flight["kappa1"]:.6g} +- '
@@ -261,6 +274,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--line-delay-us', type=float, default=0.0, help='rolling shutter: '
                      'readout delay per image row, microseconds (0: global shutter; about '
                      '30 for a consumer drone camera at 1280x960)')
+    sim.add_argument('--change-at-frame', type=int, help='the lens changes at this frame index '
+                     '(0 = first frame; with --corner-px-after): a knock in flight')
+    sim.add_argument('--corner-px-after', type=float, help='corner distortion in px (paper sign) '
+                     'of the frames from --change-at-frame on; the truth file gives both lenses')
     sim.add_argument('--storage', choices=bagio.STORAGES, default='mcap', help='rosbag2 mcap or '
                      'sqlite3 folder, or a ROS 1 .bag file (default mcap)')
     sim.add_argument('--encoding', choices=IMAGE_ENCODINGS + COMPRESSED_FORMATS,

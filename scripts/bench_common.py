@@ -26,21 +26,23 @@ def machine() -> str:
             f'{platform.python_version()}, numpy {np.__version__}, OpenCV {cv2.__version__}')
 
 
-def feed_flight(pipeline, flight, on_image=None):
+def feed_flight(pipeline, flight, on_image=None, events=None):
     """Feed a simulated flight's poses and images in time order; return the last Estimate.
 
-    ``on_image(stamp, gray)`` replaces ``pipeline.add_image`` (for timing), if given.
+    ``on_image(stamp, gray)`` replaces ``pipeline.add_image`` (for timing), if given; every
+    event is appended to ``events`` when it is a list.
     """
     poses = list(flight.poses())
     pose_i, last = 0, None
+    collected = events if events is not None else []
     for stamp, gray in flight.images():
         while pose_i < len(poses) and poses[pose_i][0] <= stamp + 30_000_000:
             s, position, rot = poses[pose_i]
-            events = pipeline.add_pose(s, position, quaternion_xyzw_from_matrix(rot))
-            last = next((e for e in reversed(events) if isinstance(e, Estimate)), last)
+            collected += pipeline.add_pose(s, position, quaternion_xyzw_from_matrix(rot))
             pose_i += 1
-        events = on_image(stamp, gray) if on_image else pipeline.add_image(stamp, gray)
-        last = next((e for e in reversed(events) if isinstance(e, Estimate)), last)
-    for e in pipeline.flush():
-        last = e if isinstance(e, Estimate) else last
-    return last
+        collected += on_image(stamp, gray) if on_image else pipeline.add_image(stamp, gray)
+        if events is None:
+            last = next((e for e in reversed(collected) if isinstance(e, Estimate)), last)
+            collected.clear()
+    collected += pipeline.flush()
+    return next((e for e in reversed(collected) if isinstance(e, Estimate)), last)

@@ -45,3 +45,12 @@ def test_bad_arguments_exit_2_with_the_usage():
                            '--focal', '-1', '--baseline', '1'], capture_output=True, text=True)
     assert proc.returncode == 2 and 'must be a positive number' in proc.stderr
     assert 'Traceback' not in proc.stderr
+
+
+def test_a_lens_change_needs_both_options(tmp_path, capsys):
+    assert main(['simulate', '--out', str(tmp_path / 'b'), '--change-at-frame', '5']) == 1
+    assert 'needs both --change-at-frame and --corner-px-after' in capsys.readouterr().err
+    assert main(['simulate', '--out', str(tmp_path / 'b'), '--change-at-frame', '0',
+                 '--corner-px-after', '5']) == 1
+    assert 'at least 1' in capsys.readouterr().err
+    assert not (tmp_path / 'b').exists()

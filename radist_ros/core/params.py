@@ -103,6 +103,15 @@ SPECS: dict[str, ParamSpec] = {
     'detect_min_pairs': ParamSpec(3, 'Fewest pairs in the window before a verdict.', 1, 500),
     'hysteresis_on': ParamSpec(2, 'Consecutive passing keyframes that raise the flag.', 1, 100),
     'hysteresis_off': ParamSpec(3, 'Consecutive failing keyframes that clear the flag.', 1, 100),
+    # a lens that changes in flight (radist_ros/core/change.py)
+    'change_detection': ParamSpec(True, 'Test every new pair for a lens change (CUSUM) and '
+                                  'restart the window where one happened.'),
+    'change_min_corner_px': ParamSpec(3.0, 'The smallest step of the corner distortion the '
+                                      'change test is tuned to catch (px); smaller steps are '
+                                      'caught later or not at all.', 0.5, 100.0),
+    'change_false_alarms_per_1000': ParamSpec(0.5, 'Upper bound (Lorden) on false change '
+                                              'alarms per 1000 keyframes with an unchanged '
+                                              'lens; lower means later alarms.', 1e-6, 100.0),
     # intrinsics fallback when no CameraInfo arrives (0 = unset)
     'fx': ParamSpec(0.0, 'Focal length x (px), used when camera_info never comes.', 0.0, 1e6),
     'fy': ParamSpec(0.0, 'Focal length y (px).', 0.0, 1e6),

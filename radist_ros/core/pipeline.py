@@ -13,23 +13,26 @@ import cv2
 import numpy as np
 
 from .chaining import StripState, scale_transfer
+from .change import ChangeDetector
 from .conventions import (
     camera_matrix,
+    corner_distortion_px,
+    kappa1_from_corner_px,
     norm_from_px,
     phi_omega_kappa_from_rotation,
     photo_relative_rotation,
     rotation_about_z,
     tilt_from_nadir_rad,
 )
-from .estimation import Hysteresis
+from .estimation import Hysteresis, decide_attitude_reference
 from .features import FeatureMatcher, Features
 from .keyframes import KeyframeSelector, chord_norm
 from .orientation import align_points, baseline_angle_rad
 from .params import Params
 from .poses import CameraPose, PoseBuffer
-from .records import Camera, Estimate, PairData, PairRecord, Rejection
+from .records import Camera, Estimate, LensChangeRecord, PairData, PairRecord, Rejection
 from .refinement import image_scale_baseline, orient_pair
-from .window import estimate_window
+from .window import estimate_window, reference_sigma_rad
 
 # poses kept for interpolation: far more than a frame waits for its pose (max_pending_frames
 # frames) and than any gap max_pose_gap_s allows, while bounding memory on long flights
@@ -108,6 +111,8 @@ class Pipeline:
         self.poses_rejected: Counter[str] = Counter()
         self.latest_estimate: Estimate | None = None
         self.tilt_margin_deg = 0.0
+        self._change: ChangeDetector | None = None  # made with the camera (its corner scale)
+        self._since_change = False  # the window restarted at a lens change
         self._pending: deque[tuple[int, np.ndarray]] = deque()
         self._last_image_ns: int | None = None
         self._previous: _Keyframe | None = None
@@ -132,6 +137,10 @@ class Pipeline:
         self.selector = KeyframeSelector(camera.width, camera.height, camera.K, p.max_tilt_deg,
                                          p.target_overlap, p.min_overlap,
                                          p.max_heading_change_deg, p.ground_altitude_m)
+        self._change = ChangeDetector(
+            kappa1_from_corner_px(p.change_min_corner_px, camera.width, camera.height,
+                                  camera.K), p.change_false_alarms_per_1000, p.window_pairs) \
+            if p.change_detection else None
 
     def add_pose(self, stamp_ns: int, position_m, quaternion_xyzw,
                  attitude_known: bool = True) -> list:
@@ -195,6 +204,9 @@ class Pipeline:
         self.tilt_margin_deg = 0.0
         if self.selector is not None:
             self.selector.reset()
+        if self._change is not None:
+            self._change.reset()
+        self._since_change = False
 
     # -- processing ---------------------------------------------------------------------------
     def _reject(self, stamp_ns: int, reason: str) -> Rejection:
@@ -376,8 +388,9 @@ class Pipeline:
                             pair.index_in_strip, ro.bx, ro.by, ro.bz, ro.phi_rad, ro.omega_rad,
                             ro.kappa_rad, ro.inliers, ro.residual_rms_px, pair.kappa1_applied,
                             float(strip.state.centre[0]), float(strip.state.centre[2]), phi_n)
+        change = self._test_change(keyframe.stamp_ns)
         estimate = self._estimate(keyframe.stamp_ns)
-        return [record, estimate]
+        return [record, *change, estimate]
 
     def _match_skip(self, pair: PairData, before: _Keyframe, keyframe: _Keyframe,
                     angle_rad: float) -> None:
@@ -421,8 +434,38 @@ class Pipeline:
             return tilt_from_nadir_rad(pose.map_from_optical)
         return float(np.radians(self.params.max_tilt_deg))
 
+    def _test_change(self, stamp_ns: int) -> list[LensChangeRecord]:
+        """Test the newest pair for a lens change; on an alarm restart the window with the
+        pairs of the new lens (:mod:`radist_ros.core.change`) and return the change.
+        """
+        if self._change is None:
+            return []
+        window, p, cam = list(self.window), self.params, self.camera
+        decision = decide_attitude_reference([q.observation() for q in window],
+                                             p.attitude_accuracy_deg, p.straight_flight_sigma_deg,
+                                             p.attitude_check_factor, p.use_attitude)
+        change = self._change.update(window[-1].observation(), reference_sigma_rad(decision, p),
+                                     decision.used)
+        if change is None:
+            return []
+        at = max(len(window) + change.holding_from_newest, 0)  # the pair holding the knock
+        holding, kept = window[at], window[at + 1:]
+        self.window.clear()
+        self.window.extend(kept)
+        self._change.reset([q.observation() for q in kept])
+        record = LensChangeRecord(
+            stamp_ns, holding.stamp_left_ns, holding.stamp_right_ns,
+            change.kappa1_before, change.kappa1_after,
+            corner_distortion_px(change.kappa1_before, cam.width, cam.height, cam.K),
+            corner_distortion_px(change.kappa1_after, cam.width, cam.height, cam.K),
+            change.statistic)
+        self._since_change = True
+        return [record]
+
     def _estimate(self, stamp_ns: int) -> Estimate:
-        """The running window's estimate, with the debounced flag."""
+        """The running window's estimate, with the debounced flag; ``method`` ends in
+        ``/since_change`` once the window restarted at a lens change.
+        """
         result = estimate_window(list(self.window), self.camera, self.params, stamp_ns)
         decision = result.attitude
         # a pose attitude the images contradict cannot gate tilt to better than its own
@@ -431,5 +474,7 @@ class Pipeline:
         self.tilt_margin_deg = 2.0 * decision.rms_deg / np.sqrt(2.0) if measured else 0.0
         estimate = replace(result.estimate,
                            detected=self.hysteresis.update(result.estimate.test_passed))
+        if self._since_change:
+            estimate = replace(estimate, method=estimate.method + '/since_change')
         self.latest_estimate = estimate
         return estimate

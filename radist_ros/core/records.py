@@ -157,6 +157,27 @@ class PairRecord:
 
 
 @dataclass(frozen=True)
+class LensChangeRecord:
+    """A lens change found in flight (:mod:`radist_ros.core.change`): at keyframe ``stamp_ns``
+    the test alarmed; the change lies between the keyframes ``before_ns`` and ``after_ns`` and
+    the window restarted at ``after_ns``. kappa1 in the paper convention, per-pair means; the
+    corner values are px at the farthest image corner (positive = barrel).
+    """
+
+    stamp_ns: int
+    before_ns: int
+    after_ns: int
+    kappa1_before: float
+    kappa1_after: float
+    corner_before_px: float
+    corner_after_px: float
+    statistic: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
 class Estimate:
     """kappa1 over a window of pairs, with its uncertainty, the method and the verdict.
 

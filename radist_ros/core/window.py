@@ -38,6 +38,14 @@ class WindowResult:
     attitude: AttitudeDecision
 
 
+def reference_sigma_rad(decision: AttitudeDecision, params: Params) -> float:
+    """Per-pair sigma of the phi reference (rad): the relative attitude of two poses when it is
+    used (sqrt 2 x their accuracy), else the wander the straight-flight assumption allows.
+    """
+    return float(np.radians(np.sqrt(2.0) * params.attitude_accuracy_deg if decision.used
+                            else params.straight_flight_sigma_deg))
+
+
 def estimate_window(pairs: list[PairData], camera: Camera, params: Params,
                     stamp_ns: int) -> WindowResult:
     """Estimate kappa1 from ``pairs`` (re-orienting the stale ones in place) and test it."""
@@ -45,8 +53,7 @@ def estimate_window(pairs: list[PairData], camera: Camera, params: Params,
     decision = decide_attitude_reference([q.observation() for q in pairs],
                                          p.attitude_accuracy_deg, p.straight_flight_sigma_deg,
                                          p.attitude_check_factor, p.use_attitude)
-    sigma_ref = np.radians(np.sqrt(2.0) * p.attitude_accuracy_deg if decision.used
-                           else p.straight_flight_sigma_deg)
+    sigma_ref = reference_sigma_rad(decision, p)
     model_floor = kappa1_from_corner_px(p.model_error_corner_px, cam.width, cam.height, cam.K)
 
     def estimate(window):

@@ -21,7 +21,14 @@ from ..core.conventions import (
     radial_profile_px,
 )
 from ..core.params import Params
-from ..core.records import Camera, Estimate, PairData, PairRecord, Rejection
+from ..core.records import (
+    Camera,
+    Estimate,
+    LensChangeRecord,
+    PairData,
+    PairRecord,
+    Rejection,
+)
 from ..core.refinement import orient_pair
 from ..core.window import RefinedEstimate, adjustment_pairs, estimate_window, refine_window
 
@@ -62,6 +69,7 @@ class ReportData:
     estimate_kappa1: np.ndarray = field(default_factory=lambda: np.zeros(0))
     estimate_std: np.ndarray = field(default_factory=lambda: np.zeros(0))
     estimate_detected: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    lens_change_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     kappa1_to_corner_px: float = float('nan')
     truth_kappa1: float | None = None
     trends: list[StripTrend] = field(default_factory=list)
@@ -98,6 +106,7 @@ class FlightAnalysis:
         self.frame_status: dict[int, str] = {}
         self.pose_stamps: list[int] = []
         self.pose_east_north: list[tuple[float, float]] = []
+        self.lens_changes: list[LensChangeRecord] = []
         self._pairs: list[PairData] = []
 
     # -- fed during the run -------------------------------------------------------------------
@@ -124,15 +133,26 @@ class FlightAnalysis:
                 self.frame_status[event.stamp_right_ns] = KEYFRAME
             elif isinstance(event, Estimate):
                 self.estimates.append(event)
+            elif isinstance(event, LensChangeRecord):
+                self.lens_changes.append(event)
             elif isinstance(event, Rejection) and \
                     self.frame_status.get(event.stamp_ns) != KEYFRAME:
                 self.frame_status[event.stamp_ns] = event.reason
 
     # -- after the run ------------------------------------------------------------------------
+    def current_lens_pairs(self) -> list[PairData]:
+        """The kept pairs of the lens the flight ended with: after the last lens change."""
+        if not self.lens_changes:
+            return self._pairs
+        start = self.lens_changes[-1].after_ns
+        return [q for q in self._pairs if q.stamp_left_ns >= start]
+
     def strips(self) -> dict[int, list[PairData]]:
-        """Every kept pair, by strip id, in flight order."""
+        """The pairs of the current lens (:meth:`current_lens_pairs`), by strip id, in flight
+        order.
+        """
         strips: dict[int, list[PairData]] = {}
-        for pair in self._pairs:
+        for pair in self.current_lens_pairs():
             strips.setdefault(pair.strip_id, []).append(pair)
         return strips
 
@@ -143,12 +163,13 @@ class FlightAnalysis:
         the self-calibrating adjustment of the flight (``refine_adjustment``, its longest
         strips), beside it as a cross-check and not published: on the realistic simulated
         block its sigma covered the truth on 18 of 24 strips, one 17 sigma off
-        (docs/benchmarks.md).
+        (docs/benchmarks.md). After a lens change only the pairs of the new lens count.
         ``test_passed`` is each one's detection test, without hysteresis.
         """
-        if camera is None or len(self._pairs) < 2:
+        pairs_now = self.current_lens_pairs()
+        if camera is None or len(pairs_now) < 2:
             return [], None, None
-        stamp = self._pairs[-1].stamp_right_ns
+        stamp = pairs_now[-1].stamp_right_ns
         per_strip = []
         for strip_id, pairs in sorted(self.strips().items()):
             if len(pairs) < 2:
@@ -158,10 +179,10 @@ class FlightAnalysis:
                               'kappa1_std': est.kappa1_std, 'kappa1_bz_std': est.kappa1_bz_std,
                               'corner_distortion_px': est.corner_distortion_px,
                               'test_passed': est.test_passed})
-        flight = estimate_window(self._pairs, camera, self.params, stamp)
+        flight = estimate_window(pairs_now, camera, self.params, stamp)
         estimate, refined = flight.estimate, None
         if self.params.refine_adjustment:
-            refined = refine_window(adjustment_pairs(self._pairs), camera, self.params,
+            refined = refine_window(adjustment_pairs(pairs_now), camera, self.params,
                                     estimate, flight.attitude)
         return per_strip, estimate, refined
 
@@ -177,6 +198,8 @@ class FlightAnalysis:
             data.estimate_kappa1 = np.array([e.kappa1 for e in self.estimates])
             data.estimate_std = np.array([e.kappa1_std for e in self.estimates])
             data.estimate_detected = np.array([e.detected for e in self.estimates])
+        data.lens_change_times_s = np.array([(c.after_ns - t0_ns) / 1e9
+                                             for c in self.lens_changes])
         self._frame_map(data)
         if camera is None or best is None:
             return data

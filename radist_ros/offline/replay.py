@@ -161,9 +161,16 @@ class Replay:
             'strip_estimates': self.strip_estimates,
             'flight_estimate': self.flight_estimate.as_dict() if self.flight_estimate else None,
             'refined_estimate': self.refined.as_dict() if self.refined else None,
+            'lens_changes': [self._change_dict(c) for c in self.analysis.lens_changes],
             'conventions': CONVENTIONS,
             'last_estimate': last.as_dict() if last else None,
         }
+
+    def _change_dict(self, change) -> dict:
+        """A lens change with its stamps also as seconds from the bag's first message."""
+        t0 = self.first_ns or 0
+        return {**change.as_dict(), 'found_s': (change.stamp_ns - t0) / 1e9,
+                'before_s': (change.before_ns - t0) / 1e9, 'after_s': (change.after_ns - t0) / 1e9}
 
     def report_data(self, summary: dict, truth_kappa1: float | None) -> ReportData:
         """Everything the report draws (see :mod:`radist_ros.offline.analysis`)."""
@@ -173,12 +180,16 @@ class Replay:
 
 
 def _truth_kappa1(bag: Path) -> float | None:
-    """kappa1 from the simulator's ``<bag>.truth.json`` beside the bag, when there is one."""
+    """kappa1 of the lens the flight ends with, from the simulator's ``<bag>.truth.json``
+    beside the bag (after its lens change, if it has one), when there is one.
+    """
     path = truth_path(bag)
     if not path.exists():
         return None
     try:
-        return float(json.loads(path.read_text())['kappa1'])
+        truth = json.loads(path.read_text())
+        change = truth.get('change')
+        return float(change['kappa1_after'] if change else truth['kappa1'])
     except (ValueError, KeyError, TypeError):
         return None
 

@@ -77,6 +77,9 @@ def _kappa_plot(data: ReportData) -> bytes:
                 label='distortion detected')
         if data.truth_kappa1 is not None:
             ax.axhline(data.truth_kappa1, color='k', linestyle=':', label='truth')
+        for i, t_change in enumerate(data.lens_change_times_s):
+            ax.axvline(t_change, color='C1', linestyle='--',
+                       label='lens change: window restarted' if i == 0 else None)
         if np.isfinite(data.kappa1_to_corner_px) and data.kappa1_to_corner_px != 0:
             factor = data.kappa1_to_corner_px
             second = ax.secondary_yaxis('right', functions=(lambda x: x * factor,
@@ -150,6 +153,13 @@ def _table(summary: dict) -> str:
                  f'{_fmt(est["kappa1_std"])}, {est["pairs"]} pairs, corner '
                  f'{_fmt(est["corner_distortion_px"])} px, test passed {est["test_passed"]}'
                  f'</td></tr>')
+    for change in summary.get('lens_changes', []):
+        rows += (f'<tr><th>lens change</th><td>corner {_fmt(change["corner_before_px"])} px '
+                 f'-> {_fmt(change["corner_after_px"])} px (kappa1 '
+                 f'{_fmt(change["kappa1_before"])} -> {_fmt(change["kappa1_after"])}), between '
+                 f'the keyframes at {change["before_s"]:.2f} s and {change["after_s"]:.2f} s; '
+                 f'found at {change["found_s"]:.2f} s (CUSUM {_fmt(change["statistic"])}); the '
+                 f'estimates after it use the new lens only</td></tr>')
     flight = summary.get('flight_estimate')
     if flight:
         rows += (f'<tr><th>all strips combined</th><td>kappa1 {_fmt(flight["kappa1"])} +- '

@@ -94,6 +94,10 @@ class FlightSpec:
     pose_origin: str = 'ground'
     texture_contrast: float = 1.0
     line_delay_us: float = 0.0
+    # a lens that changes in flight (a knock, a hard landing): frames from this index on are
+    # imaged with corner_px_after (px at the corner, paper sign); None: one lens throughout
+    change_at_frame: int | None = None
+    corner_px_after: float = 0.0
 
     @property
     def strip_spacing_m(self) -> float:
@@ -112,6 +116,12 @@ class FlightSpec:
         if self.kappa1 is not None:
             return float(self.kappa1)
         return kappa1_from_corner_px(self.corner_px or 0.0, self.width, self.height, self.K)
+
+    def kappa1_after_change(self) -> float | None:
+        """kappa1 (paper convention) of the frames from ``change_at_frame`` on, or None."""
+        if self.change_at_frame is None:
+            return None
+        return kappa1_from_corner_px(self.corner_px_after, self.width, self.height, self.K)
 
 
 def _smooth_noise(rng: np.random.Generator, times_s: np.ndarray, knot_s: float,
@@ -260,8 +270,14 @@ class Flight:
         x = (u - spec.K[0, 2]) / spec.focal_px
         y = (v - spec.K[1, 2]) / spec.focal_px
         r2 = x**2 + y**2
-        scale = 1.0 + self.kappa1 * r2 + spec.kappa2 * r2**2
-        self._rays = np.stack([x * scale, y * scale, np.ones_like(x)], axis=-1).reshape(-1, 3)
+
+        def rays(kappa1):
+            scale = 1.0 + kappa1 * r2 + spec.kappa2 * r2**2
+            return np.stack([x * scale, y * scale, np.ones_like(x)], axis=-1).reshape(-1, 3)
+
+        self._rays = rays(self.kappa1)
+        after = spec.kappa1_after_change()
+        self._rays_after = rays(after) if after is not None else self._rays
 
     def _ground_height(self, east: np.ndarray, north: np.ndarray) -> np.ndarray:
         col = ((east - self.x0) / self.height_cell_m).astype(np.float32)
@@ -278,7 +294,8 @@ class Flight:
         # shutter)
         centre = self.position(self.image_times_s[index]
                                + rows * spec.line_delay_us * 1e-6)[:, None, :]
-        rays = self._rays @ rot.T
+        changed = spec.change_at_frame is not None and index >= spec.change_at_frame
+        rays = (self._rays_after if changed else self._rays) @ rot.T
         dz = rays[:, 2].reshape(spec.height, spec.width)
         dx = rays[:, 0].reshape(spec.height, spec.width)
         dy = rays[:, 1].reshape(spec.height, spec.width)
@@ -340,7 +357,23 @@ class Flight:
             'strips': spec.strips,
             'turn_frames': self.turn_frames(),
             'spec': asdict(spec),
+            'change': self._change_truth(),
         }
+
+    def _change_truth(self) -> dict | None:
+        """Where the lens changes and to what, or None: the truth of a change test."""
+        spec = self.spec
+        after = spec.kappa1_after_change()
+        if after is None:
+            return None
+        index = spec.change_at_frame
+        return {'at_frame': index,
+                'stamp_ns': T0_NS + int(round(self.image_times_s[index] * 1e9))
+                if index < len(self.image_times_s) else None,
+                'kappa1_after': after,
+                'corner_distortion_px_after': spec.corner_px_after,
+                'k1_opencv_after': opencv_k1_from_kappa1(after, spec.width, spec.height,
+                                                         spec.K)}
 
 
 IMAGE_TOPIC = '/camera/image_raw'

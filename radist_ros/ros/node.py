@@ -55,7 +55,7 @@ from ..bags.messages import (
 from ..core.frame_gaps import FrameGaps
 from ..core.params import SPECS, ParamsError, ParamSpec, check_value, make_params
 from ..core.pipeline import Pipeline
-from ..core.records import Estimate, PairRecord, Rejection
+from ..core.records import Estimate, LensChangeRecord, PairRecord, Rejection
 from .qos import MODES, FollowingSubscription
 
 POSE_CLASSES = {'pose': (PoseStamped, 'geometry_msgs/msg/PoseStamped'),
@@ -94,6 +94,7 @@ LOG_THROTTLE_S = 5.0
 QOS_FOLLOW_PERIOD_S = 0.2  # how often the subscriptions look at their publishers
 IMAGE_DEPTH = 5            # the sensor-data depth; the worker's queue bounds the rest
 HELD_FRAMES = 32           # decoded frames waiting for the first CameraInfo (1.2 MB each)
+LENS_CHANGE_HOLD_S = 30.0  # /diagnostics says WARN this long after a lens change
 CAMERA_INFO_DEPTH = 10     # only the newest CameraInfo is used, so a short queue loses nothing
 
 
@@ -140,6 +141,9 @@ class MonitorNode(Node):
         self._lost_reported = self._dds_lost_reported = 0
         self._rejections: Counter[str] = Counter()
         self._last_rejection = ''
+        self._last_change: LensChangeRecord | None = None
+        self._last_change_wall_ns = 0
+        self._lens_changes = 0
         self._pipe_stats = self._pipeline_stats()
         self._last_input = {'image': None, 'pose': None, 'camera_info': None}
         self._latency_s = deque(maxlen=50)
@@ -321,11 +325,20 @@ class MonitorNode(Node):
                 if isinstance(event, Rejection):
                     self._rejections[event.reason] += 1
                     self._last_rejection = event.reason
+                elif isinstance(event, LensChangeRecord):
+                    self._last_change, self._last_change_wall_ns = event, time.monotonic_ns()
+                    self._lens_changes += 1
         for event in events:
             if isinstance(event, Rejection):
                 self.get_logger().warning(
                     f'frame at {event.stamp_ns / 1e9:.3f} s (stamp) rejected: {event.reason}',
                     throttle_duration_sec=LOG_THROTTLE_S)
+            elif isinstance(event, LensChangeRecord):
+                self.get_logger().warning(
+                    f'lens change: corner {event.corner_before_px:.2f} px -> '
+                    f'{event.corner_after_px:.2f} px between the frames stamped '
+                    f'{event.before_ns / 1e9:.3f} s and {event.after_ns / 1e9:.3f} s; window '
+                    f'restarted there (CUSUM {event.statistic:.1f})')
             elif isinstance(event, PairRecord):
                 msg = RelativeOrientation()
                 fill_relative_orientation_msg(msg, event)
@@ -377,6 +390,9 @@ class MonitorNode(Node):
             self._rejections.clear()
             last_rejection = self._last_rejection
             latency_s = sorted(self._latency_s)
+            change, changes = self._last_change, self._lens_changes
+            recent_change = change is not None and \
+                now - self._last_change_wall_ns < LENS_CHANGE_HOLD_S * 1e9
             lost, period_s, steady = self._gaps.lost, self._gaps.period_s, self._gaps.steady
             lost_new = lost - self._lost_reported if steady else 0
             self._lost_reported = lost
@@ -388,6 +404,10 @@ class MonitorNode(Node):
                 k for k in stale if k != 'camera_info'), *problems])
         elif problems:
             level, text = DiagnosticStatus.WARN, '; '.join(problems)
+        elif recent_change:
+            level, text = DiagnosticStatus.WARN, (
+                f'lens changed in flight: corner {change.corner_before_px:.1f} px -> '
+                f'{change.corner_after_px:.1f} px; the window restarted at the change')
         elif est is not None and est.detected:
             level, text = DiagnosticStatus.WARN, (
                 f'radial distortion detected: kappa1 {est.kappa1:.4g} +- {est.kappa1_std:.2g}, '
@@ -416,6 +436,11 @@ class MonitorNode(Node):
             'method': est.method if est else 'none',
             'latency_ms': f'{1000 * latency_s[len(latency_s) // 2]:.0f}' if latency_s else 'none',
             'stale_inputs': ','.join(stale),
+            'lens_changes': changes,
+            'last_lens_change': (f'corner {change.corner_before_px:.2f} -> '
+                                 f'{change.corner_after_px:.2f} px between stamps '
+                                 f'{change.before_ns / 1e9:.3f} and {change.after_ns / 1e9:.3f} s'
+                                 if change else 'none'),
         }
         for role, sub in self._inputs.items():
             values[f'qos.{role}'] = f'{sub.topic} {sub.describe_qos()} ({sub.mode}), ' \

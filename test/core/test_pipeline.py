@@ -1,4 +1,7 @@
-"""The pipeline: frames wait for poses, every rejection reason, events, and whole strips."""
+"""The pipeline: frames wait for poses, every rejection reason, events, whole strips, and a
+lens that changes in flight."""
+
+import heapq
 
 import numpy as np
 import pytest
@@ -12,7 +15,14 @@ from radist_ros.core.conventions import (
 )
 from radist_ros.core.params import make_params
 from radist_ros.core.pipeline import Pipeline
-from radist_ros.core.records import Camera, Estimate, PairData, PairRecord, Rejection
+from radist_ros.core.records import (
+    Camera,
+    Estimate,
+    LensChangeRecord,
+    PairData,
+    PairRecord,
+    Rejection,
+)
 from radist_ros.offline.simulate import NADIR_NORTH_UP, Flight, FlightSpec
 
 S = 1_000_000_000
@@ -98,15 +108,22 @@ def run_in_memory(spec, params=None, on_pair=None, published_rotation=None, pipe
     if pipes is not None:
         pipes.append(pipe)
     events = []
-    for (stamp, position, rot), t_s in zip(flight.poses(), flight.pose_times_s, strict=True):
-        if published_rotation is not None:
-            rot = published_rotation(t_s, rot)
-        if not attitude_known:
-            rot = NADIR_NORTH_UP
-        events += pipe.add_pose(stamp, position, quaternion_xyzw_from_matrix(rot),
-                                attitude_known)
-    for stamp, gray in flight.images():
-        events += pipe.add_image(stamp, gray)
+
+    def poses():
+        for (stamp, position, rot), t_s in zip(flight.poses(), flight.pose_times_s,
+                                               strict=True):
+            if published_rotation is not None:
+                rot = published_rotation(t_s, rot)
+            yield stamp, 0, (position, NADIR_NORTH_UP if not attitude_known else rot)
+
+    # in stamp order, as a bag plays them (the pose buffer spans POSE_SPAN_S)
+    images = ((stamp, 1, gray) for stamp, gray in flight.images())
+    for stamp, kind, item in heapq.merge(poses(), images, key=lambda e: e[:2]):
+        if kind == 0:
+            events += pipe.add_pose(stamp, item[0], quaternion_xyzw_from_matrix(item[1]),
+                                    attitude_known)
+        else:
+            events += pipe.add_image(stamp, item)
     return flight, events + pipe.flush()
 
 
@@ -287,3 +304,33 @@ def test_a_yaw_jump_of_the_published_attitude_does_not_end_the_strip():
     strips, pairs, last = strips_and_last(events)
     assert strips == 1 and pairs >= (spec.frames - 1) // 2  # every pair kept
     assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('corner_after_px', [None, 15.0])
+def test_a_lens_change_is_found_where_it_happened(corner_after_px):
+    """10 px, then a knock to 15 px at frame 26 of 50: one change, placed in the pair holding
+    it or the next one (so the new window keeps no image of the old lens), found within 6
+    keyframes, and the estimate after it is of the new lens alone.
+    The same flight without the knock raises no alarm."""
+    change = {} if corner_after_px is None else dict(change_at_frame=26,
+                                                     corner_px_after=corner_after_px)
+    spec = FlightSpec(**{**SMALL, 'frames': 50}, corner_px=10.0, seed=5, **change)
+    flight, events = run_in_memory(spec)
+    changes = [e for e in events if isinstance(e, LensChangeRecord)]
+    estimates = [e for e in events if isinstance(e, Estimate)]
+    if corner_after_px is None:
+        assert changes == [] and 'since_change' not in estimates[-1].method
+        return
+    truth = flight.truth()['change']
+    assert len(changes) == 1
+    found = changes[0]
+    assert found.before_ns <= truth['stamp_ns'] <= found.after_ns
+    keyframe_stamps = sorted({e.stamp_ns for e in estimates})
+    delay = keyframe_stamps.index(found.stamp_ns) - keyframe_stamps.index(found.after_ns)
+    assert 0 < delay <= 6
+    assert found.corner_before_px == pytest.approx(10.0, rel=0.1)
+    assert found.corner_after_px == pytest.approx(15.0, rel=0.1)
+    last = estimates[-1]
+    assert last.method.endswith('/since_change')
+    assert last.kappa1 == pytest.approx(truth['kappa1_after'], rel=TOL['strip_rel'])

@@ -131,3 +131,24 @@ def test_replay_body_pose_types_with_the_px4_mount(tmp_path, small_flight, pose_
     assert got['kappa1'] == pytest.approx(ref['kappa1'], rel=TOL['mount_rel'])
     assert got['kappa1'] == pytest.approx(small_flight.kappa1, rel=TOL['degraded_rel'])
     assert got['method'] == ref['method'] and got['frames_used'] == ref['frames_used']
+
+
+def test_a_lens_change_in_the_summary_report_and_estimate(tmp_path, capsys):
+    """A knock from 10 to 15 px at frame 26 of 50: the summary lists the change (seconds from
+    the start), the estimate and the truth are of the new lens, the report shows it."""
+    bag = tmp_path / 'knock'
+    assert main(['simulate', '--out', str(bag), '--frames', '50', '--corner-px', '10',
+                 '--change-at-frame', '26', '--corner-px-after', '15', '--seed', '5',
+                 '--storage', 'sqlite3']) == 0
+    truth = json.loads((tmp_path / 'knock.truth.json').read_text())['change']
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out'), '--quiet']) == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    (change,) = summary['lens_changes']
+    assert change['before_s'] <= 26.5 <= change['after_s'] < change['found_s']  # within a pair
+    assert summary['truth_kappa1'] == truth['kappa1_after']
+    assert summary['kappa1'] == pytest.approx(truth['kappa1_after'], rel=TOL['strip_rel'])
+    assert summary['flight_estimate']['kappa1'] == pytest.approx(truth['kappa1_after'],
+                                                                 rel=TOL['strip_rel'])
+    assert summary['method'].endswith('/since_change')
+    assert 'lens change between' in capsys.readouterr().out
+    assert 'lens change</th>' in (tmp_path / 'out' / 'report.html').read_text()

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 from conftest import SMALL, TOL
 
-from radist_ros.core.conventions import tilt_from_nadir_rad
-from radist_ros.offline.simulate import Flight, FlightSpec
+from radist_ros.core.conventions import corner_distortion_px, tilt_from_nadir_rad
+from radist_ros.offline.simulate import T0_NS, Flight, FlightSpec
 
 
 def spec(**kw):
-    return FlightSpec(corner_px=8.0, seed=5, **{**SMALL, **kw})
+    return FlightSpec(**{'corner_px': 8.0, 'seed': 5, **SMALL, **kw})
 
 
 def test_defaults_publish_the_true_path():
@@ -46,3 +46,19 @@ def test_low_contrast_texture():
     plain, faint = Flight(spec()), Flight(spec(texture_contrast=0.3))
     assert np.std(faint.texture) == pytest.approx(0.3 * np.std(plain.texture),
                                                 rel=TOL['texture_rel'])
+
+
+def test_a_lens_that_changes_at_a_frame():
+    """Frames before ``change_at_frame`` are imaged through the first lens, the rest through
+    the second; the truth gives both and where the change is."""
+    plain = Flight(spec(corner_px=10.0))
+    changed = Flight(spec(corner_px=10.0, change_at_frame=5, corner_px_after=15.0))
+    rng_a, rng_b = np.random.default_rng(0), np.random.default_rng(0)
+    assert np.array_equal(plain.render(4, rng_a), changed.render(4, rng_b))
+    assert not np.array_equal(plain.render(5, rng_a), changed.render(5, rng_b))
+    truth = changed.truth()['change']
+    assert truth['at_frame'] == 5 and truth['corner_distortion_px_after'] == 15.0
+    assert truth['stamp_ns'] == T0_NS + int(round(changed.image_times_s[5] * 1e9))
+    assert corner_distortion_px(truth['kappa1_after'], 640, 480, changed.spec.K) == \
+        pytest.approx(15.0, abs=TOL['geometry'])
+    assert plain.truth()['change'] is None

@@ -75,7 +75,7 @@ def monitor_graph(**parameters):
             yield node, probe
         finally:
             executor.shutdown()
-            thread.join(timeout=5)
+            thread.join(timeout=30)  # a busy CPU: destroying nodes under a spin raises
             node.destroy_node()
             probe.node.destroy_node()
             ctx.try_shutdown()
@@ -397,3 +397,24 @@ def test_frames_wait_for_the_first_camera_info():
         time.sleep(0.2)
         assert node._pipeline.frames_received == 0
         assert wait_until(lambda: node._pipeline.frames_received == 1, 10)
+
+
+def test_a_lens_change_in_flight_is_published(tmp_path):
+    """10 px, then 15 px from frame 26 of 50: /diagnostics counts the change and says WARN
+    with it, the estimates after it say since_change and are of the new lens."""
+    from conftest import SMALL
+
+    flight = Flight(FlightSpec(**{**SMALL, 'frames': 50}, corner_px=10.0, seed=5,
+                               change_at_frame=26, corner_px_after=15.0))
+    bag = write_flight_bag(flight, tmp_path / 'knock')
+    with monitor_graph(diagnostics_period_s=0.2) as (node, probe):
+        play_and_settle(node, probe, bag, rate=5.0, frames=50)
+        assert wait_until(lambda: probe.last_diag_values().get('lens_changes') == '1', 10)
+        status = probe.diagnostics[-1].status[0]
+        assert status.level == DiagnosticStatus.WARN and 'lens changed in flight' in \
+            status.message
+        assert probe.last_diag_values()['last_lens_change'].startswith('corner 10.')
+        last = probe.estimates[-1]
+        assert last.method.endswith('/since_change')
+        assert last.kappa1 == pytest.approx(flight.truth()['change']['kappa1_after'],
+                                            rel=TOL['strip_rel'])
