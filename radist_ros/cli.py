@@ -41,12 +41,9 @@ def _simulate(args) -> int:
                       corner_px_after=args.corner_px_after or 0.0)
     if (args.change_at_frame is None) != (args.corner_px_after is None):
         raise UserError('a lens change needs both --change-at-frame and --corner-px-after')
-    if args.change_at_frame is not None and not 1 <= args.change_at_frame:
-        raise UserError('--change-at-frame must be at least 1 (the first frame is 0)')
-    if spec.frames < 3:
-        raise UserError('--frames must be at least 3')
-    if spec.strips < 1:
-        raise UserError('--strips must be at least 1')
+    if args.change_at_frame is not None and args.change_at_frame >= args.frames:
+        raise UserError(f'--change-at-frame {args.change_at_frame} is past the last frame '
+                        f'({args.frames - 1})')
     if args.compressed and args.encoding not in (None, 'jpeg'):
         raise UserError('--compressed means --encoding jpeg; give one of them')
     encoding = 'jpeg' if args.compressed else (args.encoding or 'mono8')
@@ -212,11 +209,47 @@ class UserError(Exception):
     """A mistake in the command line that the user can fix."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """A bad command line is one line on stderr and exit status 2 (the usage is in --help)."""
+
+    def error(self, message: str):
+        self.exit(2, f'{self.prog}: error: {message} (see {self.prog} --help)\n')
+
+
 def _positive(text: str) -> float:
-    value = float(text)
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'must be a positive number, got {text!r}') from None
     if not math.isfinite(value) or value <= 0:
         raise argparse.ArgumentTypeError(f'must be a positive number, got {text}')
     return value
+
+
+def _within(low: float, high: float, kind=float):
+    """An argparse type: a finite ``kind`` (float or int) in [low, high], checked up front."""
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            what = 'an integer' if kind is int else 'a number'
+            raise argparse.ArgumentTypeError(f'must be {what} in {parse.range_text}, got '
+                                             f'{text!r}') from None
+        if not math.isfinite(value) or not low <= value <= high:
+            raise argparse.ArgumentTypeError(f'must be in {parse.range_text}, got {text}')
+        return value
+    parse.range_text = f'[{low}, {high}]' if kind is int else f'[{low:g}, {high:g}]'
+    return parse
+
+
+def _state_ranges(parser: argparse.ArgumentParser) -> None:
+    """Append each ranged option's range to its help, so --help states every range."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                _state_ranges(child)
+        elif hasattr(action.type, 'range_text'):
+            action.help = f'{action.help or ""} (range {action.type.range_text})'.strip()
 
 
 def _topic_options(parser: argparse.ArgumentParser) -> None:
@@ -228,9 +261,9 @@ def _topic_options(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='radist', description='Monitor a UAV camera\'s radial '
+    parser = _Parser(prog='radist', description='Monitor a UAV camera\'s radial '
                                      'lens distortion from its image strips. ' + CONVENTION_HELP)
-    sub = parser.add_subparsers(dest='command', required=True)
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
 
     sim = sub.add_parser('simulate', help='render a simulated strip into a rosbag2',
                          description='Render a UAV strip over textured terrain through a camera '
@@ -238,45 +271,61 @@ def build_parser() -> argparse.ArgumentParser:
                          'Camera 1280x960, f = 1100 px, 80 m above ground, yaw north-up. '
                          + CONVENTION_HELP)
     sim.add_argument('--out', required=True, help='bag directory to create')
-    sim.add_argument('--kappa1', type=float, help='true kappa1 (paper convention)')
-    sim.add_argument('--corner-px', type=float, help='true corner distortion in px '
+    sim.add_argument('--kappa1', type=_within(-0.25, 0.25), help='true kappa1 (paper convention)')
+    sim.add_argument('--corner-px', type=_within(-100, 100), help='true corner distortion in px '
                      '(default 15 when --kappa1 is not given)')
-    sim.add_argument('--frames', type=int, default=25, help='images in the strip (default 25; '
+    sim.add_argument('--frames', type=_within(3, 2000, int),
+                     default=25, help='images in the strip (default 25; '
                      'consecutive images overlap 85 %%, the monitor keeps every other one)')
-    sim.add_argument('--heading-deg', type=float, default=0.0, help='compass heading of the '
+    sim.add_argument('--heading-deg', type=_within(-360, 360),
+                     default=0.0, help='compass heading of the '
                      'flight, deg (0 north = image up, 90 east = image right)')
-    sim.add_argument('--attitude-noise-deg', type=float, default=0.1, help='how much the true '
+    sim.add_argument('--attitude-noise-deg', type=_within(0, 10),
+                     default=0.1, help='how much the true '
                      'attitude wanders, deg 1-sigma per axis')
-    sim.add_argument('--attitude-error-deg', type=float, default=0.05, help='error of the '
+    sim.add_argument('--attitude-error-deg', type=_within(0, 10),
+                     default=0.05, help='error of the '
                      'published attitude, deg 1-sigma per axis')
-    sim.add_argument('--relief-m', type=float, default=2.0, help='terrain relief amplitude, m')
-    sim.add_argument('--seed', type=int, default=0)
-    sim.add_argument('--strips', type=int, default=1, help='parallel strips flown as a '
+    sim.add_argument('--relief-m', type=_within(0, 20),
+                     default=2.0, help='terrain relief amplitude, m')
+    sim.add_argument('--seed', type=_within(0, 2**32 - 1, int), default=0)
+    sim.add_argument('--strips', type=_within(1, 20, int),
+                     default=1, help='parallel strips flown as a '
                      'lawnmower, joined by banked half-circle turns (default 1)')
-    sim.add_argument('--turn-bank-deg', type=float, default=25.0, help='bank of the camera in '
+    sim.add_argument('--turn-bank-deg', type=_within(0, 60),
+                     default=25.0, help='bank of the camera in '
                      'the turns, deg (default 25)')
-    sim.add_argument('--pitch-deg', type=float, default=0.0, help='steady nose-up tilt of the '
+    sim.add_argument('--pitch-deg', type=_within(-30, 30),
+                     default=0.0, help='steady nose-up tilt of the '
                      'camera (fixed wing), deg (default 0)')
-    sim.add_argument('--roll-deg', type=float, default=0.0, help='amplitude of a roll '
+    sim.add_argument('--roll-deg', type=_within(0, 30), default=0.0, help='amplitude of a roll '
                      'oscillation about the flight direction (8 s period), deg (default 0)')
-    sim.add_argument('--gps-noise-m', type=float, default=0.0, help='GPS noise of the published '
+    sim.add_argument('--gps-noise-m', type=_within(0, 50),
+                     default=0.0, help='GPS noise of the published '
                      'positions, m per axis, varying over seconds (default 0)')
-    sim.add_argument('--gps-alt-drift-m', type=float, default=0.0, help='published altitude '
+    sim.add_argument('--gps-alt-drift-m', type=_within(-500, 500),
+                     default=0.0, help='published altitude '
                      'drifting by this much over the flight, m (default 0)')
     sim.add_argument('--pose-origin', choices=('ground', 'first_camera'), default='ground',
                      help='pose frame origin: on the ground below the first camera, or at it '
                      '(as VIO odometry starts)')
-    sim.add_argument('--frame-overlap', type=float, default=0.85, help='forward overlap of '
+    sim.add_argument('--frame-overlap', type=_within(0.3, 0.95),
+                     default=0.85, help='forward overlap of '
                      'consecutive images (default 0.85; photo surveys 0.6-0.7)')
-    sim.add_argument('--frame-period-s', type=float, default=1.0, help='time between images, s')
-    sim.add_argument('--texture-contrast', type=float, default=1.0, help='terrain contrast '
+    sim.add_argument('--frame-period-s', type=_within(0.01, 60),
+                     default=1.0, help='time between images, s')
+    sim.add_argument('--texture-contrast', type=_within(0.05, 5),
+                     default=1.0, help='terrain contrast '
                      'factor (below 1: low-texture fields)')
-    sim.add_argument('--line-delay-us', type=float, default=0.0, help='rolling shutter: '
+    sim.add_argument('--line-delay-us', type=_within(0, 1000),
+                     default=0.0, help='rolling shutter: '
                      'readout delay per image row, microseconds (0: global shutter; about '
                      '30 for a consumer drone camera at 1280x960)')
-    sim.add_argument('--change-at-frame', type=int, help='the lens changes at this frame index '
+    sim.add_argument('--change-at-frame', type=_within(1, 2000, int),
+                     help='the lens changes at this frame index '
                      '(0 = first frame; with --corner-px-after): a knock in flight')
-    sim.add_argument('--corner-px-after', type=float, help='corner distortion in px (paper sign) '
+    sim.add_argument('--corner-px-after', type=_within(-100, 100),
+                     help='corner distortion in px (paper sign) '
                      'of the frames from --change-at-frame on; the truth file gives both lenses')
     sim.add_argument('--storage', choices=bagio.STORAGES, default='mcap', help='rosbag2 mcap or '
                      'sqlite3 folder, or a ROS 1 .bag file (default mcap)')
@@ -299,7 +348,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument('--params', help='ROS 2 parameter file (config/monitor.yaml layout)')
     rep.add_argument('--out', help='output folder (default out/<bag name>; with several bags '
                      'the root of one folder per bag, default out)')
-    rep.add_argument('--jobs', type=int, default=1, help='bags processed in parallel (default 1)')
+    rep.add_argument('--jobs', type=_within(1, 256, int),
+                     default=1, help='bags processed in parallel (default 1)')
     rep.add_argument('--write-bag', metavar='OUT', help='write /radist/estimate, '
                      '/radist/relative_orientation and /radist/detected (radist_msgs types) as '
                      'a rosbag2 (mcap) at OUT; with several bags, at <bag folder>/OUT')
@@ -340,11 +390,14 @@ def build_parser() -> argparse.ArgumentParser:
                          'XMP attitude. Capture times (EXIF DateTimeOriginal) are taken as UTC.')
     imp.add_argument('folder')
     imp.add_argument('--out', required=True, help='bag to create')
-    imp.add_argument('--width', type=int, help='resize to this width in px (default: keep the '
+    imp.add_argument('--width', type=_within(64, 10000, int),
+                     help='resize to this width in px (default: keep the '
                      'original JPEG bytes)')
-    imp.add_argument('--sensor-width-mm', type=_positive, help='sensor width, mm (overrides '
+    imp.add_argument('--sensor-width-mm', type=_within(0.5, 100),
+                     help='sensor width, mm (overrides '
                      'EXIF and the table)')
-    imp.add_argument('--ground-alt-m', type=float, help='ground altitude in the GPS altitude '
+    imp.add_argument('--ground-alt-m', type=_within(-1000, 10000),
+                     help='ground altitude in the GPS altitude '
                      'reference, m (default: first photo altitude minus its DJI '
                      'RelativeAltitude)')
     imp.add_argument('--storage', choices=bagio.STORAGES, default='mcap')
@@ -363,15 +416,18 @@ def build_parser() -> argparse.ArgumentParser:
                          'live ROS 2 topics with the original timing, like ros2 bag play. '
                          'ROS options after --ros-args.')
     ply.add_argument('bag')
-    ply.add_argument('--rate', type=_positive, default=1.0, help='speed factor (default 1)')
+    ply.add_argument('--rate', type=_within(0.001, 1000),
+                     default=1.0, help='speed factor (default 1)')
     ply.add_argument('--topics', nargs='+', help='only these topics')
     ply.add_argument('--loop', action='store_true', help='start again at the end')
-    ply.add_argument('--wait-s', type=float, default=2.0, help='wait up to this long for every '
+    ply.add_argument('--wait-s', type=_within(0, 3600),
+                     default=2.0, help='wait up to this long for every '
                      'topic to have a subscriber before playing (s, default 2)')
     ply.add_argument('--reliability', choices=('reliable', 'best_effort'), default='reliable',
                      help='QoS of the publishers: reliable (default, as ros2 bag play) or '
                      'best_effort (as most camera drivers and MAVROS)')
     ply.set_defaults(func=_play)
+    _state_ranges(parser)
     return parser
 
 

@@ -1,5 +1,6 @@
 """The radist command line: help, argument errors and user errors as one line, exit codes."""
 
+import argparse
 import subprocess
 import sys
 
@@ -50,7 +51,37 @@ def test_bad_arguments_exit_2_with_the_usage():
 def test_a_lens_change_needs_both_options(tmp_path, capsys):
     assert main(['simulate', '--out', str(tmp_path / 'b'), '--change-at-frame', '5']) == 1
     assert 'needs both --change-at-frame and --corner-px-after' in capsys.readouterr().err
-    assert main(['simulate', '--out', str(tmp_path / 'b'), '--change-at-frame', '0',
-                 '--corner-px-after', '5']) == 1
-    assert 'at least 1' in capsys.readouterr().err
+    assert main(['simulate', '--out', str(tmp_path / 'b'), '--frames', '10',
+                 '--change-at-frame', '10', '--corner-px-after', '5']) == 1
+    assert 'past the last frame (9)' in capsys.readouterr().err
     assert not (tmp_path / 'b').exists()
+
+
+def _ranged_options(parser):
+    """(command, option, type) of every option with a stated range, found in the parser."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for command, child in sub.choices.items():
+        for action in child._actions:
+            if hasattr(action.type, 'range_text'):
+                yield command, action.option_strings[0], action.type
+
+
+BASE = {'simulate': ['--out', '{tmp}/bag'], 'replay': ['{tmp}/missing_bag', '--out', '{tmp}/o'],
+        'import-images': ['{tmp}', '--out', '{tmp}/bag'], 'play': ['{tmp}/missing_bag'],
+        'from-orientation': ['{tmp}/t.csv', '--focal', '1', '--baseline', '1']}
+
+
+def test_every_numeric_option_refuses_bad_values_in_one_line(tmp_path, capsys):
+    """Fuzz: out of range, NaN, infinite, negative and huge values of every ranged option of
+    every command: exit 2, one line on stderr naming the option and its range, no output."""
+    options = list(_ranged_options(build_parser()))
+    assert {c for c, _, _ in options} >= {'simulate', 'replay', 'import-images', 'play'}
+    for command, option, kind in options:
+        base = [a.format(tmp=tmp_path) for a in BASE[command]]
+        for value in ('nan', 'inf', '-1e9', '1e12', 'x'):
+            with pytest.raises(SystemExit) as done:
+                main([command, *base, f'{option}={value}'])
+            lines = capsys.readouterr().err.strip().splitlines()
+            assert done.value.code == 2 and len(lines) == 1, (command, option, value, lines)
+            assert option in lines[0] and kind.range_text in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing written anywhere

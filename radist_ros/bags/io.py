@@ -3,7 +3,10 @@
 Errors from the storage layers are translated into :class:`BagError` with what and where.
 """
 
+import os
+import shutil
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,14 +62,20 @@ def header_msg(stamp_ns: int, frame_id: str):
 def _pixels(gray: np.ndarray, encoding: str) -> tuple[np.ndarray, int]:
     """``gray`` laid out in ``encoding`` (uint8 rows), and the bytes per pixel.
 
-    mono16 scales by 257 (full range); colour encodings repeat the grey value; the Bayer
-    encodings sample the grey image through the mosaic (every site carries the grey value).
+    mono16 / 16UC1 scale by 257 (full range); colour encodings repeat the grey value; the
+    Bayer encodings sample the grey image through the mosaic (every site carries the grey
+    value); the 4:2:2 encodings carry it as Y with neutral chroma (128).
     """
-    if encoding == 'mono16':
+    enc = encoding.lower()
+    if enc in ('mono16', '16uc1'):
         return (gray.astype('<u2') * 257).view(np.uint8).reshape(gray.shape[0], -1), 2
-    if encoding in ('mono8',) or encoding.startswith('bayer_'):
+    if enc in ('mono8', '8uc1') or enc.startswith('bayer_'):
         return gray, 1
-    channels = 4 if encoding.endswith('a8') else 3
+    if enc in ('yuv422', 'uyvy', 'yuv422_yuy2', 'yuyv'):
+        packed = np.full((gray.shape[0], gray.shape[1], 2), 128, np.uint8)
+        packed[:, :, 1 if enc in ('yuv422', 'uyvy') else 0] = gray
+        return packed.reshape(gray.shape[0], -1), 2
+    channels = 4 if enc.endswith('a8') else 3
     return np.repeat(gray[:, :, None], channels, axis=2).reshape(gray.shape[0], -1), channels
 
 
@@ -143,29 +152,52 @@ class BagWriter:
     (rosbags Jazzy) messages. ``storage`` is ``mcap`` or ``sqlite3`` (rosbag2 folder) or
     ``ros1`` (a ROS 1 ``.bag`` file; messages are migrated to the Noetic definitions, e.g.
     CameraInfo ``d``/``k`` become ``D``/``K`` and headers get ``seq``).
+
+    The bag is written under a hidden folder beside ``path`` and renamed into place when the
+    ``with`` block ends without an error; after an error nothing is left, so a failed or
+    interrupted run never leaves half a bag that blocks the next one.
     """
 
     def __init__(self, path: str | Path, storage: str = 'mcap', typestore=TYPESTORE):
         if storage not in STORAGES:
             raise BagError(f'unknown storage {storage!r} ({", ".join(STORAGES)})')
-        if Path(path).exists():
+        self.path = Path(path)
+        if self.path.exists():
             raise BagError(f'{path} exists already')
         self._ros1 = storage == 'ros1'
+        self._storage = storage
         self._typestore = typestore
-        if self._ros1:
-            self._writer = Writer1(Path(path))
-        else:
-            plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
-            self._writer = Writer(Path(path), version=9, storage_plugin=plugin)
+        self._partial_dir: Path | None = None
+        self._writer = None
         self._connections = {}
         self._migration_cache: dict = {}
 
     def __enter__(self) -> 'BagWriter':
-        self._writer.open()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._partial_dir = Path(tempfile.mkdtemp(prefix=f'.{self.path.name}.', suffix='.partial',
+                                                  dir=self.path.parent))
+        partial = self._partial_dir / self.path.name  # the bag's own name inside
+        if self._ros1:
+            self._writer = Writer1(partial)
+        else:
+            plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[self._storage]
+            self._writer = Writer(partial, version=9, storage_plugin=plugin)
+        try:
+            self._writer.open()
+        except BaseException:
+            shutil.rmtree(self._partial_dir, ignore_errors=True)
+            raise
         return self
 
-    def __exit__(self, *exc) -> None:
-        self._writer.close()
+    def __exit__(self, exc_type, *exc) -> None:
+        try:
+            self._writer.close()
+            if exc_type is None:
+                if self.path.exists():
+                    raise BagError(f'{self.path} appeared while it was written')
+                os.replace(self._partial_dir / self.path.name, self.path)
+        finally:
+            shutil.rmtree(self._partial_dir, ignore_errors=True)
 
     def write(self, topic: str, msgtype: str, stamp_ns: int, msg) -> None:
         store = ROS1_TYPESTORE if self._ros1 else self._typestore

@@ -6,9 +6,12 @@ only (no ROS library is imported here); the one ROS 1 difference that matters (C
 grayscale (what the features use).
 """
 
+import re
+
 import cv2
 import numpy as np
 
+from ..core.conventions import matrix_from_quaternion_xyzw, quaternion_xyzw_from_matrix
 from ..core.records import Camera
 
 NS_PER_S = 1_000_000_000
@@ -20,18 +23,30 @@ CAMERA_INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
 UNKNOWN_ROTATION_VARIANCE = (np.pi / 2)**2
 POSE_TYPES = ('geometry_msgs/msg/PoseStamped', 'geometry_msgs/msg/PoseWithCovarianceStamped',
               'nav_msgs/msg/Odometry')
+# a pose frame named as NED (MAVROS and PX4: map_ned, odom_ned; REP-105 frames are ENU)
+NED_FRAME = re.compile(r'(^|[_/])ned($|[_/])', re.IGNORECASE)
+# ENU from NED: swap x and y, negate z (a rotation of 180 deg about (1, 1, 0) / sqrt 2)
+ENU_FROM_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+# CameraInfo distortion models whose D the prior calibration can be undistorted with (OpenCV)
+DISTORTION_MODELS = ('plumb_bob', 'rational_polynomial')
 
 _BAYER = {
     'bayer_rggb8': cv2.COLOR_BayerBG2GRAY, 'bayer_bggr8': cv2.COLOR_BayerRG2GRAY,
     'bayer_gbrg8': cv2.COLOR_BayerGR2GRAY, 'bayer_grbg8': cv2.COLOR_BayerGB2GRAY,
 }
-_CHANNELS = {'mono8': 1, 'mono16': 1, 'rgb8': 3, 'bgr8': 3, 'rgba8': 4, 'bgra8': 4,
-             **{k: 1 for k in _BAYER}}
+# bytes per pixel; 8UC1 / 16UC1 are the generic OpenCV names drivers use for mono8 / mono16
+_CHANNELS = {'mono8': 1, 'mono16': 2, '8uc1': 1, '16uc1': 2, 'rgb8': 3, 'bgr8': 3, 'rgba8': 4,
+             'bgra8': 4, **{k: 1 for k in _BAYER}}
+# packed 4:2:2: sensor_msgs 'yuv422' is UYVY (Y in the odd bytes), 'yuv422_yuy2' / 'yuyv'
+# (usb_cam's default) are YUYV (Y in the even bytes): two bytes per pixel
+_YUV422 = {'yuv422': cv2.COLOR_YUV2GRAY_UYVY, 'uyvy': cv2.COLOR_YUV2GRAY_UYVY,
+           'yuv422_yuy2': cv2.COLOR_YUV2GRAY_YUY2, 'yuyv': cv2.COLOR_YUV2GRAY_YUY2}
+_SIXTEEN_BIT = ('mono16', '16uc1')
 _COLOUR = {'rgb8': cv2.COLOR_RGB2GRAY, 'bgr8': cv2.COLOR_BGR2GRAY,
            'rgba8': cv2.COLOR_RGBA2GRAY, 'bgra8': cv2.COLOR_BGRA2GRAY}
 # sensor_msgs/Image encodings read here (and written by the simulator), and the
 # sensor_msgs/CompressedImage formats
-IMAGE_ENCODINGS = tuple(_CHANNELS)
+IMAGE_ENCODINGS = tuple(_CHANNELS) + tuple(_YUV422)
 COMPRESSED_FORMATS = ('jpeg', 'png')
 
 
@@ -59,24 +74,34 @@ def sec_nanosec(stamp_ns_: int) -> tuple[int, int]:
 
 
 def image_to_gray(msg) -> np.ndarray:
-    """sensor_msgs/Image to uint8 grayscale; checks encoding and that step/size agree."""
+    """sensor_msgs/Image to uint8 grayscale; checks encoding and that step/size agree.
+
+    16-bit images are scaled by the significant bits of the frame's largest value (a 12-bit
+    camera's 0-4095 becomes 0-255, not 0-15 as a fixed ``>> 8`` would make it); the features
+    are invariant to that per-frame gain.
+    """
     enc = msg.encoding.lower()
     if enc not in IMAGE_ENCODINGS:
-        raise ImageError('unsupported_encoding', f'unsupported image encoding {msg.encoding!r}')
+        raise ImageError('unsupported_encoding', f'unsupported image encoding {msg.encoding!r}'
+                         f' (supported: {", ".join(IMAGE_ENCODINGS)})')
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
-    bytes_per_px = 2 if enc == 'mono16' else _CHANNELS[enc]
+    bytes_per_px = 2 if enc in _YUV422 else _CHANNELS[enc]
     data = np.frombuffer(bytes(msg.data) if not isinstance(msg.data, np.ndarray) else msg.data,
                          dtype=np.uint8)
-    if width <= 0 or height <= 0 or step < width * bytes_per_px or data.size < step * height:
+    if width <= 0 or height <= 0 or step < width * bytes_per_px or data.size < step * height \
+            or (enc in _YUV422 and width % 2):
         raise ImageError('size_mismatch', f'image {width}x{height} {enc} with step {step} and '
                                           f'{data.size} bytes does not add up')
     rows = data[:step * height].reshape(height, step)[:, :width * bytes_per_px]
-    if enc == 'mono16':
+    if enc in _SIXTEEN_BIT:
         big = bool(msg.is_bigendian)
         values = rows.copy().view('>u2' if big else '<u2').reshape(height, width)
-        return (values >> 8).astype(np.uint8)
+        shift = max(int(values.max()).bit_length() - 8, 0)
+        return (values >> shift).astype(np.uint8)
+    if enc in _YUV422:
+        return cv2.cvtColor(np.ascontiguousarray(rows).reshape(height, width, 2), _YUV422[enc])
     pixels = np.ascontiguousarray(rows).reshape(height, width, bytes_per_px)
-    if enc == 'mono8':
+    if enc in ('mono8', '8uc1'):
         return pixels[:, :, 0]
     if enc in _BAYER:
         return cv2.cvtColor(pixels[:, :, 0], _BAYER[enc])
@@ -95,18 +120,38 @@ def compressed_to_gray(msg) -> np.ndarray:
 
 
 def camera_from_info(msg) -> Camera | None:
-    """Camera from sensor_msgs/CameraInfo; None when K is unset (all zero) or not usable."""
+    """Camera from sensor_msgs/CameraInfo; None when K is unset (all zero) or not usable.
+
+    A calibration in another model than :data:`DISTORTION_MODELS` (``equidistant``: a fisheye
+    lens) raises ImageError ``unsupported_distortion_model``: treating it as undistorted would
+    report the whole fisheye as a change.
+    """
     ros1 = hasattr(msg, 'K')  # ROS 1 sensor_msgs/CameraInfo spells them D, K
     K = np.asarray(msg.K if ros1 else msg.k, float).reshape(3, 3)
     if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or msg.width <= 0:
         return None
     D = np.zeros(5)
     d = np.asarray(msg.D if ros1 else msg.d, float)
-    if msg.distortion_model in ('plumb_bob', 'rational_polynomial') and d.size:
+    if d.size and np.any(d != 0) and msg.distortion_model not in DISTORTION_MODELS:
+        raise ImageError('unsupported_distortion_model',
+                         f'CameraInfo distortion model {msg.distortion_model!r} with D '
+                         f'{d.tolist()} is not supported (only {", ".join(DISTORTION_MODELS)})')
+    if msg.distortion_model in DISTORTION_MODELS and d.size:
         if not np.all(np.isfinite(d)):
             return None
         D = d[:8] if msg.distortion_model == 'rational_polynomial' else d[:5]
     return Camera(int(msg.width), int(msg.height), K, D)
+
+
+def is_ned_frame(frame_id: str) -> bool:
+    """True for a pose frame named as north-east-down (``map_ned``, ``odom_ned``...)."""
+    return bool(NED_FRAME.search(frame_id or ''))
+
+
+def pose_frame_convention(frame_id: str) -> str:
+    """How a pose in ``frame_id`` is read, in words (for logs and /diagnostics)."""
+    return 'NED by its name, turned into ENU' if is_ned_frame(frame_id) else \
+        'ENU (REP-103; a NED frame must be named *_ned)'
 
 
 def attitude_unknown(covariance) -> bool:
@@ -121,8 +166,9 @@ def attitude_unknown(covariance) -> bool:
 def pose_from_msg(msg, msgtype: str) -> tuple[int, np.ndarray, np.ndarray, bool]:
     """(stamp_ns, position_m, quaternion_xyzw, attitude_known) of PoseStamped,
     PoseWithCovarianceStamped or Odometry (the pose of ``child_frame_id`` in
-    ``header.frame_id``); ``attitude_known`` is false when the covariance says so
-    (:func:`attitude_unknown`).
+    ``header.frame_id``), in ENU; ``attitude_known`` is false when the covariance says so
+    (:func:`attitude_unknown`). A pose in a NED frame (:func:`is_ned_frame`) is turned into
+    ENU (the body frame is left as it is: the mount parameters relate the camera to it).
     """
     known = True
     if msgtype == POSE_TYPES[0]:
@@ -133,8 +179,14 @@ def pose_from_msg(msg, msgtype: str) -> tuple[int, np.ndarray, np.ndarray, bool]
     else:
         raise ValueError(f'not a pose type: {msgtype}')
     p, q = pose.position, pose.orientation
-    return (stamp_ns(msg.header), np.array([p.x, p.y, p.z], float),
-            np.array([q.x, q.y, q.z, q.w], float), known)
+    position = np.array([p.x, p.y, p.z], float)
+    quaternion = np.array([q.x, q.y, q.z, q.w], float)
+    if is_ned_frame(msg.header.frame_id):
+        position = ENU_FROM_NED @ position
+        if np.all(np.isfinite(quaternion)) and np.linalg.norm(quaternion) > 0:
+            quaternion = quaternion_xyzw_from_matrix(
+                ENU_FROM_NED @ matrix_from_quaternion_xyzw(quaternion))
+    return stamp_ns(msg.header), position, quaternion, known
 
 
 def set_stamp(time_msg, stamp_ns_: int) -> None:

@@ -44,6 +44,13 @@ CSV_COLUMNS = ('stamp_ns', 'strip', 'index_in_strip', 'bx', 'by', 'bz', 'phi_rad
                'kappa1', 'kappa1_std', 'detected')
 
 
+def _umask() -> int:
+    """The process's umask (reading it means setting it: put straight back)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_atomic(path: Path, data: str | bytes) -> None:
     """Write ``data`` to a temporary file beside ``path`` and rename it into place, so an
     interrupted run never leaves a half-written file.
@@ -53,6 +60,7 @@ def write_atomic(path: Path, data: str | bytes) -> None:
     try:
         with os.fdopen(fd, 'wb') as f:
             f.write(data.encode() if isinstance(data, str) else data)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it owner-only; follow the umask
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -91,6 +99,7 @@ class Replay:
         self.strip_estimates: list[dict] = []
         self.flight_estimate: Estimate | None = None
         self.refined: RefinedEstimate | None = None
+        self._camera_problem = ''  # why the newest CameraInfo cannot be used, or ''
 
     @property
     def pairs(self) -> list[PairRecord]:
@@ -106,7 +115,10 @@ class Replay:
         self.last_ns = time_ns
         pipe, analysis = self.pipeline, self.analysis
         if topic == topics.camera_info:
-            camera = camera_from_info(msg)
+            try:
+                camera, self._camera_problem = camera_from_info(msg), ''
+            except ImageError as err:  # the frames after it are rejected with the reason
+                camera, self._camera_problem = None, err.reason
             if camera is not None:
                 pipe.set_camera(camera)
             return
@@ -117,6 +129,9 @@ class Replay:
             return
         stamp = stamp_ns(msg.header)
         analysis.saw_frame(stamp)
+        if self._camera_problem:
+            analysis.collect([pipe.reject_frame(stamp, self._camera_problem)])
+            return
         try:
             gray = compressed_to_gray(msg) if msgtype == COMPRESSED_TYPE else image_to_gray(msg)
         except ImageError as err:

@@ -49,6 +49,7 @@ from ..bags.messages import (
     fill_estimate_msg,
     fill_relative_orientation_msg,
     image_to_gray,
+    pose_frame_convention,
     pose_from_msg,
     stamp_ns,
 )
@@ -135,6 +136,8 @@ class MonitorNode(Node):
         self._poses: deque = deque(maxlen=node_values['pose_queue_depth'])
         self._camera_info = None
         self._camera_info_wait_ns = int(node_values['camera_info_wait_s'] * 1e9)
+        self._camera_problem = ''  # why the newest CameraInfo cannot be used, or ''
+        self._pose_frame = ''
         self._new_params = None
         self._dropped = 0
         self._gaps = FrameGaps()
@@ -209,6 +212,10 @@ class MonitorNode(Node):
 
     def _on_pose(self, msg) -> None:
         self._last_input['pose'] = time.monotonic_ns()
+        if msg.header.frame_id != self._pose_frame:
+            self._pose_frame = msg.header.frame_id
+            self.get_logger().info(f'poses in frame {self._pose_frame!r}: '
+                                   f'{pose_frame_convention(self._pose_frame)}')
         with self._wake:
             self._poses.append(pose_from_msg(msg, self._pose_type))
             self._wake.notify()
@@ -266,7 +273,8 @@ class MonitorNode(Node):
                     if image is not None:
                         events += self._decode(image)
                     for stamp, gray, t0 in self._ready_frames():
-                        events += self._process_frame(stamp, gray, t0)
+                        events += [self._pipeline.reject_frame(stamp, self._camera_problem)] \
+                            if self._camera_problem else self._process_frame(stamp, gray, t0)
                     stats = self._pipeline_stats()
                 self._publish(events, stats)
             except Exception as err:  # keep monitoring whatever one frame did
@@ -292,14 +300,22 @@ class MonitorNode(Node):
         otherwise those that waited ``camera_info_wait_s`` for a CameraInfo (to be rejected).
         """
         info = self._camera_info
+        self._camera_problem = ''
         if info is not None:
-            camera = camera_from_info(info)
+            try:
+                camera = camera_from_info(info)
+            except ImageError as err:  # a calibration the monitor cannot undo: say so
+                self._camera_problem = err.reason
+                self.get_logger().error(f'camera_info: {err}',
+                                        throttle_duration_sec=LOG_THROTTLE_S)
+                camera = None
             if camera is not None:
                 self._pipeline.set_camera(camera)
         no_camera = self._pipeline.camera is None and self._pipeline.params.fx <= 0
         deadline = time.monotonic_ns() - self._camera_info_wait_ns
         ready = []
-        while self._held and (not no_camera or self._held[0][0] <= deadline):
+        while self._held and (not no_camera or self._held[0][0] <= deadline or
+                              self._camera_problem):
             ready.append(self._held.popleft()[1:])
         return ready
 
@@ -436,6 +452,8 @@ class MonitorNode(Node):
             'method': est.method if est else 'none',
             'latency_ms': f'{1000 * latency_s[len(latency_s) // 2]:.0f}' if latency_s else 'none',
             'stale_inputs': ','.join(stale),
+            'pose_frame': f'{self._pose_frame} ({pose_frame_convention(self._pose_frame)})'
+                          if self._pose_frame else 'none yet',
             'lens_changes': changes,
             'last_lens_change': (f'corner {change.corner_before_px:.2f} -> '
                                  f'{change.corner_after_px:.2f} px between stamps '

@@ -4,6 +4,7 @@ poses and the results messages; malformed images give the rejection key."""
 import numpy as np
 import pytest
 from conftest import TOL
+from scipy.spatial.transform import Rotation
 
 from radist_ros.bags import io as bagio
 from radist_ros.bags import messages
@@ -68,7 +69,7 @@ def test_padded_rows_and_big_endian_mono16():
 
 
 @pytest.mark.parametrize('change,reason', [
-    (dict(encoding='yuv422'), 'unsupported_encoding'),
+    (dict(encoding='nv24'), 'unsupported_encoding'),
     (dict(step=10), 'size_mismatch'),
     (dict(height=100), 'size_mismatch'),
     (dict(width=0), 'size_mismatch')])
@@ -164,3 +165,82 @@ def test_corrected_distortion_replaces_k1_only():
     assert messages.corrected_distortion([0.1, 0.2, 0.3, 0.4, 0.5], -0.03) == \
         [-0.03, 0.2, 0.3, 0.4, 0.5]
     assert messages.corrected_distortion([], -0.03) == [-0.03, 0.0, 0.0, 0.0, 0.0]
+
+
+def test_a_12_bit_camera_is_scaled_by_its_range_not_by_8_bits():
+    """12-bit values in mono16 / 16UC1: the 8-bit image keeps its contrast (>> 4, not >> 8)."""
+    gray = np.random.default_rng(4).integers(0, 256, (6, 8), dtype=np.uint8)
+    for encoding in ('mono16', '16UC1'):
+        msg = bagio.image_msg(5, gray, encoding='mono16')
+        twelve_bit = (gray.astype('<u2') * 16 + 15).view(np.uint8).reshape(-1)
+        msg = type(msg)(header=msg.header, height=6, width=8, encoding=encoding,
+                        is_bigendian=0, step=16, data=twelve_bit)
+        assert np.array_equal(messages.image_to_gray(through_cdr(msg, messages.IMAGE_TYPE)),
+                              gray)
+
+
+def test_an_odd_width_yuv422_image_is_a_size_mismatch():
+    msg = bagio.image_msg(5, np.zeros((4, 5), np.uint8), encoding='yuyv')
+    with pytest.raises(messages.ImageError) as err:
+        messages.image_to_gray(msg)
+    assert err.value.reason == 'size_mismatch'
+
+
+@pytest.mark.parametrize('frame_id', ['map_ned', 'odom_ned', 'uav1/ned'])
+def test_a_ned_pose_is_read_as_enu(frame_id):
+    """A camera pose written in a NED frame (x north, y east, z down) reads back as the same
+    pose in ENU: position and rotation."""
+    rng = np.random.default_rng(7)
+    enu_from_optical = Rotation.from_rotvec(rng.normal(0, 0.3, 3)).as_matrix()
+    position_enu = np.array([12.0, -3.0, 80.0])
+    ned_from_enu = messages.ENU_FROM_NED.T
+    msg = bagio.pose_msg(5, ned_from_enu @ position_enu, ned_from_enu @ enu_from_optical,
+                         frame_id=frame_id)
+    _, position, quaternion, _ = messages.pose_from_msg(
+        through_cdr(msg, messages.POSE_TYPES[0]), messages.POSE_TYPES[0])
+    assert np.allclose(position, position_enu, atol=TOL['geometry'])
+    assert np.allclose(Rotation.from_quat(quaternion).as_matrix(), enu_from_optical,
+                       atol=TOL['geometry'])
+    assert messages.is_ned_frame(frame_id) and not messages.is_ned_frame('map') and \
+        not messages.is_ned_frame('planed_area')
+
+
+def test_a_fisheye_calibration_is_refused_and_a_rational_one_kept():
+    info = bagio.camera_info_msg(5, 640, 480, K, D=(0.1, 0.01, 0.0, 0.0, 0.0))
+    fisheye = type(info)(header=info.header, height=480, width=640,
+                         distortion_model='equidistant', d=np.array([0.1, 0.01, 0.0, 0.0]),
+                         k=info.k, r=info.r, p=info.p, binning_x=0, binning_y=0, roi=info.roi)
+    with pytest.raises(messages.ImageError) as err:
+        messages.camera_from_info(through_cdr(fisheye, messages.CAMERA_INFO_TYPE))
+    assert err.value.reason == 'unsupported_distortion_model'
+    rational = type(info)(header=info.header, height=480, width=640,
+                          distortion_model='rational_polynomial',
+                          d=np.array([0.1, 0.01, 0.0, 0.0, 0.0, 0.02, 0.0, 0.0]), k=info.k,
+                          r=info.r, p=info.p, binning_x=0, binning_y=0, roi=info.roi)
+    camera = messages.camera_from_info(through_cdr(rational, messages.CAMERA_INFO_TYPE))
+    assert camera.D.size == 8 and camera.D[5] == 0.02
+    zero = type(info)(header=info.header, height=480, width=640,
+                      distortion_model='equidistant', d=np.zeros(4), k=info.k, r=info.r,
+                      p=info.p, binning_x=0, binning_y=0, roi=info.roi)
+    assert not messages.camera_from_info(zero).has_prior  # no distortion in any model
+
+
+@pytest.mark.parametrize('storage', bagio.STORAGES)
+def test_a_bag_is_renamed_into_place_only_when_complete(tmp_path, storage):
+    """A writer that fails part-way leaves nothing (no half bag to block the rerun); one that
+    completes leaves the bag under its name, readable, and no temporary folder."""
+    name = 'flight.bag' if storage == 'ros1' else 'flight'
+    msg = bagio.image_msg(5, gray_image())
+    with pytest.raises(RuntimeError):
+        with bagio.BagWriter(tmp_path / name, storage) as writer:
+            writer.write('/camera/image_raw', messages.IMAGE_TYPE, 5, msg)
+            raise RuntimeError('the import failed part-way')
+    assert list(tmp_path.iterdir()) == []
+    with bagio.BagWriter(tmp_path / name, storage) as writer:
+        writer.write('/camera/image_raw', messages.IMAGE_TYPE, 5, msg)
+    assert [p.name for p in tmp_path.iterdir()] == [name]
+    reader = bagio.open_reader([tmp_path / name])
+    try:
+        assert [c.topic for c in reader.connections] == ['/camera/image_raw']
+    finally:
+        reader.close()

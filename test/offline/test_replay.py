@@ -152,3 +152,38 @@ def test_a_lens_change_in_the_summary_report_and_estimate(tmp_path, capsys):
     assert summary['method'].endswith('/since_change')
     assert 'lens change between' in capsys.readouterr().out
     assert 'lens change</th>' in (tmp_path / 'out' / 'report.html').read_text()
+
+
+def test_ned_poses_give_the_enu_estimate(tmp_path, small_flight):
+    """The same flight with its poses in PX4's NED (frame map_ned) and in ENU: one estimate."""
+    from radist_ros.bags.messages import ENU_FROM_NED
+
+    def ned_pose(i, stamp, position, rot):  # ENU_FROM_NED is its own inverse
+        return bagio.pose_msg(stamp, ENU_FROM_NED @ position, ENU_FROM_NED @ rot,
+                              frame_id='map_ned')
+
+    for name, hook in (('enu', None), ('ned', ned_pose)):
+        bag = write_flight_bag(small_flight, tmp_path / name, pose_msg=hook)
+        assert main(['replay', str(bag), '--out', str(tmp_path / f'{name}_out'),
+                     '--quiet']) == 0
+    enu, ned = (json.loads((tmp_path / f'{n}_out' / 'summary.json').read_text())
+                for n in ('enu', 'ned'))
+    assert ned['kappa1'] == pytest.approx(enu['kappa1'], rel=TOL['mount_rel'])
+    assert ned['frames_rejected'] == enu['frames_rejected'] == {}
+
+
+def test_outputs_follow_the_umask(tmp_path):
+    """Replay outputs are written through temporary files: their mode is what the umask asks
+    (0644 under 022), not mkstemp's owner-only 0600."""
+    import os
+    import stat
+
+    from radist_ros.offline.replay import write_atomic
+
+    old = os.umask(0o022)
+    try:
+        write_atomic(tmp_path / 'summary.json', '{}')
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / 'summary.json').stat().st_mode) == 0o644
+    assert [p.name for p in tmp_path.iterdir()] == ['summary.json']

@@ -222,7 +222,7 @@ def test_unsupported_encoding_and_step_mismatch_on_diagnostics():
     with monitor_graph(diagnostics_period_s=0.2) as (node, probe):
         pub = probe.node.create_publisher(Image, '/camera/image_raw', 10)
         assert wait_until(lambda: pub.get_subscription_count(), 10)
-        bad = Image(height=4, width=4, encoding='yuv422', step=8, data=bytes(32))
+        bad = Image(height=4, width=4, encoding='nv24', step=8, data=bytes(32))
         short = Image(height=4, width=4, encoding='mono8', step=8, data=bytes(16))
         for i, msg in enumerate((bad, short)):
             msg.header.stamp.sec = i + 1
