@@ -11,7 +11,11 @@ import re
 import cv2
 import numpy as np
 
-from ..core.conventions import matrix_from_quaternion_xyzw, quaternion_xyzw_from_matrix
+from ..core.conventions import (
+    matrix_from_quaternion_xyzw,
+    opencv_radial_from_kappa1,
+    quaternion_xyzw_from_matrix,
+)
 from ..core.records import Camera
 
 NS_PER_S = 1_000_000_000
@@ -220,9 +224,21 @@ def fill_relative_orientation_msg(msg, rec) -> None:
     msg.kappa1_applied = rec.kappa1_applied
 
 
-def corrected_distortion(d, k1_opencv: float) -> list[float]:
-    """plumb_bob D with k1 replaced by the estimate (the prior's other terms kept)."""
-    out = [float(v) for v in d][:5] if len(d) else []
-    out += [0.0] * (5 - len(out))
-    out[0] = float(k1_opencv)
+def corrected_distortion(camera: Camera, estimate) -> list[float]:
+    """The distortion vector of the corrected calibration, for CameraInfo's ``d`` and the
+    calibration files (5 plumb_bob values, or 8 when the prior had the rational_polynomial's 8).
+
+    Without a calibration in CameraInfo, k1, k2, k3 of the OpenCV forward model are fitted over
+    the image to the estimate's kappa1 (one OpenCV term differs from the paper's model by
+    0.3 px at the corner of a 15 px lens, three agree to 0.05 px); with one, the estimate's
+    ``k1_opencv`` (fitted to the total kappa1) replaces its k1 and its other terms are kept.
+    """
+    if not camera.has_prior:
+        k1, k2, k3 = opencv_radial_from_kappa1(estimate.kappa1_total, camera.width,
+                                               camera.height, camera.K)
+        return [float(k1), float(k2), 0.0, 0.0, float(k3)]
+    d = [float(v) for v in np.asarray(camera.D, float)]
+    size = 8 if len(d) == 8 else 5
+    out = (d + [0.0] * size)[:size]
+    out[0] = float(estimate.k1_opencv)
     return out

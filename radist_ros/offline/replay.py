@@ -36,6 +36,7 @@ from ..core.pipeline import Pipeline
 from ..core.records import Estimate, PairRecord
 from ..core.window import RefinedEstimate
 from .analysis import FlightAnalysis, ReportData
+from .calibration import calibration_files
 from .report import write_report
 from .simulate import truth_path
 
@@ -100,6 +101,7 @@ class Replay:
         self.flight_estimate: Estimate | None = None
         self.refined: RefinedEstimate | None = None
         self._camera_problem = ''  # why the newest CameraInfo cannot be used, or ''
+        self.camera_frame = ''  # CameraInfo's frame id: the camera's name in the calibration
 
     @property
     def pairs(self) -> list[PairRecord]:
@@ -115,6 +117,7 @@ class Replay:
         self.last_ns = time_ns
         pipe, analysis = self.pipeline, self.analysis
         if topic == topics.camera_info:
+            self.camera_frame = msg.header.frame_id
             try:
                 camera, self._camera_problem = camera_from_info(msg), ''
             except ImageError as err:  # the frames after it are rejected with the reason
@@ -279,6 +282,12 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
         if report:
             write_report(run.report_data(summary, truth), out_dir, write_atomic)
             summary['outputs'].append('report.html')
+        best = run.flight_estimate or (run.estimates[-1] if run.estimates else None)
+        if best is not None and run.pipeline.camera is not None:
+            for name, text in calibration_files(run.pipeline.camera, best,
+                                                run.camera_frame or bag.name).items():
+                write_atomic(out_dir / name, text)
+                summary['outputs'].append(name)
         if write_bag is not None:
             bagio.write_results_bag(write_bag, run.pairs, run.estimates)
             summary['results_bag'] = str(write_bag)

@@ -378,9 +378,11 @@ class MonitorNode(Node):
         out.header, out.height, out.width = info.header, info.height, info.width
         out.k, out.r, out.p = info.k, info.r, info.p
         out.binning_x, out.binning_y, out.roi = info.binning_x, info.binning_y, info.roi
-        out.distortion_model = 'plumb_bob'
-        out.d = corrected_distortion(info.d if info.distortion_model == 'plumb_bob' else [],
-                                     est.k1_opencv)
+        camera = self._pipeline.camera
+        if camera is None:
+            return
+        out.d = corrected_distortion(camera, est)
+        out.distortion_model = 'rational_polynomial' if len(out.d) == 8 else 'plumb_bob'
         self._pub_info.publish(out)
 
     def _publish_detected(self, detected: bool) -> None:

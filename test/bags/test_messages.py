@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from radist_ros.bags import io as bagio
 from radist_ros.bags import messages
 from radist_ros.core.conventions import camera_matrix, quaternion_xyzw_from_matrix
-from radist_ros.core.records import Estimate, PairRecord
+from radist_ros.core.records import Camera, Estimate, PairRecord
 
 K = camera_matrix(550.0, 551.0, 319.5, 239.5)
 
@@ -161,10 +161,12 @@ def test_results_messages_carry_every_field():
     assert (msg.strip_id, msg.b_z, msg.kappa, msg.kappa1_applied) == (2, -0.02, -0.002, 0.03)
 
 
-def test_corrected_distortion_replaces_k1_only():
-    assert messages.corrected_distortion([0.1, 0.2, 0.3, 0.4, 0.5], -0.03) == \
-        [-0.03, 0.2, 0.3, 0.4, 0.5]
-    assert messages.corrected_distortion([], -0.03) == [-0.03, 0.0, 0.0, 0.0, 0.0]
+def test_corrected_distortion_keeps_a_prior_but_k1():
+    prior = Camera(640, 480, K, np.array([0.1, 0.2, 0.3, 0.4, 0.5]))
+    est = type('E', (), {'k1_opencv': -0.03, 'kappa1_total': 0.03})
+    assert messages.corrected_distortion(prior, est) == [-0.03, 0.2, 0.3, 0.4, 0.5]
+    none = messages.corrected_distortion(Camera(640, 480, K), est)
+    assert none[2:4] == [0.0, 0.0] and none[0] == pytest.approx(-0.03, rel=0.15)
 
 
 def test_a_12_bit_camera_is_scaled_by_its_range_not_by_8_bits():

@@ -48,6 +48,9 @@ def test_default_strip_within_5_percent(tmp_path, capsys, storage, encoding, def
     assert abs(refined['kappa1'] - default_truth) < TOL['sigma_cover'] * refined['kappa1_std']
     assert refined['kappa1_std'] > flight['kappa1_std']
     assert flight['method'].startswith('phi_trend') and flight['test_passed']
+    assert {'calibration.yaml', 'calibration_opencv.yaml', 'colmap_cameras.txt'} <= \
+        set(summary['outputs'])
+    assert all((tmp_path / 'out' / name).exists() for name in summary['outputs'])
     out = capsys.readouterr().out
     assert 'truth:' in out and 'kappa1 =' in out
     assert 'cross-check, refined/kappa1/attitude_reference' in out

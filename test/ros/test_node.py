@@ -23,9 +23,10 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from radist_msgs.msg import DistortionEstimate  # noqa: E402
 from radist_ros.bags import io as bagio  # noqa: E402
-from radist_ros.bags.messages import stamp_ns  # noqa: E402
+from radist_ros.bags.messages import corrected_distortion, stamp_ns  # noqa: E402
 from radist_ros.core.conventions import opencv_k1_from_kappa1  # noqa: E402
 from radist_ros.core.params import make_params  # noqa: E402
+from radist_ros.core.records import Camera  # noqa: E402
 from radist_ros.offline.replay import replay_bag  # noqa: E402
 from radist_ros.offline.simulate import Flight, FlightSpec, write_flight_bag  # noqa: E402
 from radist_ros.ros.node import MonitorNode  # noqa: E402
@@ -269,7 +270,10 @@ def test_runtime_parameters_and_corrected_camera_info(bags):
         assert node._pipeline.params.detect_min_corner_px == 3.0
         assert wait_until(lambda: infos, 10)
         assert infos[-1].distortion_model == 'plumb_bob'
-        assert infos[-1].d[0] == pytest.approx(probe.estimates[-1].k1_opencv)
+        # the estimate as a calibration: k1 k2 k3 fitted to kappa1 (no prior in this bag)
+        camera = Camera(infos[-1].width, infos[-1].height, np.array(infos[-1].k).reshape(3, 3))
+        assert list(infos[-1].d) == pytest.approx(corrected_distortion(camera,
+                                                                       probe.estimates[-1]))
 
 
 def test_overload_drops_oldest_and_counts(bags):
