@@ -422,3 +422,48 @@ def test_a_lens_change_in_flight_is_published(tmp_path):
         assert last.method.endswith('/since_change')
         assert last.kappa1 == pytest.approx(flight.truth()['change']['kappa1_after'],
                                             rel=TOL['strip_rel'])
+
+
+def test_two_cameras_in_two_namespaces_are_told_apart(bags):
+    """Two monitors (/uav1 on the played camera, /uav2 on a silent one): each status on
+    /diagnostics carries its node's full name and its camera's frame id, and only /uav1 counts
+    frames."""
+    path, _ = bags['raw0']
+
+    def remaps(ns, prefix):
+        return ['--ros-args', '-r', f'__ns:={ns}', '-r', f'image:={prefix}/camera/image_raw',
+                '-r', f'pose:={prefix}/camera/pose', '-r',
+                f'camera_info:={prefix}/camera/camera_info']
+
+    with domain_id() as dom:
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=dom)
+        over = [Parameter('diagnostics_period_s', value=0.2)]
+        nodes = [MonitorNode(context=ctx, cli_args=remaps('/uav1', ''), parameter_overrides=over),
+                 MonitorNode(context=ctx, cli_args=remaps('/uav2', '/uav2'),
+                             parameter_overrides=over)]
+        probe = Probe(ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        for node in (*nodes, probe.node):
+            executor.add_node(node)
+        thread = threading.Thread(target=executor.spin, daemon=True)
+        thread.start()
+        try:
+            play(probe.node, path, rate=5.0, wait_for_subscribers_s=5.0)
+            assert wait_until(lambda: nodes[0]._pipeline.frames_received == 25, 60)
+            time.sleep(0.5)
+            latest = {}
+            for array in list(probe.diagnostics):
+                for status in array.status:
+                    latest[status.name] = status
+            one, two = (latest[f'/uav{i}/monitor: radial distortion'] for i in (1, 2))
+            values = [{kv.key: kv.value for kv in s.values} for s in (one, two)]
+            assert one.hardware_id == 'camera_optical' and two.hardware_id == 'camera'
+            assert values[0]['frames_received'] == '25' and values[1]['frames_received'] == '0'
+            assert values[1]['qos.image'].startswith('/uav2/camera/image_raw')
+        finally:
+            executor.shutdown()
+            thread.join(timeout=30)
+            for node in (*nodes, probe.node):
+                node.destroy_node()
+            ctx.try_shutdown()
