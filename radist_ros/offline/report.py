@@ -169,6 +169,46 @@ def _table(summary: dict) -> str:
     return f'<table>{rows}</table>'
 
 
+def _verdict(summary: dict) -> str:
+    """The answer first: detected or not, kappa1 and the corner distortion with their sigmas,
+    and why - the detection test's terms and the references used or dropped.
+    """
+    last = summary.get('last_estimate')
+    if not last:
+        return ('<div class="verdict"><p><b>No estimate</b>: '
+                f'{html.escape(str(summary.get("method", "")))}; frames rejected '
+                f'{html.escape(_fmt(summary.get("frames_rejected", {})))}.</p></div>')
+    detected = bool(summary.get('detected'))
+    why = [f'p = {last["p_value"]:.2g} (flag below the detection p-value)',
+           f'trend R² = {last["trend_r2"]:.2f}',
+           'b_z curvature agrees with the φ trend' if last['bz_agrees']
+           else 'b_z curvature contradicts the φ trend',
+           f'{last["pairs_in_window"]} pairs in the window',
+           f'method {last["method"]}']
+    if last.get('attitude_reason'):
+        why.append(f'attitude reference: {last["attitude_reason"]}')
+    if last.get('test_failed'):
+        why.append('failed: ' + '; '.join(last['test_failed']))
+    truth = summary.get('truth_kappa1')
+    truth_text = ''
+    if truth is not None and last['kappa1']:
+        corner_truth = last['corner_distortion_px'] * truth / last['kappa1']
+        truth_text = (f'<p>Truth (simulation): κ1 = {truth:.5g}, corner {corner_truth:.2f} px; '
+                      f'error {100 * (last["kappa1"] - truth) / truth:+.2f} %.</p>')
+    changes = ''.join(f'<p>Lens change between {c["before_s"]:.1f} s and {c["after_s"]:.1f} s: '
+                      f'corner {c["corner_before_px"]:.2f} → {c["corner_after_px"]:.2f} px.</p>'
+                      for c in summary.get('lens_changes', []))
+    items = ''.join(f'<li>{html.escape(w)}</li>' for w in why)
+    headline = ('Radial distortion detected: the calibration no longer holds' if detected
+                else 'No radial distortion detected beyond the calibration')
+    return (f'<div class="verdict"><p class="{"warn" if detected else "ok"}"><b>{headline}'
+            f'</b></p><p>κ1 = {last["kappa1"]:.5g} ± {last["kappa1_std"]:.2g} (paper '
+            f'convention), corner {last["corner_distortion_px"]:.2f} ± '
+            f'{last["corner_distortion_std_px"]:.2f} px (+ = barrel), k1 (OpenCV) = '
+            f'{last["k1_opencv"]:.5g}.</p>{truth_text}{changes}<p>Why:</p><ul>{items}</ul>'
+            '</div>')
+
+
 def _fmt(value) -> str:
     if isinstance(value, float):
         return f'{value:.6g}'
@@ -191,10 +231,13 @@ def report_html(data: ReportData, plots: dict[str, bytes]) -> str:
 <html lang="en"><head><meta charset="utf-8"><title>radist report: {html.escape(data.title)}</title>
 <style>body{{font-family:sans-serif;max-width:70em;margin:auto;padding:1em}}
 table{{border-collapse:collapse}}th,td{{border:1px solid #ccc;padding:2px 6px;text-align:left}}
-figure{{display:inline-block;margin:0.5em}}img{{max-width:100%}}.warn{{color:#b00}}</style>
+figure{{display:inline-block;margin:0.5em}}img{{max-width:100%}}.warn{{color:#b00}}
+.ok{{color:#070}}.verdict{{border:1px solid #999;padding:0 1em;margin-bottom:1em}}</style>
 </head><body>
 <h1>radist flight report: {html.escape(data.title)}</h1>
 {partial}
+<h2>Verdict</h2>
+{_verdict(data.summary)}
 <h2>Numbers</h2>
 {_table(data.summary)}
 <h2>Plots</h2>

@@ -237,3 +237,16 @@ def test_lawnmower_turn_rejected_strips_combined(tmp_path, monkeypatch):
     true_east = flight.position(flight.image_times_s)[:, 0]
     assert east[banked] == pytest.approx(true_east[banked], abs=TOL['map_m'])
     assert (tmp_path / 'out' / 'keyframe_map.png').exists()
+
+
+def test_the_report_opens_with_the_verdict(replayed):
+    """Detected or not, kappa1 and the corner with their sigmas, why, and the truth, before
+    the tables and plots."""
+    root, flight = replayed
+    html = (root / 'out' / 'report.html').read_text()
+    summary = json.loads((root / 'out' / 'summary.json').read_text())
+    verdict = html.split('<h2>Verdict</h2>')[1].split('<h2>Numbers</h2>')[0]
+    assert html.index('<h2>Verdict</h2>') < html.index('<h2>Plots</h2>')
+    assert ('Radial distortion detected' in verdict) is summary['detected']
+    assert f'{summary["kappa1"]:.5g}' in verdict and 'corner' in verdict
+    assert 'p = ' in verdict and 'trend R²' in verdict and 'Truth (simulation)' in verdict
