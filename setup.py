@@ -17,7 +17,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
-        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml') + glob('config/*.xml')),
+        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
         # the interface definitions, for rosbags to register when writing result bags
         ('share/' + PACKAGE + '/msg_defs/msg', glob('msg_defs/msg/*.msg')),
     ],
