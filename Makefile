@@ -9,7 +9,7 @@ ROS := build/ros
 ROS_STAMP := $(ROS)/.built
 DEMO := build/demo
 
-.PHONY: demo test check coverage bench clean
+.PHONY: demo test check coverage bench clean browser
 
 $(STAMP): requirements.txt setup.py
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,13 +31,17 @@ demo: $(ROS_STAMP)
 	. $(ROS)/env.sh && $(BIN)/python scripts/demo_live.py $(DEMO)/flight --rate 2
 	$(BIN)/radist replay $(DEMO)/flight --params config/monitor.yaml --out $(DEMO)/replay
 
-# Debian's chromium renders report.html in the report test (root here and in CI)
-CHROMIUM := /usr/bin/chromium
-$(CHROMIUM):
-	apt-get install -y -q chromium >/dev/null || \
-		(apt-get update -q >/dev/null && apt-get install -y -q chromium >/dev/null)
+# A chromium renders report.html in the report test. One on PATH is used; as root (CI) Debian's
+# is installed and a failure stops the run; a user without root and without one gets the
+# browser test skipped with its reason (test/offline/test_report.py).
+browser:
+	@command -v chromium >/dev/null || command -v chromium-browser >/dev/null || \
+	if [ "$$(id -u)" = 0 ]; then \
+		apt-get install -y -q chromium >/dev/null || \
+		(apt-get update -q >/dev/null && apt-get install -y -q chromium >/dev/null); \
+	else echo 'make: no chromium on PATH and not root: the browser test will be skipped'; fi
 
-test: $(ROS_STAMP) $(CHROMIUM)
+test: $(ROS_STAMP) browser
 	$(BIN)/ruff check .
 	. $(ROS)/env.sh && $(BIN)/python -m pytest -q test
 
@@ -46,7 +50,7 @@ check: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q test -m 'not slow and not ros and not browser'
 
-coverage: $(ROS_STAMP) $(CHROMIUM)
+coverage: $(ROS_STAMP) browser
 	. $(ROS)/env.sh && $(BIN)/python -m pytest -q test --cov=radist_ros --cov-report=term
 
 bench: $(STAMP)
