@@ -7,9 +7,11 @@ test alarmed (delay in keyframes from the first keyframe imaged with the new len
 before the change or without one (false alarms per 1000 keyframes of an unchanged lens), where
 it put the change, and the error of the estimate once the window after the change has filled
 (`window_pairs` pairs) against the new lens. Writes docs/benchmark_change.json and the change
-section of docs/benchmarks.md.
+section of docs/benchmarks.md. Runs add to the rows already in the JSON (a flight is its seed
+and step), so more unchanged flights can be added for the false-alarm rate:
 
     python scripts/bench_change.py [--jobs 2] [--seeds 30]
+    python scripts/bench_change.py --steps 0 --seeds 60 --seed-offset 30
 """
 
 import argparse
@@ -78,13 +80,15 @@ def run_flight(case):
     return row
 
 
-def report(rows, seeds) -> str:
+def report(rows) -> str:
     unchanged = sum(r['keyframes_unchanged'] for r in rows)
     false_alarms = sum(r['false_alarms'] for r in rows)
-    lines = [f'Run {machine()}: {seeds} seeded flights per step, {FRAMES} frames (a keyframe '
-             f'every 2 s), {BASE_PX:g} px at the corner, the step at frame {CHANGE_AT}, default '
-             'parameters (`change_min_corner_px` 3, `change_false_alarms_per_1000` 0.5). '
-             '`python scripts/bench_change.py`.', '',
+    per_step = {step: sum(1 for r in rows if r['step_px'] == step) for step in STEPS_PX}
+    lines = [f'Run {machine()}: seeded flights per step '
+             + ', '.join(f'{s:g} px: {n}' for s, n in per_step.items())
+             + f'; {FRAMES} frames (a keyframe every 2 s), {BASE_PX:g} px at the corner, the '
+             f'step at frame {CHANGE_AT}, default parameters (`change_min_corner_px` 3, '
+             '`change_false_alarms_per_1000` 0.5). `python scripts/bench_change.py`.', '',
              '| step | found | delay (keyframes) median / max | within 6 | the pair holding '
              'it named | old-lens images kept | error after the new window filled: median / '
              'worst | within 2 sigma |', '|---|---|---|---|---|---|---|---|']
@@ -105,9 +109,13 @@ def report(rows, seeds) -> str:
                f'{100 * errors.max():.1f} % ({errors_px.max():.2f} px) | '
                f'{sum(r["within_2sigma"] for r in filled)} / {len(filled)} |' if len(filled)
                else '- | - |'))
+    # with no alarm in n trials, 3 / n bounds the rate at 95 % (the rule of three)
+    bound = (3.0 if false_alarms == 0 else np.nan) / max(unchanged, 1)
     lines += ['', f'False alarms: {false_alarms} in {unchanged} keyframes of an unchanged lens '
               f'({1000 * false_alarms / max(unchanged, 1):.2f} per 1000; the flights without a '
-              'step and the keyframes before each step).', '']
+              'step and the keyframes before each step)'
+              + (f'; none seen, so below {1000 * bound:.2f} per 1000 at 95 % confidence (rule '
+                 'of three).' if false_alarms == 0 else '.'), '']
     return '\n'.join(lines) + '\n'
 
 
@@ -115,12 +123,20 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
     parser.add_argument('--seeds', type=int, default=30)
+    parser.add_argument('--seed-offset', type=int, default=0)
+    parser.add_argument('--steps', type=float, nargs='+', default=list(STEPS_PX),
+                        help='steps in px (0: no change)')
     args = parser.parse_args()
-    cases = [(seed, step) for step in STEPS_PX for seed in range(args.seeds)]
+    cases = [(seed, step) for step in args.steps
+             for seed in range(args.seed_offset, args.seed_offset + args.seeds)]
     with Pool(args.jobs) as pool:
-        rows = pool.map(run_flight, cases, chunksize=1)
-    (ROOT / 'docs' / 'benchmark_change.json').write_text(json.dumps(rows, indent=1))
-    section = report(rows, args.seeds)
+        new = pool.map(run_flight, cases, chunksize=1)
+    path = ROOT / 'docs' / 'benchmark_change.json'
+    kept = [r for r in (json.loads(path.read_text()) if path.exists() else [])
+            if (r['seed'], r['step_px']) not in set(cases)]
+    rows = sorted(kept + new, key=lambda r: (r['step_px'], r['seed']))
+    path.write_text(json.dumps(rows, indent=1))
+    section = report(rows)
     print(section)
     update_benchmarks_md('## Lens change in flight\n\n' + section, 'change')
 
