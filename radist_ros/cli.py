@@ -123,7 +123,7 @@ def _inspect(args) -> int:
 
 
 def _import_images(args) -> int:
-    from .offline.geotag import GeotagError, import_images
+    from .offline.geotag import GeotagError, import_images, photos_path
 
     out = Path(args.out)
     if out.exists():
@@ -139,6 +139,7 @@ def _import_images(args) -> int:
           f'{", ".join(sources)}, ENU origin lat/lon/alt {result["origin_lat_lon_alt"]}')
     for name, reason in sorted(result['skipped'].items()):
         print(f'skipped {name}: {reason}')
+    print(f'each photo by stamp, and the origin: {photos_path(out)}')
     return 0
 
 

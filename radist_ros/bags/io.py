@@ -199,6 +199,11 @@ class BagWriter:
         finally:
             shutil.rmtree(self._partial_dir, ignore_errors=True)
 
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A key of rosbag2 ``metadata.yaml`` ``custom_data`` (a ROS 1 bag has none: ignored)."""
+        if not self._ros1:
+            self._writer.set_custom_data(key, value)
+
     def write(self, topic: str, msgtype: str, stamp_ns: int, msg) -> None:
         store = ROS1_TYPESTORE if self._ros1 else self._typestore
         if topic not in self._connections:

@@ -24,6 +24,7 @@ RelativeAltitude, or a ground altitude the caller gives), so ``z`` is the height
 Gimbal angles are DJI's NED Tait-Bryan ZYX: ``R_ned_from_frd = Rz(yaw) Ry(pitch) Rx(roll)``.
 """
 
+import json
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -283,6 +284,8 @@ def import_images(folder: Path, out: Path, width_px: int | None = None,
     some_unknown = any(tags.attitude_deg is None for tags in photos)
     last_ns, imported = None, []
     with bagio.BagWriter(out, storage) as writer:
+        writer.set_custom_data('radist.enu_origin_lat_lon_alt',
+                               ' '.join(f'{v:.9f}' for v in origin))
         for tags in photos:
             stamp = tags.stamp_ns if last_ns is None else max(tags.stamp_ns, last_ns + 1_000_000)
             last_ns = stamp
@@ -309,6 +312,27 @@ def import_images(folder: Path, out: Path, width_px: int | None = None,
                              'enu_m': [round(float(v), 3) for v in position],
                              'attitude_deg': list(tags.attitude_deg) if known else None,
                              'attitude_source': tags.attitude_source})
-    return {'bag': str(out), 'images': len(imported), 'skipped': skipped,
-            'width_px': w, 'height_px': h, 'focal_px': f, 'focal_source': focal_source,
-            'origin_lat_lon_alt': list(origin), 'photos': imported}
+    result = {'bag': str(out), 'images': len(imported), 'skipped': skipped,
+              'width_px': w, 'height_px': h, 'focal_px': f, 'focal_source': focal_source,
+              'origin_lat_lon_alt': list(origin), 'photos': imported}
+    photos_path(out).write_text(json.dumps(result, indent=1))
+    return result
+
+
+def photos_path(bag: Path) -> Path:
+    """The side table of an imported bag, ``<bag>.photos.json`` beside it: the ENU origin and
+    each photo's file, stamp, position and attitude, so results can name the files.
+    """
+    return Path(str(bag).rstrip('/') + '.photos.json')
+
+
+def photo_names(bag: Path) -> dict[int, str]:
+    """Stamp (ns) -> file name of each photo of an imported bag; empty for other bags."""
+    path = photos_path(bag)
+    if not path.exists():
+        return {}
+    try:
+        photos = json.loads(path.read_text())['photos']
+        return {int(p['stamp_ns']): str(p['file']) for p in photos}
+    except (ValueError, KeyError, TypeError):
+        return {}

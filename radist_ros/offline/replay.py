@@ -35,14 +35,18 @@ from ..core.params import Params
 from ..core.pipeline import Pipeline
 from ..core.records import Estimate, PairRecord
 from ..core.window import RefinedEstimate
-from .analysis import FlightAnalysis, ReportData
+from .analysis import KEYFRAME, SKIPPED, FlightAnalysis, ReportData
 from .calibration import calibration_files
+from .geotag import photo_names
 from .report import write_report
 from .simulate import truth_path
 
 CSV_COLUMNS = ('stamp_ns', 'strip', 'index_in_strip', 'bx', 'by', 'bz', 'phi_rad', 'omega_rad',
                'kappa_rad', 'inliers', 'residual_rms_px', 'cum_bx', 'cum_phi_rad', 'cum_bz',
                'kappa1', 'kappa1_std', 'detected')
+
+
+MAX_LISTED = 500  # rejected frames listed one by one in summary.json
 
 
 def _umask() -> int:
@@ -180,9 +184,20 @@ class Replay:
             'flight_estimate': self.flight_estimate.as_dict() if self.flight_estimate else None,
             'refined_estimate': self.refined.as_dict() if self.refined else None,
             'lens_changes': [self._change_dict(c) for c in self.analysis.lens_changes],
+            'rejected_frames': self._rejected_frames(),
             'conventions': CONVENTIONS,
             'last_estimate': last.as_dict() if last else None,
         }
+
+    def _rejected_frames(self) -> list[dict]:
+        """Each rejected frame (the first MAX_LISTED): seconds from the start, the reason and,
+        for a bag of imported photos, the file (its ``<bag>.photos.json``).
+        """
+        names, t0 = photo_names(self.bag), self.first_ns or 0
+        rejected = [(stamp, status) for stamp, status in sorted(self.analysis.frame_status.items())
+                    if status not in (KEYFRAME, SKIPPED)]
+        return [{'time_s': (stamp - t0) / 1e9, 'reason': status, 'file': names.get(stamp, '')}
+                for stamp, status in rejected[:MAX_LISTED]]
 
     def _change_dict(self, change) -> dict:
         """A lens change with its stamps also as seconds from the bag's first message."""

@@ -153,6 +153,12 @@ def _table(summary: dict) -> str:
                  f'{_fmt(est["kappa1_std"])}, {est["pairs"]} pairs, corner '
                  f'{_fmt(est["corner_distortion_px"])} px, test passed {est["test_passed"]}'
                  f'</td></tr>')
+    rejected = summary.get('rejected_frames', [])
+    if rejected:
+        shown = ', '.join(f'{r["file"] or format(r["time_s"], ".1f") + " s"} ({r["reason"]})'
+                          for r in rejected[:40])
+        more = f' and {len(rejected) - 40} more (summary.json)' if len(rejected) > 40 else ''
+        rows += (f'<tr><th>frames rejected</th><td>{html.escape(shown + more)}</td></tr>')
     for change in summary.get('lens_changes', []):
         rows += (f'<tr><th>lens change</th><td>corner {_fmt(change["corner_before_px"])} px '
                  f'-> {_fmt(change["corner_after_px"])} px (kappa1 '

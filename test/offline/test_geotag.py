@@ -6,6 +6,7 @@ import zlib
 
 import numpy as np
 import pytest
+import yaml
 from conftest import DATA, ROOT, TOL
 from PIL import Image
 from rosbags.highlevel import AnyReader
@@ -18,6 +19,7 @@ from radist_ros.offline.geotag import (
     focal_px,
     import_images,
     map_from_optical,
+    photo_names,
     read_tags,
 )
 
@@ -117,6 +119,20 @@ def test_import_folder_into_a_bag(tmp_path, capsys):
     assert np.diff(north) == pytest.approx([10.0] * 3, rel=TOL['exif_position_rel'])
     assert poses[0].pose.position.z == pytest.approx(40.0, abs=TOL['enu_mm'])  # RelativeAltitude
     assert info.k[0] == pytest.approx(3.61 / 6.17 * 160)
+    # traceable: the ENU origin in the bag's metadata, each file by stamp in the side table,
+    # and a replay names the files it rejected
+    custom = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information'][
+        'custom_data']
+    origin = [float(v) for v in custom['radist.enu_origin_lat_lon_alt'].split()]
+    assert origin[:2] == pytest.approx([lat0, lon0], abs=TOL['exif_deg'] * 10)
+    names = photo_names(bag)
+    assert sorted(names.values()) == [f'IMG_{i}.JPG' for i in range(4)]
+    main(['replay', str(bag), '--out', str(tmp_path / 'replay'), '--quiet'])
+    summary = json.loads((tmp_path / 'replay' / 'summary.json').read_text())
+    assert summary['rejected_frames'] and all(r['file'] in names.values()
+                                              for r in summary['rejected_frames'])
+    assert summary['rejected_frames'][0]['file'] in (tmp_path / 'replay' /
+                                                     'report.html').read_text()
     assert main(['import-images', str(tmp_path / 'missing'), '--out', str(tmp_path / 'x')]) == 1
     assert 'radist: error:' in capsys.readouterr().err
 
