@@ -194,15 +194,26 @@ def _from_orientation(args) -> int:
 
 
 def _play(args) -> int:
-    from .ros.play import main as play_main
+    try:
+        from .ros.play import main as play_main
+    except ImportError as err:
+        raise _ros_import_error(err) from err
 
     return play_main(Path(args.bag), args.rate, args.topics, args.loop, args.wait_s,
                      args.reliability, args.ros_args)
 
 
-def _monitor(args) -> int:
-    from .ros.node import main as node_main
+def _ros_import_error(err: ImportError) -> 'UserError':
+    """The one line for a missing ROS 2 piece: what is missing and how to get it."""
+    return UserError(f'{err.name or err} is not importable: source build/ros/env.sh after '
+                     '`make build/ros/.built` (or install/setup.bash of a ROS 2 workspace)')
 
+
+def _monitor(args) -> int:
+    try:
+        from .ros.node import main as node_main
+    except ImportError as err:
+        raise _ros_import_error(err) from err
     return node_main(['radist_monitor', *args.ros_args])
 
 

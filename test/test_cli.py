@@ -85,3 +85,16 @@ def test_every_numeric_option_refuses_bad_values_in_one_line(tmp_path, capsys):
             assert done.value.code == 2 and len(lines) == 1, (command, option, value, lines)
             assert option in lines[0] and kind.range_text in lines[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing written anywhere
+
+
+def test_the_monitor_without_the_ros_environment_is_one_line():
+    """`radist monitor` before `. build/ros/env.sh`: what is missing and how to get it."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in ('PYTHONPATH', 'AMENT_PREFIX_PATH')}
+    proc = subprocess.run([sys.executable, '-m', 'radist_ros', 'monitor'], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1 and 'Traceback' not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        'radist: error: radist_msgs is not importable: source build/ros/env.sh after '
+        '`make build/ros/.built` (or install/setup.bash of a ROS 2 workspace)']

@@ -32,6 +32,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -496,7 +497,7 @@ def main(args=None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ParamsError as err:
+    except (ParamsError, InvalidParameterValueException) as err:
         print(f'monitor: error: {err}', file=sys.stderr)
         return 1
     finally:

@@ -467,3 +467,13 @@ def test_two_cameras_in_two_namespaces_are_told_apart(bags):
             for node in (*nodes, probe.node):
                 node.destroy_node()
             ctx.try_shutdown()
+
+
+def test_an_out_of_range_parameter_at_start_is_one_line():
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, '-m', 'radist_ros', 'monitor', '--ros-args', '-p',
+                           'max_tilt_deg:=1.0e3'], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1 and 'Traceback' not in proc.stderr
+    assert 'max_tilt_deg out of range' in proc.stderr.strip().splitlines()[-1]
