@@ -246,11 +246,35 @@ def find_topics(reader: AnyReader, image: str | None = None, pose: str | None = 
     return Topics(image_topic, types[image_topic], pose_topic, types[pose_topic], info_topic)
 
 
+BAG_SUFFIXES = ('.bag', '.mcap', '.db3')
+PHOTO_SUFFIXES = ('.jpg', '.jpeg')
+
+
+def not_a_bag(path: Path) -> str:
+    """Why ``path`` cannot be a bag at all (no bag file in a folder, a file of another kind),
+    naming what it is instead; '' when it may be one (damaged or not).
+    """
+    path = Path(path)
+    if path.is_dir():
+        if (path / 'metadata.yaml').exists() or any(
+                p.suffix in BAG_SUFFIXES[1:] for p in path.iterdir()):
+            return ''
+        photos = sum(1 for p in path.iterdir() if p.suffix.lower() in PHOTO_SUFFIXES)
+        hint = (f'; it holds {photos} photos: make a bag of them with `radist import-images '
+                f'{path} --out BAG`' if photos else '')
+        return f'not a bag: no metadata.yaml, .mcap or .db3 in {path}{hint}'
+    if path.suffix not in BAG_SUFFIXES:
+        return f'not a bag: {path} is neither a .bag, .mcap or .db3 file nor a rosbag2 folder'
+    return ''
+
+
 def open_reader(paths: list[Path]) -> AnyReader:
     """An opened AnyReader, or :class:`BagError` saying why the bag cannot be opened."""
     for path in paths:
         if not path.exists():
             raise BagError(f'{path}: no such bag')
+        if not_a_bag(path):
+            raise BagError(not_a_bag(path))
     try:
         reader = AnyReader(paths, default_typestore=TYPESTORE)
         reader.open()

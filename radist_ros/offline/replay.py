@@ -244,6 +244,8 @@ def open_any(bag: Path):
     try:
         return bagio.open_reader([bag]), ''
     except bagio.BagError as err:
+        if not bag.exists() or bagio.not_a_bag(bag):
+            raise
         reader = open_salvage(bag, str(err))
         return reader, (f'rosbags could not open the bag ({err}); read in file order up to '
                         f'the damage ({reader.damage or "none found"})')

@@ -99,7 +99,7 @@ def test_unknown_encoding_and_bad_step_are_counted(tmp_path, small_flight):
     def image(i, stamp, gray):
         msg = bagio.image_msg(stamp, gray)
         if i == 3:
-            msg.encoding = 'yuv422'
+            msg.encoding = 'nv24'  # a sensor_msgs encoding the monitor does not read
         if i == 5:
             msg.step = msg.width * 2  # says 2 bytes per pixel, data has 1
         return msg
@@ -206,3 +206,22 @@ def test_intrinsics_fall_back_to_parameters(tmp_path, small_flight):
     # the same K as CameraInfo would give, so the same estimate as the plain strip
     assert summary_of(tmp_path / 'b')['kappa1'] == pytest.approx(small_flight.kappa1,
                                                                  rel=TOL['strip_rel'])
+
+
+def test_what_is_not_a_bag_is_named(tmp_path):
+    """A folder of photos, an empty folder, a file of another kind: one line saying what the
+    path is, and for photos the command that makes a bag of them."""
+    photos = tmp_path / 'images'
+    photos.mkdir()
+    (photos / 'IMG_0001.JPG').write_bytes(b'\xff\xd8 a photo')
+    code, err = run_cli('replay', str(photos), '--out', str(tmp_path / 'o'))
+    assert code == 1 and err.strip().splitlines() == [
+        f'radist: error: not a bag: no metadata.yaml, .mcap or .db3 in {photos}; it holds 1 '
+        f'photos: make a bag of them with `radist import-images {photos} --out BAG`']
+    (tmp_path / 'empty').mkdir()
+    code, err = run_cli('inspect', str(tmp_path / 'empty'))
+    assert code == 1 and 'not a bag: no metadata.yaml' in err
+    (tmp_path / 'notes.txt').write_text('hello')
+    code, err = run_cli('replay', str(tmp_path / 'notes.txt'), '--out', str(tmp_path / 'o'))
+    assert code == 1 and 'is neither a .bag, .mcap or .db3 file nor a rosbag2 folder' in err
+    assert not (tmp_path / 'o').exists()
