@@ -15,7 +15,7 @@ import numpy as np
 
 HISTORY = 32          # steps kept to measure the period
 MIN_STEPS = 3         # steps needed before any gap is counted
-STEADY_SPREAD = 0.25  # relative spread of the steps that count as one period
+STEADY_SPREAD = 0.25  # a steady step is within this part of a period of a whole number of them
 
 
 class FrameGaps:
@@ -44,7 +44,7 @@ class FrameGaps:
 
     @property
     def lost(self) -> int:
-        """Frames lost so far: steps still in the history are counted with today's period (so
+        """Frames lost so far: steps still in the history are counted with the current period (so
         early losses are recounted as the period firms up), older ones as they were counted.
         """
         return self._lost_before + self._count(self._steps_ns)
