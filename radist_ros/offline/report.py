@@ -127,6 +127,25 @@ def _map_plot(data: ReportData) -> bytes:
                    zero_line=False)
 
 
+CAPTIONS = {
+    'phi_trend': 'The relative angle (φ)_n of each image against the strip\'s first, over the '
+                 'cumulative baseline, before (open) and after (filled) the points are corrected '
+                 'with the estimate: radial distortion makes it a straight slope (Duan eq. 9); '
+                 'after correction what remains is the real attitude change of the flight.',
+    'bz_trend': 'The relative flight height (b_z)_n over the cumulative baseline: distortion '
+                'bends it into a parabola (Duan eq. 9); a slope left after correction is the '
+                'camera\'s tilt, not distortion.',
+    'kappa1_over_flight': 'κ1 of the sliding window at every keyframe with its 1σ band; circles '
+                          'where the flag was up; a dashed line where a lens change restarted '
+                          'the window; the right axis gives the corner correction in px.',
+    'radial_profile': 'Radial correction r_ideal − r_dist over the image radius: the estimate '
+                      '(with its 1σ band) against the calibration in CameraInfo (and the truth '
+                      'of a simulated flight).',
+    'keyframe_map': 'Image centres on the ground (ENU, m), coloured by what became of each '
+                    'frame: keyframe, skipped for its overlap, or the reason it was rejected.',
+}
+
+
 def render_plots(data: ReportData) -> dict[str, bytes]:
     """PNG bytes of every plot, by name (the PNG file names and the figure ids)."""
     return {
@@ -229,7 +248,8 @@ def report_html(data: ReportData, plots: dict[str, bytes]) -> str:
                           for k, v in data.summary.get('conventions', {}).items())
     figures = ''.join(
         f'<figure><img id="{name}" alt="{name}" src="data:image/png;base64,'
-        f'{base64.b64encode(png).decode()}"><figcaption>{name}.png</figcaption></figure>'
+        f'{base64.b64encode(png).decode()}"><figcaption>{html.escape(CAPTIONS.get(name, ""))}'
+        f' <small>({name}.png)</small></figcaption></figure>'
         for name, png in plots.items())
     partial = ('<p class="warn">Partial result: ' + html.escape(data.summary.get('error', ''))
                + '</p>') if data.summary.get('partial') else ''
@@ -249,7 +269,7 @@ figure{{display:inline-block;margin:0.5em}}img{{max-width:100%}}.warn{{color:#b0
 <h2>Plots</h2>
 {figures}
 <h2>Conventions</h2><ul>{conventions}</ul>
-<p id="plots-status">{len(plots)} plots</p>
+<p id="plots-status" hidden>{len(plots)} plots</p>
 <script>/* says how many plots the browser decoded: a check for readers and for the tests */
 window.addEventListener('load', function () {{
   var imgs = Array.from(document.images);

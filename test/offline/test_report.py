@@ -2,9 +2,11 @@
 several bags in parallel, a two-strip lawnmower with a banked turn."""
 
 import json
+import re
 import shutil
 import subprocess
 import sys
+from html import escape as html_escape
 
 import numpy as np
 import pytest
@@ -52,7 +54,7 @@ def test_report_renders_in_headless_chromium(replayed, tmp_path):
     assert 'src="http' not in html and 'href="http' not in html  # self-contained
     dom = _chromium('--virtual-time-budget=10000', '--dump-dom', report.as_uri(), cwd=tmp_path)
     assert dom.returncode == 0, dom.stderr[-2000:]
-    status = dom.stdout.split('id="plots-status">')[1].split('<')[0]
+    status = re.search(r'id="plots-status"[^>]*>([^<]*)<', dom.stdout).group(1)
     assert status.startswith('5 of 5 plots displayed'), status
     for name in ('phi_trend', 'bz_trend', 'kappa1_over_flight', 'radial_profile',
                  'keyframe_map'):
@@ -252,3 +254,8 @@ def test_the_report_opens_with_the_verdict(replayed):
     assert ('Radial distortion detected' in verdict) is summary['detected']
     assert f'{summary["kappa1"]:.5g}' in verdict and 'corner' in verdict
     assert 'p = ' in verdict and 'trend R²' in verdict and 'Truth (simulation)' in verdict
+    # figures say what they show, not only their file names; the plot check is not displayed
+    from radist_ros.offline.report import CAPTIONS
+
+    assert all(html_escape(text) in html for text in CAPTIONS.values())
+    assert '<p id="plots-status" hidden>' in html
