@@ -218,8 +218,12 @@ def _verdict(summary: dict) -> str:
     truth_text = ''
     if truth is not None and last['kappa1']:
         corner_truth = last['corner_distortion_px'] * truth / last['kappa1']
+        error = last['kappa1'] - truth
+        relative = f' ({100 * error / truth:+.2f} %)' if truth else ''
         truth_text = (f'<p>Truth (simulation): κ1 = {truth:.5g}, corner {corner_truth:.2f} px; '
-                      f'error {100 * (last["kappa1"] - truth) / truth:+.2f} %.</p>')
+                      f'error {error:+.3g}{relative}'
+                      + (f', {abs(error) / last["kappa1_std"]:.1f} σ' if last['kappa1_std'] > 0
+                         else '') + '.</p>')
     changes = ''.join(f'<p>Lens change between {c["before_s"]:.1f} s and {c["after_s"]:.1f} s: '
                       f'corner {c["corner_before_px"]:.2f} → {c["corner_after_px"]:.2f} px.</p>'
                       for c in summary.get('lens_changes', []))
