@@ -300,6 +300,8 @@ class MonitorNode(Node):
         """The held frames to process now, oldest first: all of them once there is a camera,
         otherwise those that waited ``camera_info_wait_s`` for a CameraInfo (to be rejected).
         """
+        if not self._held:  # the worker also wakes for every pose: nothing to convert then
+            return []
         info = self._camera_info
         self._camera_problem = ''
         if info is not None:
