@@ -10,7 +10,7 @@
     ground_altitude_m: 0.0
     max_pose_gap_s: 0.5
     max_pending_frames: 8
-    feature_method: 'sift'
+    feature_method: 'klt'
     max_features: 800
     max_features_photo: 3000
     contrast_clip: 3.0

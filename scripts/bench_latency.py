@@ -1,8 +1,9 @@
 """Latency benchmark: time per keyframe at 1280x960 on one core (decode -> estimate).
 
-Frames are rendered first, wrapped in real sensor_msgs/Image (mono8) or CompressedImage (jpeg)
-rosbags messages, then decoded and fed to the Pipeline like the replay does. Per keyframe it
-times decode, feature extraction, matching and the rest (orientation, chaining, estimate,
+Rows: the default (KLT tracks) and each option tried for it. Frames are rendered first,
+wrapped in real sensor_msgs/Image (mono8) or CompressedImage (jpeg) rosbags messages, then
+decoded and fed to the Pipeline like the replay does. Per keyframe it times decode, feature
+extraction (KLT: tracking included), matching and the rest (orientation, chaining, estimate,
 refinement). Writes the latency section of docs/benchmarks.md.
 
     python scripts/bench_latency.py
@@ -27,7 +28,6 @@ from bench_common import machine  # noqa: E402
 from radist_ros.bags import io as bagio  # noqa: E402
 from radist_ros.bags.messages import compressed_to_gray, image_to_gray  # noqa: E402
 from radist_ros.core.conventions import quaternion_xyzw_from_matrix  # noqa: E402
-from radist_ros.core.features import FeatureMatcher  # noqa: E402
 from radist_ros.core.params import make_params  # noqa: E402
 from radist_ros.core.pipeline import Pipeline  # noqa: E402
 from radist_ros.core.records import Camera  # noqa: E402
@@ -43,13 +43,13 @@ def timed(fn, bucket):
     return wrapper
 
 
-def run(method: str, compressed: bool, frames) -> dict:
+def run(overrides: dict, compressed: bool, frames) -> dict:
     spec = frames['spec']
-    pipe = Pipeline(make_params({'feature_method': method}),
-                    Camera(spec.width, spec.height, spec.K))
+    pipe = Pipeline(make_params(overrides), Camera(spec.width, spec.height, spec.K))
     extract, match = [], []
-    pipe.matcher.extract = timed(pipe.matcher.extract, extract)
-    pipe.matcher.match = timed(pipe.matcher.match, match)
+    matcher = pipe.tracker or pipe.matcher
+    matcher.extract = timed(matcher.extract, extract)
+    matcher.match = timed(matcher.match, match)
     rows = []
     poses, pose_i = frames['poses'], 0
     for stamp, msg in frames['compressed' if compressed else 'raw']:
@@ -66,8 +66,20 @@ def run(method: str, compressed: bool, frames) -> dict:
         if pipe.keyframes > keyframes and len(match) > n_match:  # a keyframe that made a pair
             e, m = sum(extract[n_extract:]), sum(match[n_match:])
             rows.append((t1 - t0, e, m, t2 - t1 - e - m, t2 - t0))
-    return {'method': method, 'compressed': compressed, 'rows': np.array(rows),
-            'kappa1': pipe.latest_estimate.kappa1, 'truth': frames['truth']}
+    return {'rows': np.array(rows), 'kappa1': pipe.latest_estimate.kappa1,
+            'truth': frames['truth']}
+
+
+# (label, parameter overrides, images): the default first, then each option tried
+OPTIONS = (
+    ('**klt (default): 800 corners at 0.5 scale, tracked**', {}, ('mono8', 'jpeg')),
+    ('sift, 800 keypoints at 0.35 scale (the old default)', {'feature_method': 'sift'},
+     ('mono8', 'jpeg')),
+    ('sift, 500 keypoints at 0.25 scale', {'feature_method': 'sift', 'max_features': 500,
+                                           'feature_scale': 0.25}, ('mono8',)),
+    ('orb, 800 keypoints at full scale', {'feature_method': 'orb'}, ('mono8',)),
+    ('akaze, 800 keypoints at 0.5 scale', {'feature_method': 'akaze'}, ('mono8',)),
+)
 
 
 def main():
@@ -80,20 +92,21 @@ def main():
               'compressed': [(s, bagio.compressed_msg(s, g)) for s, g in images]}
     lines = ['### Latency per keyframe (1280x960, one core)', '',
              f'Machine: {machine()}; `cv2.setNumThreads(1)`, OMP/OpenBLAS 1 thread.', '',
-             'Command: `python scripts/bench_latency.py`. A 41-frame simulated strip, 20 '
-             'keyframe pairs per row; times in ms, median (90th percentile).', '',
+             'Command: `python scripts/bench_latency.py`. A 41-frame simulated strip (15 px '
+             'at the corner), 20 keyframe pairs per row; times in ms, median (90th '
+             'percentile); kappa1 error of the strip\'s last estimate. For klt the '
+             'features column holds the tracking (the matching is the epipolar RANSAC).', '',
              '| features | image | decode | features | matching | orientation + estimate | '
-             'total |', '|---|---|---|---|---|---|---|']
-    for method in ('sift', 'orb'):
-        for compressed in (False, True):
-            r = run(method, compressed, frames)
+             'total | kappa1 error |', '|---|---|---|---|---|---|---|---|']
+    for label, overrides, images in OPTIONS:
+        for image in images:
+            r = run(overrides, image == 'jpeg', frames)
             med = 1000 * np.median(r['rows'], axis=0)
             p90 = 1000 * np.percentile(r['rows'], 90, axis=0)
             cells = ' | '.join(f'{m:.0f} ({p:.0f})' for m, p in zip(med, p90, strict=True))
-            scale = FeatureMatcher.DEFAULT_SCALE[method]
-            lines.append(f'| {method} (max_features 800, scale {scale}) | '
-                         f'{"jpeg" if compressed else "mono8"} | {cells} |')
-            print(lines[-1], f'kappa1 {r["kappa1"]:.5f} truth {r["truth"]:.5f}', flush=True)
+            error = 100 * (r['kappa1'] - r['truth']) / r['truth']
+            lines.append(f'| {label} | {image} | {cells} | {error:+.2f} % |')
+            print(lines[-1], flush=True)
     section = '\n'.join(lines) + '\n'
     update_benchmarks_md(section, 'latency')
     print(section)

@@ -3,8 +3,8 @@
 Benchmark-only (``pip install pycolmap``, requirements-bench.txt); the product never imports it.
 The photos are resized to ``width_px``, SIFT-matched exhaustively and reconstructed
 incrementally with one shared RADIAL camera (COLMAP: distorted = ideal (1 + k1 r^2 + k2 r^4),
-normalized r), focal initialised from ``focal_px``, principal point fixed at the centre, as
-the reference block of ../shared/data was made.
+normalized r) or SIMPLE_RADIAL (k1 only), focal initialised from ``focal_px`` and refined,
+principal point fixed at the centre, as the reference block of ../shared/data was made.
 
     python scripts/colmap_strip.py PHOTO... [--width 1600] [--focal-px F]
 """
@@ -18,9 +18,11 @@ from pathlib import Path
 import cv2
 
 
-def colmap_strip(photos: list[Path], width_px: int, focal_px: float, seed: int = 1) -> dict:
-    """Reconstruct ``photos``; returns f, k1, k2 (COLMAP RADIAL), registered count, seconds,
-    and ``tracks``: per registered image in name order, {point3D id: (u, v) px}.
+def colmap_strip(photos: list[Path], width_px: int, focal_px: float, seed: int = 1,
+                 camera_model: str = 'RADIAL') -> dict:
+    """Reconstruct ``photos``; returns f, k1, k2 (COLMAP RADIAL; k2 = 0 for SIMPLE_RADIAL),
+    registered count, seconds, and ``tracks``: per registered image in name order,
+    {point3D id: (u, v) px}.
     """
     import pycolmap  # benchmark-only requirement
 
@@ -38,8 +40,9 @@ def colmap_strip(photos: list[Path], width_px: int, focal_px: float, seed: int =
             cv2.imwrite(str(images / photo.name), small)
         database = work / 'database.db'
         reader = pycolmap.ImageReaderOptions()
-        reader.camera_model = 'RADIAL'
-        reader.camera_params = f'{focal_px},{width_px / 2},{height_px / 2},0,0'
+        reader.camera_model = camera_model
+        radial = '0,0' if camera_model == 'RADIAL' else '0'
+        reader.camera_params = f'{focal_px},{width_px / 2},{height_px / 2},{radial}'
         pycolmap.extract_features(database, images, camera_mode=pycolmap.CameraMode.SINGLE,
                                   reader_options=reader, device=pycolmap.Device.cpu)
         pycolmap.match_exhaustive(database, device=pycolmap.Device.cpu)
@@ -53,7 +56,8 @@ def colmap_strip(photos: list[Path], width_px: int, focal_px: float, seed: int =
             return {'registered': 0, 'seconds': seconds}
         model = max(models.values(), key=lambda m: m.num_reg_images())
         camera = next(iter(model.cameras.values()))
-        f, _, _, k1, k2 = camera.params
+        f, _, _, k1, *rest = camera.params
+        k2 = rest[0] if rest else 0.0
         tracks = [{int(p.point3D_id): tuple(map(float, p.xy)) for p in image.points2D
                    if p.has_point3D()}
                   for image in sorted(model.images.values(), key=lambda i: i.name)]

@@ -12,7 +12,8 @@ __all__ = [
     'params',       # the parameter table shared by node and replay
     'poses',        # bounded pose buffer, interpolation, camera mount
     'keyframes',    # keyframe selection by tilt, overlap and strip direction
-    'features',     # SIFT / ORB keypoints and the loose epipolar matching
+    'features',     # SIFT / ORB / AKAZE descriptors and the loose epipolar matching
+    'tracking',     # KLT tracks between keyframes (the video-rate default)
     'orientation',  # dependent relative orientation of one pair (Duan Sec. II)
     'refinement',   # re-correct with the estimate and re-orient stale pairs
     'chaining',     # continuous relative orientation of a strip, scale transfer

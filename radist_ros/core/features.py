@@ -1,4 +1,5 @@
-"""Feature extraction and matching between consecutive keyframes (OpenCV SIFT or ORB).
+"""Descriptor matching between keyframes (OpenCV SIFT, ORB or AKAZE), and what it shares with
+the KLT tracker of :mod:`radist_ros.core.tracking`: the records and the epipolar filter.
 
 Keypoints are detected on an optionally downscaled image (speed) and returned in full-resolution
 pixels. Matching keeps Lowe's ratio test, then a *loose* fundamental-matrix RANSAC that only
@@ -19,7 +20,9 @@ FAINT_FRACTION = 0.5
 
 @dataclass
 class Features:
-    """Keypoints of one image: ``points_px`` (N, 2) full-resolution pixels and descriptors."""
+    """Keypoints of one image: ``points_px`` (N, 2) full-resolution pixels and descriptors
+    (None for tracked corners, :class:`~radist_ros.core.tracking.Corners`).
+    """
 
     points_px: np.ndarray
     descriptors: np.ndarray | None
@@ -43,8 +46,9 @@ class FeatureMatcher:
 
     # detection scale when none is given: SIFT doubles its input internally, so 0.35 keeps
     # sub-pixel accuracy at a third of the cost; ORB keypoints are integer pixels of their
-    # pyramid level and lose accuracy (kappa1 biased low) when downscaled
-    DEFAULT_SCALE = {'sift': 0.35, 'orb': 1.0}
+    # pyramid level and lose accuracy (kappa1 biased low) when downscaled; AKAZE refines its
+    # keypoints to sub-pixel in its nonlinear scale space
+    DEFAULT_SCALE = {'sift': 0.35, 'orb': 1.0, 'akaze': 0.5}
 
     def __init__(self, method: str = 'sift', max_features: int = 800, scale: float = 0.0,
                  ratio: float = 0.8, ransac_threshold_px: float = 6.0, min_matches: int = 30,
@@ -66,8 +70,11 @@ class FeatureMatcher:
         if method == 'sift':
             self._detector = cv2.SIFT_create(nfeatures=max_features)
             self._matcher = cv2.FlannBasedMatcher({'algorithm': 1, 'trees': 4}, {'checks': 32})
-        else:
+        elif method == 'orb':
             self._detector = cv2.ORB_create(nfeatures=max_features, fastThreshold=10)
+            self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
+        else:  # AKAZE has no keypoint budget: a low threshold, then the strongest are kept
+            self._detector = cv2.AKAZE_create(threshold=1e-4)
             self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
 
     def use_photo_regime(self, max_features: int) -> None:
@@ -78,7 +85,7 @@ class FeatureMatcher:
         self.normalise_always = True
         if self.method == 'sift':
             self._detector.setNFeatures(max_features)
-        else:
+        elif self.method == 'orb':
             self._detector.setMaxFeatures(max_features)
 
     def extract(self, gray: np.ndarray) -> Features:
@@ -98,6 +105,9 @@ class FeatureMatcher:
                                                                      None)
         if not keypoints:
             return Features(np.empty((0, 2)), None)
+        if self.method == 'akaze' and len(keypoints) > self.max_features:  # the strongest
+            keep = np.argsort([-kp.response for kp in keypoints])[:self.max_features]
+            keypoints, descriptors = [keypoints[i] for i in keep], descriptors[keep]
         pts = np.array([kp.pt for kp in keypoints], dtype=float)
         # pixel-centre convention: a downscaled pixel centre p maps to (p + 0.5) / s - 0.5
         points_px = (pts + 0.5) / self.scale - 0.5
@@ -122,12 +132,22 @@ class FeatureMatcher:
         # one keypoint of the right image may be claimed twice: keep the first claim
         _, first = np.unique(idx_right, return_index=True)
         idx_left, idx_right = idx_left[np.sort(first)], idx_right[np.sort(first)]
-        _, mask = cv2.findFundamentalMat(left.points_px[idx_left], right.points_px[idx_right],
-                                         cv2.FM_RANSAC, self.ransac_threshold_px, 0.999,
-                                         maxIters=2000)
-        if mask is None:
-            return Matches(empty, empty, 'epipolar geometry failed')
-        keep = mask.ravel().astype(bool)
-        if keep.sum() < n_min:
-            return Matches(empty, empty, f'too few epipolar inliers: {keep.sum()} < {n_min}')
-        return Matches(idx_left[keep], idx_right[keep])
+        return epipolar_inliers(left.points_px, right.points_px, idx_left, idx_right,
+                                self.ransac_threshold_px, n_min)
+
+
+def epipolar_inliers(left_px: np.ndarray, right_px: np.ndarray, idx_left: np.ndarray,
+                     idx_right: np.ndarray, threshold_px: float, min_matches: int) -> Matches:
+    """The matches that survive a loose fundamental-matrix RANSAC (``threshold_px``, full
+    resolution): gross outliers go, distorted corners stay. RANSAC draws from OpenCV's
+    thread-local RNG: the caller seeds it.
+    """
+    empty = np.empty(0, dtype=int)
+    _, mask = cv2.findFundamentalMat(left_px[idx_left], right_px[idx_right], cv2.FM_RANSAC,
+                                     threshold_px, 0.999, maxIters=2000)
+    if mask is None:
+        return Matches(empty, empty, 'epipolar geometry failed')
+    keep = mask.ravel().astype(bool)
+    if keep.sum() < min_matches:
+        return Matches(empty, empty, f'too few epipolar inliers: {keep.sum()} < {min_matches}')
+    return Matches(idx_left[keep], idx_right[keep])

@@ -45,8 +45,10 @@ SPECS: dict[str, ParamSpec] = {
                                     'beyond this the oldest is dropped. Must cover the pose '
                                     'latency times the frame rate.', 1, 1000),
     # features
-    'feature_method': ParamSpec('sift', 'Keypoint detector and descriptor.',
-                                choices=('sift', 'orb')),
+    'feature_method': ParamSpec('klt', 'How keyframes are matched at video rate: corners '
+                                'tracked by pyramidal Lucas-Kanade (klt), or keypoint '
+                                'descriptors (sift, orb, akaze). At photo rate klt uses sift.',
+                                choices=('klt', 'sift', 'orb', 'akaze')),
     'max_features': ParamSpec(800, 'Keypoints per keyframe.', 100, 20000),
     'max_features_photo': ParamSpec(3000, 'Keypoints per keyframe once frames come at photo '
                                     'rate (two frames in a row both keyframes: 60-70 % '
@@ -56,8 +58,10 @@ SPECS: dict[str, ParamSpec] = {
                                'under half its keypoint budget: detected again after '
                                'contrast normalisation (low-texture fields).', 0.0, 40.0),
     'feature_scale': ParamSpec(0.0, 'Image scale for detection (1 = full resolution); 0 = the '
-                               "method's default: 0.35 for SIFT (it doubles the image "
-                               'internally), 1 for ORB (integer-pixel keypoints).', 0.0, 1.0),
+                               "method's default: 0.5 for KLT corners (a corner is where its "
+                               'track starts, exact at any scale), 0.35 for SIFT (it doubles '
+                               'the image internally), 1 for ORB (integer-pixel keypoints), '
+                               '0.5 for AKAZE.', 0.0, 1.0),
     'ratio_test': ParamSpec(0.8, "Lowe's ratio for descriptor matches.", 0.5, 0.99),
     'ransac_threshold_px': ParamSpec(6.0, 'Epipolar RANSAC threshold (px, full resolution); '
                                      'kept loose so distorted corners survive.', 0.5, 50.0),

@@ -25,13 +25,14 @@ from .conventions import (
     tilt_from_nadir_rad,
 )
 from .estimation import Hysteresis, decide_attitude_reference
-from .features import FeatureMatcher, Features
+from .features import FeatureMatcher, Features, Matches
 from .keyframes import KeyframeSelector, chord_norm
 from .orientation import align_points, baseline_angle_rad
 from .params import Params
 from .poses import CameraPose, PoseBuffer
 from .records import Camera, Estimate, LensChangeRecord, PairData, PairRecord, Rejection
 from .refinement import image_scale_baseline, orient_pair
+from .tracking import KltTracker
 from .window import estimate_window, reference_sigma_rad
 
 # poses kept for interpolation: far more than a frame waits for its pose (max_pending_frames
@@ -92,10 +93,15 @@ class Pipeline:
                  on_pair: Callable[[PairData], None] | None = None):
         self.params = params
         self._on_pair = on_pair
-        self.matcher = FeatureMatcher(params.feature_method, params.max_features,
-                                      params.feature_scale, params.ratio_test,
-                                      params.ransac_threshold_px, params.min_matches,
-                                      params.contrast_clip)
+        # video rate: KLT tracks ('klt'), or descriptors; photo rate: always descriptors (SIFT
+        # for 'klt'), as tracks do not bridge photos seconds apart at 60-70 % overlap
+        klt = params.feature_method == 'klt'
+        self.tracker = KltTracker(params.max_features, params.feature_scale,
+                                  params.ransac_threshold_px, params.min_matches) if klt else None
+        self.matcher = FeatureMatcher('sift' if klt else params.feature_method,
+                                      params.max_features, 0.0 if klt else params.feature_scale,
+                                      params.ratio_test, params.ransac_threshold_px,
+                                      params.min_matches, params.contrast_clip)
         self.photo_rate = False  # two frames in a row were keyframes: max_features_photo
         self.poses = PoseBuffer(POSE_SPAN_S, params.max_pose_gap_s, params.mount_xyzw,
                                 params.mount_xyz_m)
@@ -285,7 +291,10 @@ class Pipeline:
         """Extract the frame's features; start a strip with it or pair it with the last one
         (``verify_strip``: and start a strip with it if they do not pair).
         """
-        features = frame.features or self.matcher.extract(frame.gray)
+        previous = None if new_strip else self._previous
+        features = frame.features
+        if features is None or self._tracking != (features.descriptors is None):
+            features = self._extract(frame.gray, frame.stamp_ns, previous)
         if len(features.points_px) < self.params.min_matches:
             return [self._reject(frame.stamp_ns, 'textureless')]
         keyframe = _Keyframe(frame.stamp_ns, features, frame.pose)
@@ -296,6 +305,29 @@ class Pipeline:
             return self._add_pair(keyframe, skip_above=self.params.target_overlap,
                                   gray=frame.gray)
         return self._add_pair(keyframe, verify_strip=verify_strip)
+
+    @property
+    def _tracking(self) -> bool:
+        """Keyframes are tracked (KLT at video rate), not matched by descriptors."""
+        return self.tracker is not None and not self.photo_rate
+
+    def _extract(self, gray: np.ndarray, stamp_ns: int, previous: _Keyframe | None) -> Features:
+        """The features of a keyframe-to-be: tracked from ``previous`` or described."""
+        if self._tracking:
+            return self.tracker.extract(gray, previous.features if previous else None,
+                                        stamp_ns)
+        return self.matcher.extract(gray)
+
+    def _match(self, left: _Keyframe, right: _Keyframe) -> Matches:
+        """Matches of two keyframes; a keyframe tracked before the photo rate was found is
+        described now, from the image it keeps.
+        """
+        if self._tracking:
+            return self.tracker.match(left.features, right.features)
+        for keyframe in (left, right):
+            if keyframe.features.descriptors is None and keyframe.features.gray is not None:
+                keyframe.features = self.matcher.extract(keyframe.features.gray)
+        return self.matcher.match(left.features, right.features)
 
     def _start_strip(self, keyframe: _Keyframe) -> None:
         self._strip_count += 1
@@ -322,7 +354,7 @@ class Pipeline:
                 return []
             return [self._reject(keyframe.stamp_ns, reason)]
 
-        matches = self.matcher.match(prev.features, keyframe.features)
+        matches = self._match(prev, keyframe)
         if not matches.ok:
             return fail('textureless' if matches.reason.startswith('textureless')
                         else 'few_matches')
@@ -402,7 +434,7 @@ class Pipeline:
         COLMAP tie points split into two-view tracks moved the corner by up to 18 px
         (docs/benchmarks.md). A failed match leaves the pair without them.
         """
-        matches = self.matcher.match(before.features, keyframe.features)
+        matches = self._match(before, keyframe)
         if not matches.ok:
             return
         pair.skip_idx_left, pair.skip_idx_right = matches.idx_left, matches.idx_right
