@@ -33,8 +33,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import norm
-from scipy.stats import t as student_t
+from scipy.special import ndtri, stdtr
 
 from .records import PairObservation
 
@@ -99,7 +98,7 @@ def _normal_score(t: float, dof: int) -> float:
     by the scatter of those before it, so the t distribution of that ratio is mapped back to
     the normal the log-likelihood ratios assume (Hawkins 1987).
     """
-    return float(np.clip(norm.ppf(student_t.cdf(t, dof)), -ZMAX, ZMAX))
+    return float(np.clip(ndtri(stdtr(dof, t)), -ZMAX, ZMAX))  # t quantile -> normal score
 
 
 class ChangeDetector:

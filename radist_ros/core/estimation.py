@@ -23,7 +23,7 @@ inverse-variance mean of the two, and the detection test is applied to it.
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from .conventions import rotation_from_phi_omega_kappa
 from .records import PairObservation
@@ -270,7 +270,7 @@ def detection_test(best: TrendFit, phi_fit: TrendFit, bz_fit: TrendFit, corner_p
         failed.append(f'{n_pairs} pairs < {min_pairs}')
     if best.usable:
         t = best.kappa1 / best.std
-        p_value = float(2.0 * stats.t.sf(abs(t), max(best.dof, 1)))
+        p_value = float(2.0 * special.stdtr(max(best.dof, 1), -abs(t)))  # Student t, two-sided
     else:
         p_value = 1.0
     if not p_value < p_max:

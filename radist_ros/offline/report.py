@@ -12,19 +12,26 @@ import html
 import io
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from .analysis import ReportData
 
-from .analysis import ReportData  # noqa: E402
+# axes margins (figure fractions), fixed: a layout engine (tight or constrained) draws every
+# figure twice, and the report's five plots took 1 s of a 10-frame replay's 2.7 s
+MARGINS = {'left': 0.12, 'right': 0.89, 'bottom': 0.13, 'top': 0.91}
+
+
+def _figure(height_in: float = 4.2):
+    """A figure (Agg, no pyplot state: nothing to close, safe in any thread) and its axes."""
+    fig = Figure(figsize=(7.5, height_in))
+    fig.subplots_adjust(**MARGINS)
+    return fig, fig.add_subplot()
 
 
 def _png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format='png', dpi=110)
-    plt.close(fig)
     return buf.getvalue()
 
 
@@ -35,7 +42,6 @@ def _finish(fig, ax, xlabel: str, ylabel: str, title: str, zero_line: bool = Tru
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    fig.tight_layout()
     return _png(fig)
 
 
@@ -47,7 +53,7 @@ def _empty(fig, ax, text: str) -> None:
 
 def _trend_plot(data: ReportData, column: int, scale: float, ylabel: str, title: str) -> bytes:
     """(phi)_n or (b_z)_n against (b_x)_n, before (open) and after (filled) correction."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig, ax = _figure()
     if not data.trends:
         _empty(fig, ax, 'no strip was oriented')
     for i, trend in enumerate(data.trends):
@@ -65,7 +71,7 @@ def _trend_plot(data: ReportData, column: int, scale: float, ylabel: str, title:
 
 def _kappa_plot(data: ReportData) -> bytes:
     """kappa1 at every keyframe with its one-sigma band; detected keyframes marked."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig, ax = _figure()
     t, k, s = data.estimate_times_s, data.estimate_kappa1, data.estimate_std
     if len(t) == 0:
         _empty(fig, ax, 'no estimate')
@@ -92,7 +98,7 @@ def _kappa_plot(data: ReportData) -> bytes:
 
 
 def _profile_plot(data: ReportData) -> bytes:
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig, ax = _figure()
     for i, prof in enumerate(data.profiles):
         ax.plot(prof.radii_px, prof.correction_px, prof.style, color=f'C{i}', label=prof.label)
         if prof.std_px is not None:
@@ -108,7 +114,7 @@ def _profile_plot(data: ReportData) -> bytes:
 
 
 def _map_plot(data: ReportData) -> bytes:
-    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    fig, ax = _figure(5.0)
     statuses = np.array(data.frames_status)
     east, north = np.asarray(data.frames_east_m), np.asarray(data.frames_north_m)
     kinds = sorted(set(data.frames_status), key=lambda k: (k != 'keyframe', k))
