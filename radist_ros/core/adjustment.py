@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation
 
@@ -60,6 +60,7 @@ TRIM_ROUNDS = 2  # solve, trim gross errors and reweight, twice; then the final 
 SCALE_GAUGE_SIGMA = 1e-3
 RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))
 CAMERA_PARAMS = 6  # rotation vector (rad) and centre (model units)
+FD_STEP = float(np.sqrt(np.finfo(float).eps))  # relative forward-difference step (scipy's)
 
 
 @dataclass(frozen=True)
@@ -234,6 +235,80 @@ class _Problem:
             ['phi'] * (len(ch.stamps) - 1) + ['height'] * len(ch.stamps) + ['gauge']
             for ch, _ in self.chains])
         self.first_cam = np.cumsum([0] + [len(ch.stamps) for ch, _ in self.chains])[:-1]
+        structure = self._jacobian_structure()
+        self._groups = _column_groups(structure)
+        self._rows_of = structure.tocsc()  # per column, the rows that depend on it
+        # the last evaluation (x, weights, residuals): least_squares asks for the Jacobian at
+        # the point it just evaluated
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def _camera_columns(self, camera: int) -> np.ndarray:
+        """The parameter columns of a camera (none for a chain's first, fixed, camera)."""
+        chain = int(np.searchsorted(self.first_cam, camera, side='right')) - 1
+        j = camera - self.first_cam[chain]
+        if j == 0:
+            return np.empty(0, int)
+        start = self.cam_offset[chain] + CAMERA_PARAMS * j
+        return np.arange(start, start + CAMERA_PARAMS)
+
+    def _jacobian_structure(self) -> csr_matrix:
+        """Which parameter each residual depends on, in the order residuals() returns them:
+        an observation on kappa1 (and kappa2) and every camera that sees its track (they place
+        its point); a phi prior on its two cameras' rotations; a height prior on its camera's
+        centre and its chain's line; the scale gauge on the second camera's centre.
+        """
+        rows, cols = [], []
+        n_obs = len(self.obs)
+        track_cams = [[] for _ in range(self.n_tracks)]
+        for cam, track in zip(self.cams, self.track):
+            track_cams[track].append(cam)
+        cam_cols = [self._camera_columns(c) for c in range(self.n_cameras)]
+        track_cols = [np.concatenate([np.arange(self.n_dist)] + [cam_cols[c] for c in cams])
+                      for cams in track_cams]
+        for i, track in enumerate(self.track):
+            for row in (2 * i, 2 * i + 1):
+                rows.append(np.full(len(track_cols[track]), row))
+                cols.append(track_cols[track])
+        row = 2 * n_obs
+        for (chain, _), line, first in zip(self.chains, self.line_offset, self.first_cam):
+            n = len(chain.stamps)
+            for j in range(1, n):
+                rotation = np.concatenate([cam_cols[first + j - 1][:3], cam_cols[first + j][:3]])
+                rows.append(np.full(len(rotation), row))
+                cols.append(rotation)
+                row += 1
+            for j in range(n):
+                depends = np.concatenate([cam_cols[first + j][3:], [line, line + 1]])
+                rows.append(np.full(len(depends), row))
+                cols.append(depends)
+                row += 1
+            rows.append(np.full(len(cam_cols[first + 1][3:4]), row))
+            cols.append(cam_cols[first + 1][3:4])
+            row += 1
+        rows, cols = np.concatenate(rows), np.concatenate(cols).astype(int)
+        return csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(row, self.n_params))
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        """Forward differences of :meth:`residuals`, perturbing at once the columns of a group
+        (no residual depends on two of them): tracks span a few consecutive keyframes, so a
+        40-camera flight needs about 35 evaluations instead of 240.
+        """
+        last = self._last
+        if last is not None and last[1] is self.weight and np.array_equal(last[0], x):
+            f0 = last[2]
+        else:
+            f0 = self.residuals(x)
+        rows_of = self._rows_of
+        jac = np.zeros((len(f0), len(x)))
+        for group in self._groups:
+            step = FD_STEP * np.maximum(1.0, np.abs(x[group]))
+            moved = x.copy()
+            moved[group] += step
+            change = self.residuals(moved) - f0
+            for col, h in zip(group, step):
+                rows = rows_of.indices[rows_of.indptr[col]:rows_of.indptr[col + 1]]
+                jac[rows, col] = change[rows] / h
+        return jac
 
     def _keep_tracks(self, max_tracks: int) -> None:
         """Keep at most ``max_tracks`` tracks, the longest first (they tie three keyframes
@@ -321,7 +396,21 @@ class _Problem:
             along = centres[first:first + n, 0]
             priors.extend((heights - a - c * along) / self.height_sigma)
             priors.append((centres[first + 1, 0] - chain.centres[1][0]) / SCALE_GAUGE_SIGMA)
-        return np.concatenate([reprojection, priors])
+        out = np.concatenate([reprojection, priors])
+        self._last = (x.copy(), self.weight, out)
+        return out
+
+
+def _column_groups(structure: csr_matrix) -> list[np.ndarray]:
+    """Columns in groups that share no row (greedy colouring of their conflict graph,
+    Curtis-Powell-Reid): one residual evaluation gives a whole group's derivatives.
+    """
+    conflicts = (structure.T @ structure).tocsr()
+    colour = np.full(structure.shape[1], -1)
+    for col in range(structure.shape[1]):
+        taken = colour[conflicts.indices[conflicts.indptr[col]:conflicts.indptr[col + 1]]]
+        colour[col] = next(c for c in range(structure.shape[1] + 1) if c not in set(taken))
+    return [np.flatnonzero(colour == c) for c in range(colour.max() + 1)]
 
 
 def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
@@ -348,11 +437,13 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
     n_obs = len(problem.obs)
     for round_ in range(TRIM_ROUNDS + 1):
         if round_ == 0:  # gross errors are still in: a robust loss
-            result = least_squares(problem.residuals, x, method='trf', tr_solver='exact',
+            result = least_squares(problem.residuals, x, jac=problem.jacobian, method='trf',
+                                   tr_solver='exact',
                                    loss='soft_l1', f_scale=robust_scale_px, x_scale='jac',
                                    ftol=FTOL, max_nfev=ROBUST_EVALUATIONS)
         else:  # trimmed and weighted: plain least squares, Levenberg-Marquardt (MINPACK)
-            result = least_squares(problem.residuals, x, method='lm', x_scale='jac',
+            result = least_squares(problem.residuals, x, jac=problem.jacobian, method='lm',
+                                   x_scale='jac',
                                    ftol=FTOL, max_nfev=MAX_EVALUATIONS * len(x))
         x = result.x
         inlier = problem.weight > 0

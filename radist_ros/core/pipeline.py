@@ -123,7 +123,7 @@ class Pipeline:
         self._last_image_ns: int | None = None
         self._previous: _Keyframe | None = None
         self._candidate: _Candidate | None = None
-        self._last_frame_keyframe = False
+        self._last_frame_ns: int | None = None  # the frame _process saw before this one
         self._strip: _Strip | None = None
         self._strip_count = 0
         if camera is not None:
@@ -245,6 +245,7 @@ class Pipeline:
 
     def _process(self, stamp_ns: int, gray: np.ndarray) -> list:
         p = self.params
+        frame_before_ns, self._last_frame_ns = self._last_frame_ns, stamp_ns
         if not self._ensure_camera(gray):
             return [self._reject(stamp_ns, 'no_camera_info')]
         if gray.shape != (self.camera.height, self.camera.width):
@@ -258,7 +259,6 @@ class Pipeline:
         if decision.action == 'skip':
             self.frames_skipped += 1
             self._candidate = _Candidate(stamp_ns, gray, pose, decision.overlap)
-            self._last_frame_keyframe = False
             return []
         candidate, self._candidate = self._candidate, None
         if candidate is not None and decision.reason in ('', 'gap') and \
@@ -269,15 +269,16 @@ class Pipeline:
             # skipped one becomes the keyframe, then this one is decided again against it
             self.frames_skipped -= 1
             events = self._keyframe(candidate, new_strip=False)
-            self._last_frame_keyframe = False  # the frame before this one was skipped
             return events + self._process(stamp_ns, gray)
-        if self._last_frame_keyframe and not self.photo_rate:
+        if not self.photo_rate and self._previous is not None and \
+                self._previous.stamp_ns == frame_before_ns:
             # two frames in a row are keyframes: photos seconds apart at 60-70 % overlap, with
             # fewer keypoints in the shared area and time for more of them, and for the
-            # contrast normalisation of every photo (survey fields are faint in places)
+            # contrast normalisation of every photo (survey fields are faint in places). The
+            # frame before must have been taken: a video strip's last keyframe before a turn,
+            # then the refused frames of the turn, then the next strip's first one, is not it
             self.photo_rate = True
             self.matcher.use_photo_regime(p.max_features_photo)
-        self._last_frame_keyframe = True
         # a gap or a yaw turn predicted from the pose attitude is checked on the images: the
         # strip ends only if this frame does not pair with the last keyframe as a straight,
         # overlapping continuation
@@ -377,7 +378,6 @@ class Pipeline:
             overlap = 1.0 - shift / chord
             if overlap > skip_above:
                 self.frames_skipped += 1
-                self._last_frame_keyframe = False
                 self._candidate = _Candidate(keyframe.stamp_ns, gray, keyframe.pose, overlap,
                                              keyframe.features)
                 return []

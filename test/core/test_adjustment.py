@@ -106,3 +106,18 @@ def test_a_long_flight_is_adjusted_over_its_longest_strips():
     assert [p.strip_id for p in chosen] == [3] * 30 + [4] * 5  # 31 + 6 keyframes, then 4 > 40
     long = [p for p in pairs if p.strip_id == 3]
     assert adjustment_pairs(long, max_keyframes=20) == long[-19:]
+
+
+def test_the_grouped_jacobian_is_the_dense_forward_difference():
+    """Columns perturbed together share no residual: the grouped Jacobian equals scipy's
+    dense forward differences, in fewer evaluations than unknowns on a 10-camera strip."""
+    from scipy.optimize._numdiff import approx_derivative
+
+    problem = _Problem(strip_pairs(noise_px=0.3, cameras=10), FOCAL_PX, 1e-3, False, 1e-3,
+                       False, 1500)
+    x = problem.initial(KAPPA1) + 1e-4 * np.random.default_rng(1).standard_normal(
+        problem.n_params)
+    dense = approx_derivative(problem.residuals, x, method='2-point')
+    grouped = problem.jacobian(x)
+    assert len(problem._groups) < 0.7 * problem.n_params
+    assert np.abs(grouped - dense).max() <= TOL['grouped_jacobian_rel'] * np.abs(dense).max()

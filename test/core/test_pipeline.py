@@ -232,6 +232,21 @@ def strips_and_last(events):
 
 
 @pytest.mark.slow
+def test_a_video_lawnmower_stays_at_the_video_rate_through_its_turns():
+    """The frames of a banked turn are refused (tilt); the next strip's first keyframe follows
+    the last one taken before the turn, not a keyframe the frame before. It used to switch
+    the whole flight to photo-rate SIFT (3000 keypoints, 4x the time per keyframe)."""
+    spec = FlightSpec(corner_px=10.0, seed=31, strips=2, frames=16, turn_bank_deg=35.0,
+                      **{k: v for k, v in SMALL.items() if k != 'frames'})
+    pipes = []
+    _, events = run_in_memory(spec, pipes=pipes)
+    assert 'tilt' in reasons(events)
+    assert not pipes[0].photo_rate and pipes[0].tracker is not None
+    strips, _, _ = strips_and_last(events)
+    assert strips >= 2
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize('seed', [1, 2])
 def test_a_strip_at_the_target_overlap_with_gps_noise_stays_one_strip(seed):
     """12 photos at exactly the 70 % target overlap, 1 m of GPS noise: a frame skipped at a

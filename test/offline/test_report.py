@@ -229,9 +229,12 @@ def test_lawnmower_turn_rejected_strips_combined(tmp_path, monkeypatch):
     combined = summary['flight_estimate']
     assert combined['pairs_in_window'] == sum(s['pairs'] for s in strips) == summary['pairs']
     assert combined['kappa1'] == pytest.approx(flight.kappa1, rel=TOL['strip_rel'])
-    # the trends' own error shrinks with both strips (kappa1_std also holds the stated
-    # model error, the same for every window)
-    assert combined['kappa1_bz_std'] < min(s['kappa1_bz_std'] for s in strips)
+    # pooled, the b_z trend's own error lies between the two strips' combined (GLS) and the
+    # larger strip's: it is scaled by the scatter, which a disagreement between the strips
+    # (each within 0.3 % of the truth, but several of their tiny b_z sigmas apart with KLT
+    # tracks) raises. kappa1_std also holds the stated model error, the same for every window
+    bz_std = np.array([s['kappa1_bz_std'] for s in strips])
+    assert np.sum(bz_std**-2)**-0.5 <= combined['kappa1_bz_std'] <= bz_std.max()
     assert combined['kappa1_std'] <= max(s['kappa1_std'] for s in strips)
     # the report's map marks the banked turn frames with their reason, where they were taken
     (data,) = drawn
