@@ -28,6 +28,7 @@
   <exec_depend>python3-tqdm</exec_depend>
   <!-- rosbags and mcap have no rosdep key we could check: pip install -r requirements.txt -->
 
+  <test_depend>ament_flake8</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

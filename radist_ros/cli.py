@@ -273,8 +273,8 @@ def _topic_options(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog='radist', description='Monitor a UAV camera\'s radial '
-                                     'lens distortion from its image strips. ' + CONVENTION_HELP)
+    description = "Monitor a UAV camera's radial lens distortion from its image strips. "
+    parser = _Parser(prog='radist', description=description + CONVENTION_HELP)
     sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
 
     sim = sub.add_parser('simulate', help='render a simulated strip into a rosbag2',

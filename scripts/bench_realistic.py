@@ -66,9 +66,9 @@ def run_strip(case):
     _, published, refined = analysis.combined_estimates(pipe.camera)
     row = {'seed': seed, 'corner_px': corner, 'truth': flight.kappa1,
            'spec': {k: getattr(spec, k) for k in ('pitch_deg', 'roll_amplitude_deg',
-                                                   'gps_alt_drift_m', 'pose_origin',
-                                                   'frame_overlap', 'texture_contrast',
-                                                   'heading_deg')},
+                                                  'gps_alt_drift_m', 'pose_origin',
+                                                  'frame_overlap', 'texture_contrast',
+                                                  'heading_deg')},
            'frames_rejected': dict(pipe.frames_rejected), 'keyframes': pipe.keyframes,
            'refined': refined.as_dict() if refined else None,
            'flight': {'kappa1': published.kappa1, 'kappa1_std': published.kappa1_std,

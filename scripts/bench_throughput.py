@@ -1,5 +1,6 @@
 """Throughput benchmark: frames per second of ``radist replay`` on a 300-frame simulated bag,
-with one job and with two jobs (two bags in parallel processes).
+with one job and with two jobs (two bags in parallel processes); and what a short bag costs:
+a 10-frame strip end to end, and the start-up (importing the replay module).
 
 The bag is a 10-strip lawnmower (25 images per strip, 301 images in all with the turns),
 1280x960 mono8 at 85 % forward overlap, in mcap. Each run is the real command line in a
@@ -25,6 +26,8 @@ from bench_common import machine  # noqa: E402
 from radist_ros.offline.simulate import Flight, FlightSpec, write_flight_bag  # noqa: E402
 
 SPEC = FlightSpec(corner_px=15.0, seed=3, strips=10, frames=25)
+SHORT = FlightSpec(corner_px=15.0, seed=3, frames=10)
+REPEATS = 3  # the short runs: the fastest of three (start-up is mostly disk cache)
 
 
 def replay(bags: list[Path], out: Path, jobs: int) -> float:
@@ -36,9 +39,20 @@ def replay(bags: list[Path], out: Path, jobs: int) -> float:
     return time.perf_counter() - started
 
 
+def start_up() -> float:
+    """Wall time (s) of a Python that imports the replay module and exits."""
+    started = time.perf_counter()
+    subprocess.run([sys.executable, '-c', 'import radist_ros.offline.replay'], check=True)
+    return time.perf_counter() - started
+
+
 def main():
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
+        short = root / 'short'
+        write_flight_bag(Flight(SHORT), short)
+        short_s = min(replay([short], root / 'short_out', 1) for _ in range(REPEATS))
+        import_s = min(start_up() for _ in range(REPEATS))
         flight = Flight(SPEC)
         frames = len(flight.image_times_s)
         bag = root / 'survey'
@@ -48,7 +62,9 @@ def main():
         runs = [('1 bag, --jobs 1', [bag], 1),
                 ('2 bags, --jobs 1', [bag, root / 'survey_copy'], 1),
                 ('2 bags, --jobs 2', [bag, root / 'survey_copy'], 2)]
-        rows = ['| run | frames | wall time, s | frames / s |', '|---|---|---|---|']
+        rows = ['| run | frames | wall time, s | frames / s |', '|---|---|---|---|',
+                f'| start-up: `import radist_ros.offline.replay` | | {import_s:.2f} | |',
+                f'| a 10-frame strip, --jobs 1 | 10 | {short_s:.2f} | {10 / short_s:.1f} |']
         for i, (label, bags, jobs) in enumerate(runs):
             seconds = replay(bags, root / f'out{i}', jobs)
             total = frames * len(bags)
@@ -60,7 +76,8 @@ def main():
         f'{frames} images 1280x960 mono8 ({size_mb:.0f} MB mcap), 85 % forward overlap (the '
         'monitor keeps about every other image); `radist replay` as a subprocess, wall time '
         'including start-up, the per-strip and whole-flight estimates and the report. OpenCV '
-        'threads left at their default.', f'Machine: {machine()}.', '', *rows, ''])
+        'threads left at their default. The short runs are the fastest of three.',
+        f'Machine: {machine()}.', '', *rows, ''])
     update_benchmarks_md(section + '\n', 'throughput')
     print(section)
 

@@ -21,7 +21,8 @@ import numpy
 
 ROOT = Path(__file__).resolve().parent.parent
 FOREIGN = re.compile(r'/opt/python/cp3\d+-cp3\d+'
-                     r'(/lib/python3\.\d+/site-packages/numpy/_core/include|/include/python3\.\d+)')
+                     r'(/lib/python3\.\d+/site-packages/numpy/_core/include'
+                     r'|/include/python3\.\d+)')
 
 
 def fix_cmake_paths(prefix: Path) -> int:

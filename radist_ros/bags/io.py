@@ -54,9 +54,8 @@ def header_msg(stamp_ns: int, frame_id: str):
     """std_msgs/Header with an int-nanosecond stamp."""
     t = TYPESTORE.types
     sec, nanosec = sec_nanosec(stamp_ns)
-    return t['std_msgs/msg/Header'](stamp=t['builtin_interfaces/msg/Time'](sec=sec,
-                                                                            nanosec=nanosec),
-                                    frame_id=frame_id)
+    stamp = t['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec)
+    return t['std_msgs/msg/Header'](stamp=stamp, frame_id=frame_id)
 
 
 def _pixels(gray: np.ndarray, encoding: str) -> tuple[np.ndarray, int]:

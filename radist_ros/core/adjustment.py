@@ -171,7 +171,7 @@ def _tracks(run: list[PairData], first_camera: int):
 
 
 def _intersect_rays(rotations: np.ndarray, centres: np.ndarray, cams: np.ndarray,
-                   track: np.ndarray, ideal: np.ndarray, n_tracks: int) -> np.ndarray:
+                    track: np.ndarray, ideal: np.ndarray, n_tracks: int) -> np.ndarray:
     """Each track's point nearest (least squares) to the rays of all its observations.
 
     ``ideal`` are the observations after the distortion correction, in the photogrammetric

@@ -194,4 +194,3 @@ def load_params_file(path: str | Path, node_name: str = 'monitor') -> Params:
         if isinstance(section, dict) and 'ros__parameters' in section:
             return make_params(section['ros__parameters'] or {})
     raise ParamsError(f'parameter file {path} has no ros__parameters for {node_name!r} or /**')
-

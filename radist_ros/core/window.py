@@ -190,4 +190,3 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
         phi_prior_rms=result.phi_prior_rms, height_prior_rms=result.height_prior_rms,
         trusted=bool(trusted), reason=reason, agrees=agrees,
         seconds=time.perf_counter() - started)
-

@@ -104,8 +104,8 @@ class FlightSpec:
         """Distance between parallel strips: (1 - side overlap) x the across-track footprint."""
         heading = np.radians(self.heading_deg)
         across = NADIR_NORTH_UP.T @ np.array([np.cos(heading), -np.sin(heading), 0.0])
-        return (1.0 - self.side_overlap) * chord_norm(across[:2], self.width, self.height,
-                                                     self.K) * self.altitude_m
+        chord = chord_norm(across[:2], self.width, self.height, self.K)
+        return (1.0 - self.side_overlap) * chord * self.altitude_m
 
     @property
     def K(self) -> np.ndarray:

@@ -60,10 +60,11 @@ from ..core.pipeline import Pipeline
 from ..core.records import Estimate, LensChangeRecord, PairRecord, Rejection
 from .qos import MODES, FollowingSubscription
 
-POSE_CLASSES = {'pose': (PoseStamped, 'geometry_msgs/msg/PoseStamped'),
-              'pose_with_covariance': (PoseWithCovarianceStamped,
-                                       'geometry_msgs/msg/PoseWithCovarianceStamped'),
-              'odometry': (Odometry, 'nav_msgs/msg/Odometry')}
+POSE_CLASSES = {
+    'pose': (PoseStamped, 'geometry_msgs/msg/PoseStamped'),
+    'pose_with_covariance': (PoseWithCovarianceStamped,
+                             'geometry_msgs/msg/PoseWithCovarianceStamped'),
+    'odometry': (Odometry, 'nav_msgs/msg/Odometry')}
 
 NODE_SPECS: dict[str, ParamSpec] = {
     'image_transport': ParamSpec('raw', 'raw: sensor_msgs/Image on image; compressed: '

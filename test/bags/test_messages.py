@@ -122,7 +122,7 @@ def test_every_pose_type_gives_stamp_position_quaternion(pose_type):
     stamped = bagio.pose_msg(7, np.array([1.0, 2.0, 3.0]), rot)
     t = bagio.TYPESTORE.types
     with_cov = t['geometry_msgs/msg/PoseWithCovariance'](pose=stamped.pose,
-                                                          covariance=np.zeros(36))
+                                                         covariance=np.zeros(36))
     zero = t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)
     twist = t['geometry_msgs/msg/TwistWithCovariance'](
         twist=t['geometry_msgs/msg/Twist'](linear=zero, angular=zero), covariance=np.zeros(36))

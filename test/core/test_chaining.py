@@ -82,4 +82,4 @@ def test_chained_exact_strip_recovers_the_camera_path():
     assert rows[2, 0] / rows[1, 0] == pytest.approx(0.5 / 0.2, rel=TOL['scale_transfer_rel'])
     true_relative = rotations[0].T @ rotations[2]
     assert rows[2, 3:] == pytest.approx(phi_omega_kappa_from_rotation(true_relative),
-                                  abs=TOL['orientation_exact'])
+                                        abs=TOL['orientation_exact'])

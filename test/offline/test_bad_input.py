@@ -14,6 +14,7 @@ from radist_ros.offline.simulate import write_flight_bag
 
 pytestmark = pytest.mark.slow  # end to end: a CLI subprocess or a replay each
 
+
 def run_cli(*args):
     """The real command in a subprocess: exit code and stderr (checks there is no traceback)."""
     proc = subprocess.run([sys.executable, '-m', 'radist_ros', *args], capture_output=True,

@@ -81,7 +81,7 @@ def test_tags_of_a_written_jpeg(tmp_path):
                        yaw=-132.0, rel=39.8)
     tags = read_tags(path)
     assert (tags.lat_deg, tags.lon_deg) == pytest.approx((46.842607, -91.994560),
-                                                     abs=TOL['exif_deg'])
+                                                         abs=TOL['exif_deg'])
     assert tags.alt_m == pytest.approx(198.3) and tags.relative_alt_m == pytest.approx(39.8)
     assert tags.attitude_deg == (-132.0, -90.0, 0.0) and tags.attitude_source == 'dji_gimbal'
     assert tags.stamp_ns == 1466699519 * 10**9  # 2016-06-23 16:31:59 taken as UTC

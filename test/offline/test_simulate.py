@@ -45,7 +45,7 @@ def test_gps_noise_drift_and_origin_reach_the_published_poses_only():
 def test_low_contrast_texture():
     plain, faint = Flight(spec()), Flight(spec(texture_contrast=0.3))
     assert np.std(faint.texture) == pytest.approx(0.3 * np.std(plain.texture),
-                                                rel=TOL['texture_rel'])
+                                                  rel=TOL['texture_rel'])
 
 
 def test_a_lens_that_changes_at_a_frame():

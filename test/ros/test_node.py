@@ -195,7 +195,7 @@ def test_live_and_replay_agree(bags, tmp_path):
         assert pipe.frames_dropped == 0 and node._dropped == 0, dict(pipe.frames_rejected)
         assert dict(pipe.frames_rejected) == summary['frames_rejected']
         assert probe.estimates[-1].kappa1 == pytest.approx(summary['kappa1'],
-                                                          rel=TOL['live_vs_replay'])
+                                                           rel=TOL['live_vs_replay'])
 
 
 def test_bad_input_is_reported_and_node_keeps_answering():
