@@ -63,6 +63,7 @@ bench: $(STAMP)
 	$(BIN)/python scripts/bench_realistic.py
 	$(BIN)/python scripts/bench_real.py
 	$(BIN)/python scripts/bench_change.py
+	$(BIN)/python scripts/bench_vs_colmap.py
 
 clean:
 	rm -rf build out $(VENV)

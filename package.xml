@@ -26,6 +26,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-pil</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-threadpoolctl</exec_depend>
   <!-- rosbags and mcap have no rosdep key we could check: pip install -r requirements.txt -->
 
   <test_depend>ament_flake8</test_depend>

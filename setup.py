@@ -23,7 +23,7 @@ setup(
         ('share/' + PACKAGE + '/msg_defs/msg', glob('msg_defs/msg/*.msg')),
     ],
     install_requires=['setuptools', 'numpy', 'opencv-python-headless', 'scipy', 'rosbags',
-                      'PyYAML', 'matplotlib', 'pillow', 'tqdm', 'mcap'],
+                      'PyYAML', 'matplotlib', 'pillow', 'tqdm', 'mcap', 'threadpoolctl'],
     zip_safe=True,
     maintainer='radist developers',
     maintainer_email='radist@example.com',

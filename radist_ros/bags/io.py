@@ -288,14 +288,16 @@ def read_messages(reader: AnyReader, topics: Topics):
     """
     wanted = {topics.image, topics.pose} | ({topics.camera_info} if topics.camera_info else set())
     connections = [c for c in reader.connections if c.topic in wanted]
-    last_ns = None
+    first_ns = last_ns = None
     try:
         for connection, time_ns, raw in reader.messages(connections=connections):
             msg = reader.deserialize(raw, connection.msgtype)
+            first_ns = time_ns if first_ns is None else first_ns
             last_ns = time_ns
             yield connection.topic, connection.msgtype, time_ns, msg
     except Exception as err:  # truncated chunk, bad CDR, sqlite or mcap damage
-        where = f'after t={last_ns} ns' if last_ns is not None else 'before the first message'
+        where = f'{(last_ns - first_ns) / 1e9:.3f} s after the first message' \
+            if last_ns is not None else 'before the first message'
         kind = '' if isinstance(err, BagError) else f'{type(err).__name__}: '
         raise BagError(f'bag damaged {where}: {kind}{err}') from err
 

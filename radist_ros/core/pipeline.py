@@ -277,6 +277,7 @@ class Pipeline:
             # contrast normalisation of every photo (survey fields are faint in places). The
             # frame before must have been taken: a video strip's last keyframe before a turn,
             # then the refused frames of the turn, then the next strip's first one, is not it
+            self._describe(self._previous)
             self.photo_rate = True
             self.matcher.use_photo_regime(p.max_features_photo)
         # a gap or a yaw turn predicted from the pose attitude is checked on the images: the
@@ -319,15 +320,22 @@ class Pipeline:
                                         stamp_ns)
         return self.matcher.extract(gray)
 
-    def _match(self, left: _Keyframe, right: _Keyframe) -> Matches:
-        """Matches of two keyframes; a keyframe tracked before the photo rate was found is
-        described now, from the image it keeps.
+    def _describe(self, keyframe: _Keyframe) -> None:
+        """Descriptors for a keyframe that was tracked, from the image it keeps. The photo
+        rate's first keyframe is described before the photo budget is set, as it was when
+        every keyframe had descriptors: described like the rest (3000, every photo
+        normalised), Seneca strip C lost its first pair and its adjustment went from +22.6 to
+        -29.6 px (reference +19.4), so the photo path stays as it was.
         """
+        if keyframe.features.descriptors is None and keyframe.features.gray is not None:
+            keyframe.features = self.matcher.extract(keyframe.features.gray)
+
+    def _match(self, left: _Keyframe, right: _Keyframe) -> Matches:
+        """Matches of two keyframes, by tracks at video rate, else by descriptors."""
         if self._tracking:
             return self.tracker.match(left.features, right.features)
-        for keyframe in (left, right):
-            if keyframe.features.descriptors is None and keyframe.features.gray is not None:
-                keyframe.features = self.matcher.extract(keyframe.features.gray)
+        self._describe(left)
+        self._describe(right)
         return self.matcher.match(left.features, right.features)
 
     def _start_strip(self, keyframe: _Keyframe) -> None:

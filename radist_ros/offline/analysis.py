@@ -77,6 +77,7 @@ class ReportData:
     frames_east_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     frames_north_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     frames_status: list[str] = field(default_factory=list)
+    frames_name: list[str] = field(default_factory=list)  # photo file names, '' for video
 
 
 def chain_corrected(pairs: list[PairData], kappa1_applied: float, focal_px: float,
@@ -187,9 +188,11 @@ class FlightAnalysis:
         return per_strip, estimate, refined
 
     def report_data(self, title: str, summary: dict, truth_kappa1: float | None,
-                    camera: Camera | None, best: Estimate | None, t0_ns: int) -> ReportData:
-        """What the report draws: the estimates over time, the map of frames by status, each
-        strip's trends before and after correction with ``best``, the radial profiles.
+                    camera: Camera | None, best: Estimate | None, t0_ns: int,
+                    names: dict[int, str] | None = None) -> ReportData:
+        """What the report draws: the estimates over time, the map of frames by status (and
+        photo file ``names`` by stamp), each strip's trends before and after correction with
+        ``best``, the radial profiles.
         """
         data = ReportData(title=title, summary=summary, truth_kappa1=truth_kappa1)
         if self.estimates:
@@ -200,7 +203,7 @@ class FlightAnalysis:
             data.estimate_detected = np.array([e.detected for e in self.estimates])
         data.lens_change_times_s = np.array([(c.after_ns - t0_ns) / 1e9
                                              for c in self.lens_changes])
-        self._frame_map(data)
+        self._frame_map(data, names or {})
         if camera is None or best is None:
             return data
         f = camera.K[0, 0]
@@ -213,8 +216,10 @@ class FlightAnalysis:
         data.profiles = radial_profiles(camera, best, truth_kappa1)
         return data
 
-    def _frame_map(self, data: ReportData) -> None:
-        """Image centres interpolated from the pose track, with each frame's status."""
+    def _frame_map(self, data: ReportData, names: dict[int, str]) -> None:
+        """Image centres interpolated from the pose track, in flight order, with each frame's
+        status and file name.
+        """
         stamps = sorted(self.frame_status)
         if not stamps or not self.pose_stamps:
             return
@@ -226,6 +231,7 @@ class FlightAnalysis:
         data.frames_north_m = np.where(inside, np.interp(stamps, t[order], en[order, 1]),
                                        np.nan)
         data.frames_status = [self.frame_status[s] for s in stamps]
+        data.frames_name = [names.get(s, '') for s in stamps]
 
 
 def radial_profiles(camera: Camera, best: Estimate, truth_kappa1: float | None

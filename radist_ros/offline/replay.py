@@ -17,6 +17,7 @@ import os
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 from ..bags import io as bagio
@@ -209,7 +210,8 @@ class Replay:
         """Everything the report draws (see :mod:`radist_ros.offline.analysis`)."""
         best = self.flight_estimate or (self.estimates[-1] if self.estimates else None)
         return self.analysis.report_data(self.bag.name, summary, truth_kappa1,
-                                         self.pipeline.camera, best, self.first_ns or 0)
+                                         self.pipeline.camera, best, self.first_ns or 0,
+                                         photo_names(self.bag))
 
 
 def _truth_kappa1(bag: Path) -> float | None:
@@ -321,6 +323,18 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
     return summary
 
 
+def _one_thread_per_worker() -> None:
+    """Run a parallel replay worker on one thread: the BLAS and OpenCV thread pools are sized
+    for the whole machine, and two workers each running two threads on two cores took 1.7
+    times as long as the same two bags replayed one after the other (docs/benchmarks.md).
+    """
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    cv2.setNumThreads(1)
+    threadpool_limits(1)
+
+
 def _replay_job(job: dict) -> dict:
     """One bag of :func:`replay_many` (runs in a worker process): an index entry."""
     entry = {'bag': str(job['bag']), 'out': str(job['out_dir'])}
@@ -368,7 +382,10 @@ def replay_many(bags: list[Path], params: Params, out_root: Path, jobs: int = 1,
              'quiet': True}
             for bag, out_dir in zip(bags, output_dirs(bags, out_root), strict=True)]
     entries: list[dict] = [{}] * len(work)
-    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+    # spawned, not forked: a fork of a process with threads (rclpy's, OpenBLAS's, a test
+    # runner's) can copy a held lock into the worker, which then hangs in its first call
+    with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context('spawn'),
+                             initializer=_one_thread_per_worker) as pool:
         futures = [pool.submit(_replay_job, job) for job in work]
         for i, future in enumerate(futures):
             entries[i] = future.result()

@@ -19,6 +19,7 @@ from .analysis import ReportData
 
 # axes margins (figure fractions), fixed: a layout engine (tight or constrained) draws every
 # figure twice, and the report's five plots took 1 s of a 10-frame replay's 2.7 s
+MAP_NAMES_MAX = 40  # frames named on the map; beyond, every n-th keyframe
 MARGINS = {'left': 0.12, 'right': 0.89, 'bottom': 0.13, 'top': 0.91}
 
 
@@ -51,20 +52,55 @@ def _empty(fig, ax, text: str) -> None:
     ax.set_yticks([])
 
 
-def _trend_plot(data: ReportData, column: int, scale: float, ylabel: str, title: str) -> bytes:
-    """(phi)_n or (b_z)_n against (b_x)_n, before (open) and after (filled) correction."""
+def _trend_fit(rows: np.ndarray, column: int, degree: int) -> np.ndarray | None:
+    """Polynomial coefficients (highest first, through the strip's first image, where the
+    chain is zero by definition) of a trend over (b_x)_n: the line of (phi)_n, the parabola
+    of (b_z)_n (Duan eq. 9); None with too few images.
+    """
+    if len(rows) <= degree:
+        return None
+    x = rows[:, 0]
+    design = np.column_stack([x**k for k in range(degree, 0, -1)])
+    coefficients, *_ = np.linalg.lstsq(design, rows[:, column], rcond=None)
+    return np.append(coefficients, 0.0)
+
+
+def _trend_plot(data: ReportData, column: int, scale: float, ylabel: str, title: str,
+                degree: int) -> bytes:
+    """(phi)_n or (b_z)_n against (b_x)_n, before (open, dashed) and after (filled) correction,
+    each with its fitted line (phi) or parabola (b_z), dotted. Beside each strip's last image,
+    what is left after correction: the slope of (phi)_n (the real attitude change along the
+    strip) or, for (b_z)_n, the slope as the camera's tilt from the baseline (a nuisance the
+    b_z trend fits away).
+    """
     fig, ax = _figure()
     if not data.trends:
         _empty(fig, ax, 'no strip was oriented')
     for i, trend in enumerate(data.trends):
         colour = f'C{i % 10}'
-        for rows, marker, fill, label in ((trend.before, 'o', 'none', 'before'),
-                                          (trend.after, 's', colour, 'after')):
+        for rows, marker, fill, style in ((trend.before, 'o', 'none', '--'),
+                                          (trend.after, 's', colour, '-')):
+            after = style == '-'
             ax.plot(rows[:, 0], rows[:, column] * scale, marker=marker, color=colour,
-                    markerfacecolor=fill, linestyle='--' if label == 'before' else '-',
-                    label=f'strip {trend.strip_id} {label} correction')
+                    markerfacecolor=fill, linestyle=style,
+                    label=f'strip {trend.strip_id}' if after else None)
+            fit = _trend_fit(rows, column, degree)
+            if fit is None:
+                continue
+            x = np.linspace(rows[0, 0], rows[-1, 0], 50)
+            ax.plot(x, np.polyval(fit, x) * scale, ':', color=colour, linewidth=1.0)
+            if after:
+                note = f'{fit[0] * scale:.3g} mrad / b_x' if degree == 1 else \
+                    f'tilt {np.degrees(np.arctan(fit[1])):.2f} deg'
+                ax.annotate(note, (rows[-1, 0], rows[-1, column] * scale), fontsize=6,
+                            color=colour, xytext=(4, 0), textcoords='offset points')
+    if data.trends:  # what the line styles mean
+        ax.plot([], [], 'o--', color='0.4', markerfacecolor='none', label='before correction')
+        ax.plot([], [], 's-', color='0.4', label='after correction')
+        shape = 'line' if degree == 1 else 'parabola'
+        ax.plot([], [], ':', color='0.4', label=f'fit ({shape})')
     if data.trends:
-        ax.legend(fontsize=7, ncol=2)
+        ax.legend(fontsize=7, ncol=2 if len(data.trends) > 3 else 1)
     return _finish(fig, ax, 'cumulative baseline (b_x)_n, image scale (base / height of the '
                    'first pair)', ylabel, title)
 
@@ -118,6 +154,14 @@ def _map_plot(data: ReportData) -> bytes:
     statuses = np.array(data.frames_status)
     east, north = np.asarray(data.frames_east_m), np.asarray(data.frames_north_m)
     kinds = sorted(set(data.frames_status), key=lambda k: (k != 'keyframe', k))
+    ax.plot(east, north, '-', color='0.8', linewidth=0.8, zorder=0, label='flight order')
+    keyframes = np.flatnonzero((statuses == 'keyframe') & np.isfinite(east))
+    names = data.frames_name or [''] * len(statuses)
+    labelled = np.flatnonzero(np.isfinite(east)) if len(statuses) <= MAP_NAMES_MAX else \
+        keyframes[::max(1, len(keyframes) // MAP_NAMES_MAX)]
+    for n, i in enumerate(labelled):  # the file name of a photo, else the frame's number
+        ax.annotate(names[i] or str(i + 1), (east[i], north[i]), fontsize=5,
+                    xytext=(3, 3 if n % 2 else -7), textcoords='offset points', color='0.3')
     for i, kind in enumerate(kinds):
         sel = (statuses == kind) & np.isfinite(east)
         ax.scatter(east[sel], north[sel], s=28 if kind == 'keyframe' else 14,
@@ -137,18 +181,24 @@ CAPTIONS = {
     'phi_trend': 'The relative angle (φ)_n of each image against the strip\'s first, over the '
                  'cumulative baseline, before (open) and after (filled) the points are corrected '
                  'with the estimate: radial distortion makes it a straight slope (Duan eq. 9); '
-                 'after correction what remains is the real attitude change of the flight.',
+                 'after correction what remains is the real attitude change of the flight. '
+                 'Dotted: the fitted lines; beside each strip\'s last image, the slope left '
+                 'after correction.',
     'bz_trend': 'The relative flight height (b_z)_n over the cumulative baseline: distortion '
-                'bends it into a parabola (Duan eq. 9); a slope left after correction is the '
-                'camera\'s tilt, not distortion.',
+                'bends it into a parabola (Duan eq. 9). Dotted: the fitted parabolas. The tilt '
+                'beside a strip\'s last image is the straight slope left after correction: '
+                'the camera\'s tilt from the baseline (pitch along the strip), which the b_z '
+                'trend fits as a nuisance; only the curvature is distortion.',
     'kappa1_over_flight': 'κ1 of the sliding window at every keyframe with its 1σ band; circles '
                           'where the flag was up; a dashed line where a lens change restarted '
                           'the window; the right axis gives the corner correction in px.',
     'radial_profile': 'Radial correction r_ideal − r_dist over the image radius: the estimate '
                       '(with its 1σ band) against the calibration in CameraInfo (and the truth '
                       'of a simulated flight).',
-    'keyframe_map': 'Image centres on the ground (ENU, m), coloured by what became of each '
-                    'frame: keyframe, skipped for its overlap, or the reason it was rejected.',
+    'keyframe_map': 'Image centres on the ground (ENU, m) joined in flight order, coloured by '
+                    'what became of each frame: keyframe, skipped for its overlap, or the reason '
+                    'it was rejected; each labelled with its photo file name, or its number in '
+                    'the bag for video (every n-th keyframe on long flights).',
 }
 
 
@@ -156,9 +206,9 @@ def render_plots(data: ReportData) -> dict[str, bytes]:
     """PNG bytes of every plot, by name (the PNG file names and the figure ids)."""
     return {
         'phi_trend': _trend_plot(data, 3, 1e3, '(phi)_n, mrad',
-                                 'Relative angle (phi)_n along the strip (Duan Fig. 8)'),
+                                 'Relative angle (phi)_n along the strip (Duan Fig. 8)', 1),
         'bz_trend': _trend_plot(data, 2, 1e3, '(b_z)_n, 1e-3 image scale',
-                                'Relative height (b_z)_n along the strip (Duan Fig. 9)'),
+                                'Relative height (b_z)_n along the strip (Duan Fig. 9)', 2),
         'kappa1_over_flight': _kappa_plot(data),
         'radial_profile': _profile_plot(data),
         'keyframe_map': _map_plot(data),

@@ -42,7 +42,8 @@ def test_truncated_bag_keeps_what_came_before(tmp_path, small_flight, storage):
     db.write_bytes(data[:int(len(data) * 0.8)])
     code, err = run_cli('replay', str(bag), '--out', str(tmp_path / 'out'))
     assert code == 1 and err.strip().count('\n') == 0, err
-    assert 'radist: error: bag damaged after t=' in err and 'partial results' in err
+    assert 'radist: error: bag damaged ' in err and ' s after the first message' in err
+    assert 'partial results' in err
     summary = summary_of(tmp_path / 'out')
     assert summary['partial'] is True and 'rosbags could not open' in summary['salvage']
     assert 5 <= summary['frames_received'] < len(small_flight.image_times_s)

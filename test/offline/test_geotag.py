@@ -94,7 +94,13 @@ def test_tags_of_a_written_jpeg(tmp_path):
         focal_px(unknown)
 
 
-def test_import_folder_into_a_bag(tmp_path, capsys):
+def test_import_folder_into_a_bag(tmp_path, capsys, monkeypatch):
+    from radist_ros.offline import replay
+    from radist_ros.offline.report import write_report
+
+    drawn = []  # what the report is given to draw
+    monkeypatch.setattr(replay, 'write_report',
+                        lambda data, *args: drawn.append(data) or write_report(data, *args))
     folder = tmp_path / 'photos'
     folder.mkdir()
     lat0, lon0 = 46.8426, -91.9945
@@ -133,6 +139,8 @@ def test_import_folder_into_a_bag(tmp_path, capsys):
                                               for r in summary['rejected_frames'])
     assert summary['rejected_frames'][0]['file'] in (tmp_path / 'replay' /
                                                      'report.html').read_text()
+    # the report's map names every photo, in flight order
+    assert drawn[0].frames_name == [names[stamp] for stamp in sorted(names)]
     assert main(['import-images', str(tmp_path / 'missing'), '--out', str(tmp_path / 'x')]) == 1
     assert 'radist: error:' in capsys.readouterr().err
 
