@@ -11,9 +11,10 @@ DEMO := build/demo
 
 .PHONY: demo test check coverage bench clean browser
 
-$(STAMP): requirements.txt setup.py
+$(STAMP): requirements.txt requirements-dask.txt setup.py
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt \
+		-r requirements-dask.txt
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps \
 		--no-build-isolation -e .
 	touch $@

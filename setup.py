@@ -24,6 +24,8 @@ setup(
     ],
     install_requires=['setuptools', 'numpy', 'opencv-python-headless', 'scipy', 'rosbags',
                       'PyYAML', 'matplotlib', 'pillow', 'tqdm', 'mcap', 'threadpoolctl'],
+    # radist replay --engine dask: an optional extra, never needed by the node
+    extras_require={'dask': ['dask[distributed]>=2024.1']},
     zip_safe=True,
     maintainer='radist developers',
     maintainer_email='radist@example.com',

@@ -8,12 +8,14 @@ import argparse
 import json
 import math
 import sys
+from datetime import UTC, datetime
 from pathlib import Path
 
 from .bags import io as bagio
 from .bags.messages import COMPRESSED_FORMATS, IMAGE_ENCODINGS
 from .core.conventions import CONVENTIONS
 from .core.params import ParamsError, load_params_file, make_params
+from .offline.engines import ENGINES
 
 CONVENTION_HELP = ('Conventions: kappa1 is the ' + CONVENTIONS['kappa1'] + '. k1_opencv is the '
                    + CONVENTIONS['k1_opencv'] + '. Corner distortion is '
@@ -38,7 +40,9 @@ def _simulate(args) -> int:
                       frame_period_s=args.frame_period_s,
                       texture_contrast=args.texture_contrast,
                       line_delay_us=args.line_delay_us, change_at_frame=args.change_at_frame,
-                      corner_px_after=args.corner_px_after or 0.0)
+                      corner_px_after=args.corner_px_after or 0.0,
+                      camera_frame=args.camera_frame,
+                      **({} if args.start_utc is None else {'start_ns': args.start_utc}))
     if (args.change_at_frame is None) != (args.corner_px_after is None):
         raise UserError('a lens change needs both --change-at-frame and --corner-px-after')
     if args.change_at_frame is not None and args.change_at_frame >= args.frames:
@@ -68,12 +72,21 @@ def _load_params(path: str | None):
 
 
 def _replay(args) -> int:
+    from .offline.engines import EngineError
+    from .offline.fleet import camera_group
     from .offline.replay import replay_bag, replay_many
+    from .offline.sources import is_url
 
     params = _load_params(args.params)
-    bags = [Path(b) for b in args.bags]
+    bags = [b if is_url(b) else Path(b) for b in args.bags]
     topics = (args.image_topic, args.pose_topic, args.camera_info_topic)
-    if len(bags) == 1 and args.jobs == 1:
+    if args.address and args.engine == 'local':
+        raise UserError('--address is the scheduler of a distributed engine: add --engine dask')
+    try:
+        camera_group(args.camera_key)
+    except ValueError as err:
+        raise UserError(str(err)) from None
+    if len(bags) == 1 and args.jobs == 1 and args.engine == 'local' and not is_url(bags[0]):
         out = Path(args.out) if args.out else Path('out') / bags[0].name.removesuffix('.bag')
         write_bag = Path(args.write_bag) if args.write_bag else None
         summary = replay_bag(bags[0], params, out, *topics, write_bag=write_bag,
@@ -86,9 +99,15 @@ def _replay(args) -> int:
         if not args.quiet:
             state = (f'kappa1 = {entry["kappa1"]:.6g} +- {entry["kappa1_std"]:.2g}, detected: '
                      f'{entry["detected"]}' if entry['ok'] else f'FAILED: {entry["error"]}')
-            print(f'{entry["bag"]}: {state} ({entry["seconds"]:.1f} s) -> {entry["out"]}')
+            took = 'done before, skipped' if entry.get('resumed') else f'{entry["seconds"]:.1f} s'
+            print(f'{entry["bag"]}: {state} ({took}) -> {entry["out"]}')
 
-    entries = replay_many(bags, params, out_root, args.jobs, topics, args.write_bag, done)
+    try:
+        entries = replay_many(bags, params, out_root, args.jobs, topics, args.write_bag, done,
+                              engine=args.engine, address=args.address, force=args.force,
+                              camera_key=args.camera_key)
+    except EngineError as err:
+        raise UserError(str(err)) from None
     failed = [e for e in entries if not e['ok']]
     print(f'{len(entries) - len(failed)} of {len(entries)} bags replayed; index: '
           f'{out_root / "index.json"}')
@@ -238,6 +257,25 @@ def _positive(text: str) -> float:
     return value
 
 
+def _utc_ns(text: str) -> int:
+    """An argparse type: an ISO 8601 time (UTC unless it names its zone) as ns since the
+    Unix epoch.
+    """
+    try:
+        when = datetime.fromisoformat(text)
+    except ValueError:
+        when = None
+    if when is not None and when.tzinfo is None:
+        when = when.replace(tzinfo=UTC)
+    if when is None or not 0 <= when.timestamp() < 2**32:
+        raise argparse.ArgumentTypeError(f'must be an ISO 8601 time in {_utc_ns.range_text}, '
+                                         f'got {text!r}')
+    return int(round(when.timestamp() * 1e3)) * 10**6
+
+
+_utc_ns.range_text = '[1970-01-01T00:00:00Z, 2106-02-07T06:28:15Z]'
+
+
 def _within(low: float, high: float, kind=float):
     """An argparse type: a finite ``kind`` (float or int) in [low, high], checked up front."""
     def parse(text: str):
@@ -339,6 +377,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--corner-px-after', type=_within(-100, 100),
                      help='corner distortion in px (paper sign) '
                      'of the frames from --change-at-frame on; the truth file gives both lenses')
+    sim.add_argument('--start-utc', type=_utc_ns, help='time of the first frame, ISO 8601 (UTC '
+                     'unless a zone is given; default 2023-11-14T22:13:20Z): flights of a fleet')
+    sim.add_argument('--camera-frame', default='camera_optical', help='frame id of the images and '
+                     'the CameraInfo (default camera_optical): the camera of a fleet')
     sim.add_argument('--storage', choices=bagio.STORAGES, default='mcap', help='rosbag2 mcap or '
                      'sqlite3 folder, or a ROS 1 .bag file (default mcap)')
     sim.add_argument('--encoding', choices=IMAGE_ENCODINGS + COMPRESSED_FORMATS,
@@ -352,8 +394,13 @@ def build_parser() -> argparse.ArgumentParser:
                          'monitor pipeline. Per bag: summary.json, estimates.csv (one row per '
                          'keyframe pair), report.html with PNG plots, optionally a results bag. '
                          'Topics are found automatically when unambiguous. Several bags run in '
-                         'parallel processes (--jobs), one folder each under --out, with '
-                         'OUT/index.json. Exit status 1 when a bag failed (the others are '
+                         'parallel processes (--jobs) or on a Dask cluster (--engine dask), '
+                         'one folder each under --out, with OUT/index.json and the fleet '
+                         'summary (OUT/index.html, fleet.csv, fleet.png: each camera\'s '
+                         'distortion across flights). A bag given as a URL (s3://..., any '
+                         'fsspec URL) is copied by its worker. A bag whose folder already holds '
+                         'its summary of the same input and parameters is skipped (resume) '
+                         'unless --force. Exit status 1 when a bag failed (the others are '
                          'still written). ' + CONVENTION_HELP)
     rep.add_argument('bags', nargs='+', metavar='BAG')
     _topic_options(rep)
@@ -361,7 +408,18 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument('--out', help='output folder (default out/<bag name>; with several bags '
                      'the root of one folder per bag, default out)')
     rep.add_argument('--jobs', type=_within(1, 256, int),
-                     default=1, help='bags processed in parallel (default 1)')
+                     default=1, help='bags processed in parallel (default 1): worker '
+                     'processes of the local pool, or of the local Dask cluster')
+    rep.add_argument('--engine', choices=ENGINES, default='local', help='where several bags '
+                     'run: this machine\'s process pool (local, default) or Dask distributed '
+                     '(dask, pip install radist_ros[dask]; README, Fleet scale)')
+    rep.add_argument('--address', help='with --engine dask: the scheduler of a running cluster '
+                     '(tcp://host:8786); without, a local cluster of --jobs workers')
+    rep.add_argument('--force', action='store_true', help='replay every bag, even those whose '
+                     'folder holds a summary of the same input')
+    rep.add_argument('--camera-key', default='frame_id', help='how the fleet summary tells '
+                     'cameras apart: frame_id (CameraInfo header, default), folder (the bag\'s '
+                     'folder) or regex:PATTERN (its first group in the bag path)')
     rep.add_argument('--write-bag', metavar='OUT', help='write /radist/estimate, '
                      '/radist/relative_orientation and /radist/detected (radist_msgs types) as '
                      'a rosbag2 (mcap) at OUT; with several bags, at <bag folder>/OUT')

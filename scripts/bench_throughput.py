@@ -1,6 +1,8 @@
 """Throughput benchmark: frames per second of ``radist replay`` on a 300-frame simulated bag,
-with one job and with two jobs (two bags in parallel processes); and what a short bag costs:
-a 10-frame strip end to end, and the start-up (importing the replay module).
+with one job and with two jobs (two bags in parallel processes), on the local pool and on a
+local Dask cluster of two workers (``--engine dask``: the engine's overhead on one machine,
+also over eight 25-frame bags); and what a short bag costs: a 10-frame strip end to end, and
+the start-up (importing the replay module).
 
 The bag is a 10-strip lawnmower (25 images per strip, 301 images in all with the turns),
 1280x960 mono8 at 85 % forward overlap, in mcap. Each run is the real command line in a
@@ -17,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -27,15 +30,17 @@ from radist_ros.offline.simulate import Flight, FlightSpec, write_flight_bag  # 
 
 SPEC = FlightSpec(corner_px=15.0, seed=3, strips=10, frames=25)
 SHORT = FlightSpec(corner_px=15.0, seed=3, frames=10)
+STRIP = FlightSpec(corner_px=15.0, frames=25)  # the fleet rows: one strip per bag
+FLEET_BAGS = 8
 REPEATS = 3  # the short runs: the fastest of three (start-up is mostly disk cache)
 
 
-def replay(bags: list[Path], out: Path, jobs: int) -> float:
+def replay(bags: list[Path], out: Path, jobs: int, engine: str = 'local') -> float:
     """Wall time (s) of one ``radist replay`` over ``bags``."""
     started = time.perf_counter()
     subprocess.run([sys.executable, '-m', 'radist_ros', 'replay', *map(str, bags),
-                    '--jobs', str(jobs), '--out', str(out), '--quiet'], check=True,
-                   stdout=subprocess.DEVNULL)
+                    '--jobs', str(jobs), '--engine', engine, '--out', str(out), '--quiet'],
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return time.perf_counter() - started
 
 
@@ -59,24 +64,40 @@ def main():
         write_flight_bag(flight, bag)
         shutil.copytree(bag, root / 'survey_copy')
         size_mb = sum(f.stat().st_size for f in bag.iterdir()) / 1e6
-        runs = [('1 bag, --jobs 1', [bag], 1),
-                ('2 bags, --jobs 1', [bag, root / 'survey_copy'], 1),
-                ('2 bags, --jobs 2', [bag, root / 'survey_copy'], 2)]
+        strips = []
+        for seed in range(FLEET_BAGS):
+            strips.append(write_flight_bag(Flight(replace(STRIP, seed=seed)), root / f's{seed}'))
+        pair = [bag, root / 'survey_copy']
+        runs = [('1 bag, --jobs 1', [bag], 1, 'local', frames),
+                ('2 bags, --jobs 1', pair, 1, 'local', frames),
+                ('2 bags, --jobs 2', pair, 2, 'local', frames),
+                ('2 bags, --jobs 2 --engine dask', pair, 2, 'dask', frames),
+                (f'{FLEET_BAGS} strips, --jobs 2', strips, 2, 'local', STRIP.frames),
+                (f'{FLEET_BAGS} strips, --jobs 2 --engine dask', strips, 2, 'dask',
+                 STRIP.frames)]
         rows = ['| run | frames | wall time, s | frames / s |', '|---|---|---|---|',
                 f'| start-up: `import radist_ros.offline.replay` | | {import_s:.2f} | |',
                 f'| a 10-frame strip, --jobs 1 | 10 | {short_s:.2f} | {10 / short_s:.1f} |']
-        for i, (label, bags, jobs) in enumerate(runs):
-            seconds = replay(bags, root / f'out{i}', jobs)
-            total = frames * len(bags)
-            rows.append(f'| {label} | {total} | {seconds:.1f} | {total / seconds:.1f} |')
+        seconds = {}
+        for i, (label, bags, jobs, engine, per_bag) in enumerate(runs):
+            seconds[label] = replay(bags, root / f'out{i}', jobs, engine)
+            total = per_bag * len(bags)
+            rows.append(f'| {label} | {total} | {seconds[label]:.1f} | '
+                        f'{total / seconds[label]:.1f} |')
             print(rows[-1], flush=True)
+    overheads = [100 * (seconds[f'{label} --engine dask'] / seconds[label] - 1)
+                 for label in ('2 bags, --jobs 2', f'{FLEET_BAGS} strips, --jobs 2')]
     section = '\n'.join([
         '## Replay throughput', '',
         'Command: `python scripts/bench_throughput.py`. A simulated 10-strip lawnmower, '
         f'{frames} images 1280x960 mono8 ({size_mb:.0f} MB mcap), 85 % forward overlap (the '
         'monitor keeps about every other image); `radist replay` as a subprocess, wall time '
         'including start-up, the per-strip and whole-flight estimates and the report. OpenCV '
-        'threads left at their default. The short runs are the fastest of three.',
+        'threads left at their default. The short runs are the fastest of three. '
+        f'The strips: {FLEET_BAGS} bags of one {STRIP.frames}-image strip each. The Dask engine '
+        'starts a local cluster of --jobs single-threaded worker processes; its wall time '
+        f'against the local pool: {overheads[0]:+.0f} % (2 bags), {overheads[1]:+.0f} % '
+        f'({FLEET_BAGS} strips).',
         f'Machine: {machine()}.', '', *rows, ''])
     update_benchmarks_md(section + '\n', 'throughput')
     print(section)

@@ -4,7 +4,8 @@ Layers and what each may import (first party and third party):
 
 - ``core``: numpy, scipy, OpenCV; never rosbags, rclpy, matplotlib or the other layers;
 - ``bags``: the core and rosbags (mcap for salvage); never rclpy, matplotlib, offline, ros;
-- ``offline``: the core, bags, matplotlib, Pillow, tqdm; never rclpy or ros;
+- ``offline``: the core, bags, matplotlib, Pillow, tqdm, dask and fsspec (optional, imported
+  where used); never rclpy or ros;
 - ``ros``: the only layer that imports rclpy and the ROS interface packages.
 """
 

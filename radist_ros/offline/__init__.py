@@ -6,6 +6,9 @@ below; none is imported until used (the report brings in matplotlib).
 
 __all__ = [
     'replay',    # bags through the pipeline; summary, table, report, results bag; many bags
+    'engines',   # where many bags run: this machine's process pool or a Dask cluster
+    'sources',   # a bag's path or URL, its local copy, its fingerprint (resume)
+    'fleet',     # each camera's distortion across the flights of a multi-bag replay
     'analysis',  # post-flight: every pair kept, strips and flight estimated, report data
     'report',    # renders the report (matplotlib PNGs, one self-contained HTML)
     'simulate',  # a rendered strip with known distortion, written as a bag with its truth

@@ -17,9 +17,11 @@ from ..core.chaining import chain, scale_transfer
 from ..core.conventions import (
     corner_distortion_px,
     corner_radius_norm,
+    correct_points,
     polynomial_profile_px,
     radial_profile_px,
 )
+from ..core.orientation import GROSS_ERROR_SIGMAS, coplanarity_residuals_px, mad_sigma
 from ..core.params import Params
 from ..core.records import (
     Camera,
@@ -59,6 +61,59 @@ class Profile:
     style: str = '-'
 
 
+@dataclass(frozen=True)
+class ResidualProfile:
+    """The tie points' coplanarity residual (their vertical parallax, px) against the image
+    radius, before correction (the points as imaged) and after correction with the estimate,
+    each pair re-oriented: RMS per band of radius (px, the larger of the point's two radii as
+    imaged, bands from the centre to the corner). Gross errors are left out as the relative
+    orientation leaves them out (beyond 5 robust sigmas, at least 3 px).
+    """
+
+    radii_px: np.ndarray  # band centres
+    before_px: np.ndarray
+    after_px: np.ndarray
+    points: np.ndarray  # tie points per band (before)
+
+
+RESIDUAL_BANDS = 8
+
+
+def _radius_residuals(pairs: list[PairData], focal_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """(radius px, residual px) of every tie point of the oriented ``pairs``, gross errors out."""
+    radii, residuals = [np.zeros(0)], [np.zeros(0)]
+    for pair in pairs:
+        if pair.ro is None:
+            continue
+        left = correct_points(pair.left, pair.kappa1_applied)
+        right = correct_points(pair.right, pair.kappa1_applied)
+        r = coplanarity_residuals_px(pair.ro.params, pair.ro.bx, left, right, focal_px)
+        keep = np.abs(r) < max(3.0, GROSS_ERROR_SIGMAS * mad_sigma(r))
+        radius = np.maximum(np.linalg.norm(pair.left, axis=1),
+                            np.linalg.norm(pair.right, axis=1)) * focal_px
+        radii.append(radius[keep])
+        residuals.append(r[keep])
+    return np.concatenate(radii), np.concatenate(residuals)
+
+
+def residual_profile(before: list[PairData], after: list[PairData], focal_px: float,
+                     corner_px: float) -> ResidualProfile:
+    """:class:`ResidualProfile` of the same pairs oriented before and after correction."""
+    edges = np.linspace(0.0, corner_px, RESIDUAL_BANDS + 1)
+
+    def band_rms(pairs):
+        radius, residual = _radius_residuals(pairs, focal_px)
+        band = np.clip(np.digitize(radius, edges) - 1, 0, RESIDUAL_BANDS - 1)
+        counts = np.bincount(band, minlength=RESIDUAL_BANDS)
+        sums = np.bincount(band, residual**2, minlength=RESIDUAL_BANDS)
+        with np.errstate(invalid='ignore', divide='ignore'):
+            return np.sqrt(sums / counts), counts
+
+    before_px, counts = band_rms(before)
+    after_px, _ = band_rms(after)
+    return ResidualProfile((edges[:-1] + edges[1:]) / 2, before_px, after_px, counts)
+
+
 @dataclass
 class ReportData:
     """Everything the flight report draws (times in s from the first message)."""
@@ -78,14 +133,15 @@ class ReportData:
     frames_north_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     frames_status: list[str] = field(default_factory=list)
     frames_name: list[str] = field(default_factory=list)  # photo file names, '' for video
+    residuals: ResidualProfile | None = None
 
 
 def chain_corrected(pairs: list[PairData], kappa1_applied: float, focal_px: float,
-                    robust_scale_px: float) -> np.ndarray:
+                    robust_scale_px: float) -> tuple[np.ndarray, list[PairData]]:
     """:func:`~radist_ros.core.chaining.chain` of one strip's consecutive pairs re-oriented
     with ``kappa1_applied`` (paper convention; 0 = the points as imaged), the scale transferred
-    again. The pairs themselves are left as they are (copies are oriented), so before/after
-    views of one strip agree on everything but the correction (Duan Fig. 8 and 9).
+    again, and the re-oriented copies. The pairs themselves are left as they are, so
+    before/after views of one strip agree on everything but the correction (Duan Fig. 8, 9).
     """
     oriented: list[PairData] = []
     for pair in pairs:
@@ -94,7 +150,7 @@ def chain_corrected(pairs: list[PairData], kappa1_applied: float, focal_px: floa
         s = scale_transfer(oriented[-1], copy) if oriented else None
         copy.scale = oriented[-1].scale * (s if s is not None else 1.0) if oriented else 1.0
         oriented.append(copy)
-    return chain(oriented)
+    return chain(oriented), oriented
 
 
 class FlightAnalysis:
@@ -209,10 +265,16 @@ class FlightAnalysis:
         f = camera.K[0, 0]
         data.kappa1_to_corner_px = corner_distortion_px(1.0, camera.width, camera.height,
                                                         camera.K)
+        as_imaged, corrected = [], []
         for strip_id, pairs in sorted(self.strips().items()):
-            data.trends.append(StripTrend(
-                strip_id, chain_corrected(pairs, 0.0, f, self.params.robust_scale_px),
-                chain_corrected(pairs, best.kappa1, f, self.params.robust_scale_px)))
+            before, before_pairs = chain_corrected(pairs, 0.0, f, self.params.robust_scale_px)
+            after, after_pairs = chain_corrected(pairs, best.kappa1, f,
+                                                 self.params.robust_scale_px)
+            data.trends.append(StripTrend(strip_id, before, after))
+            as_imaged += before_pairs
+            corrected += after_pairs
+        corner = corner_radius_norm(camera.width, camera.height, camera.K) * f
+        data.residuals = residual_profile(as_imaged, corrected, f, corner)
         data.profiles = radial_profiles(camera, best, truth_kappa1)
         return data
 

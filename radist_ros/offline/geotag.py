@@ -312,8 +312,10 @@ def import_images(folder: Path, out: Path, width_px: int | None = None,
                              'enu_m': [round(float(v), 3) for v in position],
                              'attitude_deg': list(tags.attitude_deg) if known else None,
                              'attitude_source': tags.attitude_source})
+    # the pixel pitch of the stored image: EXIF FocalLength (mm) over the focal length in px
     result = {'bag': str(out), 'images': len(imported), 'skipped': skipped,
               'width_px': w, 'height_px': h, 'focal_px': f, 'focal_source': focal_source,
+              'pixel_size_um': first.focal_mm / f * 1000.0,
               'origin_lat_lon_alt': list(origin), 'photos': imported}
     photos_path(out).write_text(json.dumps(result, indent=1))
     return result
@@ -326,13 +328,24 @@ def photos_path(bag: Path) -> Path:
     return Path(str(bag).rstrip('/') + '.photos.json')
 
 
+def _photo_table(bag: Path) -> dict:
+    """The side table of an imported bag, or an empty dict (other bags, unreadable table)."""
+    try:
+        table = json.loads(photos_path(bag).read_text())
+    except (OSError, ValueError):
+        return {}
+    return table if isinstance(table, dict) else {}
+
+
 def photo_names(bag: Path) -> dict[int, str]:
     """Stamp (ns) -> file name of each photo of an imported bag; empty for other bags."""
-    path = photos_path(bag)
-    if not path.exists():
-        return {}
     try:
-        photos = json.loads(path.read_text())['photos']
-        return {int(p['stamp_ns']): str(p['file']) for p in photos}
-    except (ValueError, KeyError, TypeError):
+        return {int(p['stamp_ns']): str(p['file']) for p in _photo_table(bag).get('photos', [])}
+    except (KeyError, TypeError, ValueError):
         return {}
+
+
+def pixel_size_um(bag: Path) -> float | None:
+    """The pixel pitch (um at the sensor) of an imported bag's images, None when unknown."""
+    value = _photo_table(bag).get('pixel_size_um')
+    return float(value) if isinstance(value, int | float) and value > 0 else None

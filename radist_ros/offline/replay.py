@@ -14,10 +14,10 @@ import csv
 import io
 import json
 import os
+import shutil
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
+from datetime import UTC, datetime
 from pathlib import Path
 
 from ..bags import io as bagio
@@ -38,9 +38,12 @@ from ..core.records import Estimate, PairRecord
 from ..core.window import RefinedEstimate
 from .analysis import KEYFRAME, SKIPPED, FlightAnalysis, ReportData
 from .calibration import calibration_files
-from .geotag import photo_names
+from .engines import run_jobs
+from .fleet import camera_group, write_fleet
+from .geotag import photo_names, pixel_size_um
 from .report import write_report
 from .simulate import truth_path
+from .sources import fingerprint, is_url, local_bag, source_name
 
 CSV_COLUMNS = ('stamp_ns', 'strip', 'index_in_strip', 'bx', 'by', 'bz', 'phi_rad', 'omega_rad',
                'kappa_rad', 'inliers', 'residual_rms_px', 'cum_bx', 'cum_phi_rad', 'cum_bz',
@@ -48,6 +51,12 @@ CSV_COLUMNS = ('stamp_ns', 'strip', 'index_in_strip', 'bx', 'by', 'bz', 'phi_rad
 
 
 MAX_LISTED = 500  # rejected frames listed one by one in summary.json
+
+
+def utc_iso(stamp_ns: int) -> str:
+    """A stamp in ns since the Unix epoch (UTC) as ISO 8601: ``2023-11-14T22:13:20.000Z``."""
+    return datetime.fromtimestamp(stamp_ns // 10**6 / 1e3, UTC).isoformat(
+        timespec='milliseconds').replace('+00:00', 'Z')
 
 
 def _umask() -> int:
@@ -162,6 +171,9 @@ class Replay:
             'bag_name': self.bag.name,
             'partial': bool(self.error),
             'error': self.error,
+            'camera_frame': self.camera_frame,
+            'start_ns': self.first_ns,
+            'start_utc': utc_iso(self.first_ns) if self.first_ns is not None else '',
             'duration_s': duration,
             'kappa1': last.kappa1 if last else nan,
             'kappa1_std': last.kappa1_std if last else nan,
@@ -172,6 +184,7 @@ class Replay:
             'k1_opencv': last.k1_opencv if last else nan,
             'detected': bool(last.detected) if last else False,
             'corner_distortion_px': last.corner_distortion_px if last else nan,
+            'pixel_size_um': pixel_size_um(self.bag),
             'method': last.method if last else 'none: no pair was oriented',
             'frames_received': pipe.frames_received,
             'frames_used': pipe.keyframes,
@@ -255,10 +268,13 @@ def open_any(bag: Path):
 
 def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None = None,
                pose_topic: str | None = None, camera_info_topic: str | None = None,
-               write_bag: Path | None = None, quiet: bool = True, report: bool = True) -> dict:
+               write_bag: Path | None = None, quiet: bool = True, report: bool = True,
+               source: dict | None = None) -> dict:
     """Run a bag through the pipeline; write ``out_dir/summary.json``, ``estimates.csv``,
     ``report.html`` with its PNGs (unless ``report`` is false) and, with ``write_bag``, a
-    results bag. Returns the summary.
+    results bag. Returns the summary; ``source`` (the input's
+    :func:`~radist_ros.offline.sources.fingerprint`) is kept in it as ``input``, and a bag
+    without an estimate says why in ``failure``.
 
     Raises :class:`bagio.BagError` for a bag that cannot be used at all; a bag damaged part-way
     gets its partial outputs written first, then the error is raised.
@@ -291,6 +307,8 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
     if truth is not None:
         summary['truth_kappa1'] = truth
     summary['outputs'] = ['summary.json', 'estimates.csv']
+    if source is not None:
+        summary['input'] = source
 
     def write_summary():
         write_atomic(out_dir / 'summary.json', json.dumps(summary, indent=1, default=float))
@@ -314,12 +332,14 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
         failure = f'writing the outputs failed: {type(err).__name__}: {err}'
         run.error = f'{run.error}; {failure}' if run.error else failure
         summary['partial'], summary['error'] = True, run.error
+    if not run.estimates and not run.error:
+        summary['failure'] = (f'no estimate: {summary["frames_used"]} keyframes, rejected '
+                              f'{summary["frames_rejected"] or "none"}')
     write_summary()
     if run.error:
         raise bagio.BagError(f'{run.error} (partial results in {out_dir})')
     if not run.estimates:
-        raise bagio.BagError(f'no estimate: {summary["frames_used"]} keyframes, rejected '
-                             f'{summary["frames_rejected"] or "none"} (summary in {out_dir})')
+        raise bagio.BagError(f'{summary["failure"]} (summary in {out_dir})')
     return summary
 
 
@@ -335,30 +355,70 @@ def _one_thread_per_worker() -> None:
     threadpool_limits(1)
 
 
+def index_entry(summary: dict, out_dir: Path) -> dict:
+    """A bag's line of ``index.json``, from its summary: success, kappa1 or the failure."""
+    failure = summary.get('error') or summary.get('failure') or ''
+    return {'bag': summary.get('input', {}).get('bag', summary['bag']), 'out': str(out_dir),
+            'ok': not failure, 'error': failure, 'kappa1': summary['kappa1'],
+            'kappa1_std': summary['kappa1_std'], 'detected': summary['detected'],
+            'corner_distortion_px': summary['corner_distortion_px'],
+            'corner_distortion_std_px': (summary.get('last_estimate') or {}).get(
+                'corner_distortion_std_px', float('nan')),
+            'frames': summary['frames_received'], 'camera_frame': summary['camera_frame'],
+            'start_utc': summary['start_utc']}
+
+
+def _done_before(out_dir: Path, source: dict) -> dict | None:
+    """The summary in ``out_dir`` when it was computed from this very input, else None."""
+    try:
+        summary = json.loads((out_dir / 'summary.json').read_text())
+    except (OSError, ValueError):
+        return None
+    return summary if isinstance(summary, dict) and summary.get('input') == source else None
+
+
 def _replay_job(job: dict) -> dict:
-    """One bag of :func:`replay_many` (runs in a worker process): an index entry."""
+    """One bag of :func:`replay_many` (runs in a worker process): its index entry. Skipped,
+    with the entry of its earlier summary, when that summary has the same input (resume).
+    """
+    _one_thread_per_worker()
     entry = {'bag': str(job['bag']), 'out': str(job['out_dir'])}
     started = time.perf_counter()
     try:
-        summary = replay_bag(job['bag'], job['params'], job['out_dir'], *job['topics'],
-                             write_bag=job['write_bag'], quiet=job['quiet'])
-        entry.update(ok=True, error='', kappa1=summary['kappa1'],
-                     kappa1_std=summary['kappa1_std'], detected=summary['detected'],
-                     corner_distortion_px=summary['corner_distortion_px'],
-                     frames=summary['frames_received'])
+        source = fingerprint(job['bag'], job['params'], job['topics'], job['write_bag_name'])
+        done = None if job['force'] else _done_before(job['out_dir'], source)
+        if done is not None:
+            return {**index_entry(done, job['out_dir']), 'resumed': True, 'seconds': 0.0}
+        write_bag = job['out_dir'] / job['write_bag_name'] if job['write_bag_name'] else None
+        if write_bag is not None and write_bag.is_dir():  # this folder's, from an older run
+            shutil.rmtree(write_bag)
+        elif write_bag is not None:
+            write_bag.unlink(missing_ok=True)
+        with local_bag(job['bag']) as bag:
+            summary = replay_bag(bag, job['params'], job['out_dir'], *job['topics'],
+                                 write_bag=write_bag, quiet=True, source=source)
+        entry = index_entry(summary, job['out_dir'])
     except bagio.BagError as err:
         entry.update(ok=False, error=str(err))
+    except OSError as err:  # a bag that is not there, or a URL that cannot be read
+        entry.update(ok=False, error=f'{err}')
     except Exception as err:  # one bad bag must not stop the others; keep the reason
         entry.update(ok=False, error=f'{type(err).__name__}: {err}')
     entry['seconds'] = time.perf_counter() - started
     return entry
 
 
-def output_dirs(bags: list[Path], out_root: Path) -> list[Path]:
+def _died(job: dict, reason: str) -> dict:
+    """The index entry of a bag whose worker died (see :mod:`.engines`)."""
+    return {'bag': str(job['bag']), 'out': str(job['out_dir']), 'ok': False,
+            'error': reason, 'seconds': float('nan')}
+
+
+def output_dirs(bags: list, out_root: Path) -> list[Path]:
     """One folder per bag under ``out_root``, named after the bag (``_2``... on clashes)."""
     dirs, seen = [], set()
     for bag in bags:
-        name = bag.name.removesuffix('.bag') or 'bag'
+        name = source_name(bag).removesuffix('.bag') or 'bag'
         candidate, n = name, 1
         while candidate in seen:
             n += 1
@@ -368,29 +428,30 @@ def output_dirs(bags: list[Path], out_root: Path) -> list[Path]:
     return dirs
 
 
-def replay_many(bags: list[Path], params: Params, out_root: Path, jobs: int = 1,
+def replay_many(bags: list, params: Params, out_root: Path, jobs: int = 1,
                 topics: tuple = (None, None, None), write_bag_name: str | None = None,
-                on_done=None) -> list[dict]:
-    """Replay several bags, ``jobs`` at a time in worker processes; write
-    ``out_root/index.json`` (one entry per bag: ok, error, kappa1...) and return the entries.
+                on_done=None, engine: str = 'local', address: str | None = None,
+                force: bool = False, camera_key: str = 'frame_id') -> list[dict]:
+    """Replay several bags (paths or URLs, :mod:`.sources`) on ``engine`` (:mod:`.engines`),
+    ``jobs`` at a time on this machine's pool or on a Dask cluster (a local one of ``jobs``
+    workers, or the one at ``address``); write ``out_root/index.json`` (one entry per bag:
+    ok, error, kappa1...) after each bag, then the fleet summary (:mod:`.fleet`) with the
+    bags grouped by ``camera_key``. Returns the entries, in the order of ``bags``.
 
-    ``on_done(entry)`` is called as each bag finishes. With ``write_bag_name`` each bag's
-    results bag goes to ``<its folder>/<write_bag_name>``.
+    A bag whose folder holds a summary of the same input is not replayed again (its entry
+    says ``resumed``) unless ``force``. ``on_done(entry)`` is called as each bag finishes.
+    With ``write_bag_name`` each bag's results bag goes to ``<its folder>/<write_bag_name>``.
     """
-    work = [{'bag': bag, 'params': params, 'out_dir': out_dir, 'topics': topics,
-             'write_bag': out_dir / write_bag_name if write_bag_name else None,
-             'quiet': True}
+    group = camera_group(camera_key)  # a bad key fails before any work
+    work = [{'bag': bag if is_url(bag) else Path(bag), 'params': params, 'out_dir': out_dir,
+             'topics': list(topics), 'write_bag_name': write_bag_name, 'force': force}
             for bag, out_dir in zip(bags, output_dirs(bags, out_root), strict=True)]
     entries: list[dict] = [{}] * len(work)
-    # spawned, not forked: a fork of a process with threads (rclpy's, OpenBLAS's, a test
-    # runner's) can copy a held lock into the worker, which then hangs in its first call
-    with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context('spawn'),
-                             initializer=_one_thread_per_worker) as pool:
-        futures = [pool.submit(_replay_job, job) for job in work]
-        for i, future in enumerate(futures):
-            entries[i] = future.result()
-            if on_done is not None:
-                on_done(entries[i])
-            write_atomic(out_root / 'index.json', json.dumps(
-                {'bags': [e for e in entries if e]}, indent=1, default=float))
+    for i, entry in run_jobs(_replay_job, work, _died, engine, jobs, address):
+        entries[i] = entry
+        if on_done is not None:
+            on_done(entry)
+        write_atomic(out_root / 'index.json', json.dumps(
+            {'bags': [e for e in entries if e]}, indent=1, default=float))
+    write_fleet(out_root, entries, group, write_atomic)
     return entries

@@ -149,6 +149,23 @@ def _profile_plot(data: ReportData) -> bytes:
                    'radial distortion profile')
 
 
+def _residual_plot(data: ReportData) -> bytes:
+    fig, ax = _figure()
+    res = data.residuals
+    if res is None or not np.any(res.points):
+        _empty(fig, ax, 'no oriented pair')
+    else:
+        ax.plot(res.radii_px, res.before_px, 'o--', color='C3', mfc='none',
+                label='before: points as imaged')
+        ax.plot(res.radii_px, res.after_px, 'o-', color='C2',
+                label='after: corrected with the estimate')
+        ax.set_ylim(bottom=0.0)
+        ax.legend(fontsize=7)
+    return _finish(fig, ax, 'image radius of the tie point, px',
+                   'coplanarity residual RMS, px', 'tie-point residual against radius',
+                   zero_line=False)
+
+
 def _map_plot(data: ReportData) -> bytes:
     fig, ax = _figure(5.0)
     statuses = np.array(data.frames_status)
@@ -189,6 +206,12 @@ CAPTIONS = {
                 'beside a strip\'s last image is the straight slope left after correction: '
                 'the camera\'s tilt from the baseline (pitch along the strip), which the b_z '
                 'trend fits as a nuisance; only the curvature is distortion.',
+    'residual_radius': 'The tie points\' coplanarity residual (vertical parallax, px) in bands '
+                       'of image radius, every pair re-oriented with the points as imaged and '
+                       'corrected with the estimate: an uncorrected lens leaves residuals that '
+                       'grow towards the corners (relative orientation absorbs most of it, the '
+                       'rest shows here); after a good correction the curve is flat at the '
+                       'matching noise.',
     'kappa1_over_flight': 'κ1 of the sliding window at every keyframe with its 1σ band; circles '
                           'where the flag was up; a dashed line where a lens change restarted '
                           'the window; the right axis gives the corner correction in px.',
@@ -211,6 +234,7 @@ def render_plots(data: ReportData) -> dict[str, bytes]:
                                 'Relative height (b_z)_n along the strip (Duan Fig. 9)', 2),
         'kappa1_over_flight': _kappa_plot(data),
         'radial_profile': _profile_plot(data),
+        'residual_radius': _residual_plot(data),
         'keyframe_map': _map_plot(data),
     }
 
@@ -283,13 +307,17 @@ def _verdict(summary: dict) -> str:
     changes = ''.join(f'<p>Lens change between {c["before_s"]:.1f} s and {c["after_s"]:.1f} s: '
                       f'corner {c["corner_before_px"]:.2f} → {c["corner_after_px"]:.2f} px.</p>'
                       for c in summary.get('lens_changes', []))
+    pixel_um = summary.get('pixel_size_um')
+    at_sensor = (f' = {last["corner_distortion_px"] * pixel_um:.1f} ± '
+                 f'{last["corner_distortion_std_px"] * pixel_um:.1f} µm at the sensor (pixel '
+                 f'{pixel_um:.2f} µm)' if pixel_um else '')
     items = ''.join(f'<li>{html.escape(w)}</li>' for w in why)
     headline = ('Radial distortion detected: the calibration no longer holds' if detected
                 else 'No radial distortion detected beyond the calibration')
     return (f'<div class="verdict"><p class="{"warn" if detected else "ok"}"><b>{headline}'
             f'</b></p><p>κ1 = {last["kappa1"]:.5g} ± {last["kappa1_std"]:.2g} (paper '
             f'convention), corner {last["corner_distortion_px"]:.2f} ± '
-            f'{last["corner_distortion_std_px"]:.2f} px (+ = barrel), k1 (OpenCV) = '
+            f'{last["corner_distortion_std_px"]:.2f} px{at_sensor} (+ = barrel), k1 (OpenCV) = '
             f'{last["k1_opencv"]:.5g}.</p>{truth_text}{changes}<p>Why:</p><ul>{items}</ul>'
             '</div>')
 

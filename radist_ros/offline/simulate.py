@@ -98,6 +98,10 @@ class FlightSpec:
     # imaged with corner_px_after (px at the corner, paper sign); None: one lens throughout
     change_at_frame: int | None = None
     corner_px_after: float = 0.0
+    # the first frame's stamp (ns since the Unix epoch, UTC) and the camera's frame id
+    # (CameraInfo's and the images' header.frame_id): flights of a fleet
+    start_ns: int = T0_NS
+    camera_frame: str = 'camera_optical'
 
     @property
     def strip_spacing_m(self) -> float:
@@ -314,7 +318,7 @@ class Flight:
         """Yield (stamp_ns, uint8 image) for every frame."""
         rng = np.random.default_rng(self.spec.seed + 1)
         for i, t in enumerate(self.image_times_s):
-            yield T0_NS + int(round(t * 1e9)), self.render(i, rng)
+            yield self.spec.start_ns + int(round(t * 1e9)), self.render(i, rng)
 
     def published_positions(self) -> np.ndarray:
         """Pose positions (m) as the pose topic gives them: the true camera centres with the GPS
@@ -338,7 +342,7 @@ class Flight:
         for i, t in enumerate(self.pose_times_s):
             true = self.true_rotation(t, self._pose_wander[i])
             published = Rotation.from_rotvec(self._pose_error[i]).as_matrix() @ true
-            yield T0_NS + int(round(t * 1e9)), positions[i], published
+            yield self.spec.start_ns + int(round(t * 1e9)), positions[i], published
 
     def truth(self) -> dict:
         """The known answer, with its conventions spelled out."""
@@ -368,7 +372,7 @@ class Flight:
             return None
         index = spec.change_at_frame
         return {'at_frame': index,
-                'stamp_ns': T0_NS + int(round(self.image_times_s[index] * 1e9))
+                'stamp_ns': self.spec.start_ns + int(round(self.image_times_s[index] * 1e9))
                 if index < len(self.image_times_s) else None,
                 'kappa1_after': after,
                 'corner_distortion_px_after': spec.corner_px_after,
@@ -408,8 +412,8 @@ def write_flight_bag(flight: Flight, out: Path, storage: str = 'mcap', encoding:
     poses = list(flight.poses()) if with_poses else []
 
     def default_image(i, stamp, gray):
-        return (io.compressed_msg(stamp, gray, image_format=encoding) if compressed
-                else io.image_msg(stamp, gray, encoding=encoding))
+        return (io.compressed_msg(stamp, gray, spec.camera_frame, image_format=encoding)
+                if compressed else io.image_msg(stamp, gray, spec.camera_frame, encoding=encoding))
 
     make_pose = pose_msg or (lambda i, stamp, position, rot: io.pose_msg(stamp, position, rot))
     make_image = image_msg or default_image
@@ -426,8 +430,9 @@ def write_flight_bag(flight: Flight, out: Path, storage: str = 'mcap', encoding:
         for i, (stamp, image) in enumerate(flight.images() if with_images else ()):
             write_poses(stamp)
             if with_camera_info:
-                writer.write(CAMERA_INFO_TOPIC, CAMERA_INFO_TYPE, stamp - 1,
-                             io.camera_info_msg(stamp - 1, spec.width, spec.height, spec.K, D))
+                info = io.camera_info_msg(stamp - 1, spec.width, spec.height, spec.K, D,
+                                          spec.camera_frame)
+                writer.write(CAMERA_INFO_TOPIC, CAMERA_INFO_TYPE, stamp - 1, info)
             writer.write(image_topic, image_type, stamp, make_image(i, stamp, image))
         write_poses(float('inf'))
     truth_path(out).write_text(json.dumps(flight.truth(), indent=1))

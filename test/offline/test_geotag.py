@@ -20,6 +20,7 @@ from radist_ros.offline.geotag import (
     import_images,
     map_from_optical,
     photo_names,
+    pixel_size_um,
     read_tags,
 )
 
@@ -133,6 +134,8 @@ def test_import_folder_into_a_bag(tmp_path, capsys, monkeypatch):
     assert origin[:2] == pytest.approx([lat0, lon0], abs=TOL['exif_deg'] * 10)
     names = photo_names(bag)
     assert sorted(names.values()) == [f'IMG_{i}.JPG' for i in range(4)]
+    # the pixel pitch: the table's 6.17 mm sensor over 160 px
+    assert pixel_size_um(bag) == pytest.approx(6.17 / 160 * 1000, rel=TOL['geometry'])
     main(['replay', str(bag), '--out', str(tmp_path / 'replay'), '--quiet'])
     summary = json.loads((tmp_path / 'replay' / 'summary.json').read_text())
     assert summary['rejected_frames'] and all(r['file'] in names.values()

@@ -55,9 +55,9 @@ def test_report_renders_in_headless_chromium(replayed, tmp_path):
     dom = _chromium('--virtual-time-budget=10000', '--dump-dom', report.as_uri(), cwd=tmp_path)
     assert dom.returncode == 0, dom.stderr[-2000:]
     status = re.search(r'id="plots-status"[^>]*>([^<]*)<', dom.stdout).group(1)
-    assert status.startswith('5 of 5 plots displayed'), status
+    assert status.startswith('6 of 6 plots displayed'), status
     for name in ('phi_trend', 'bz_trend', 'kappa1_over_flight', 'radial_profile',
-                 'keyframe_map'):
+                 'residual_radius', 'keyframe_map'):
         width, height = status.split(f'{name} ')[1].split(',')[0].split('x')
         assert int(width) > 400 and int(height) > 300
         png = (root / 'out' / f'{name}.png').read_bytes()
@@ -257,6 +257,14 @@ def test_the_report_opens_with_the_verdict(replayed):
     assert ('Radial distortion detected' in verdict) is summary['detected']
     assert f'{summary["kappa1"]:.5g}' in verdict and 'corner' in verdict
     assert 'p = ' in verdict and 'trend R²' in verdict and 'Truth (simulation)' in verdict
+    # µm at the sensor where the pixel pitch is known (imported photos), not for this video
+    from radist_ros.offline.report import _verdict
+    last = summary['last_estimate']
+    assert summary['pixel_size_um'] is None and 'µm' not in verdict
+    corner_um = last['corner_distortion_px'] * 2.5
+    std_um = last['corner_distortion_std_px'] * 2.5
+    assert (f'{corner_um:.1f} ± {std_um:.1f} µm at the sensor (pixel 2.50 µm)'
+            in _verdict({**summary, 'pixel_size_um': 2.5}))
     # figures say what they show, not only their file names; the plot check is not displayed
     from radist_ros.offline.report import CAPTIONS
 
