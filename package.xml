@@ -30,6 +30,7 @@
   <!-- rosbags and mcap have no rosdep key we could check: pip install -r requirements.txt -->
 
   <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -1,4 +1,5 @@
-r"""Launch the radist monitor with its parameter file and topic remaps as arguments.
+r"""
+Launch the radist monitor with its parameter file and topic remaps as arguments.
 
     ros2 launch radist_ros monitor.launch.py namespace:=uav1 \
         image:=/camera/image_raw camera_info:=/camera/camera_info \
@@ -26,7 +27,7 @@ ARGUMENTS = {
 
 
 def generate_launch_description() -> LaunchDescription:
-    """The arguments above and one monitor node using them."""
+    """Declare the arguments above and one monitor node that uses them."""
     arguments = [DeclareLaunchArgument(name.replace('/', '_'), default_value=default,
                                        description=text)
                  for name, (default, text) in ARGUMENTS.items()]

@@ -1,4 +1,5 @@
-"""radist_ros: in-flight radial distortion monitoring for UAV cameras (Duan et al. 2017).
+"""
+radist_ros: in-flight radial distortion monitoring for UAV cameras (Duan et al. 2017).
 
 Layers, one folder each: :mod:`radist_ros.core` (ROS-free geometry, estimation, pipeline),
 :mod:`radist_ros.bags` (messages and bags with rosbags), :mod:`radist_ros.offline` (replay,

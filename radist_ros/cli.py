@@ -1,4 +1,5 @@
-"""The ``radist`` command line: simulate, replay, from-orientation.
+"""
+The ``radist`` command line: simulate, replay, from-orientation.
 
 Every subcommand is a function returning an exit code; errors a user can fix print one line
 ``radist: error: ...`` and exit 1 (2 for bad arguments), never a traceback.
@@ -223,7 +224,7 @@ def _play(args) -> int:
 
 
 def _ros_import_error(err: ImportError) -> 'UserError':
-    """The one line for a missing ROS 2 piece: what is missing and how to get it."""
+    """Say in one line which ROS 2 piece is missing and how to get it."""
     return UserError(f'{err.name or err} is not importable: source build/ros/env.sh after '
                      '`make build/ros/.built` (or install/setup.bash of a ROS 2 workspace)')
 
@@ -258,9 +259,7 @@ def _positive(text: str) -> float:
 
 
 def _utc_ns(text: str) -> int:
-    """An argparse type: an ISO 8601 time (UTC unless it names its zone) as ns since the
-    Unix epoch.
-    """
+    """Parse an ISO 8601 time (UTC unless it names its zone) as ns since the Unix epoch."""
     try:
         when = datetime.fromisoformat(text)
     except ValueError:
@@ -277,7 +276,7 @@ _utc_ns.range_text = '[1970-01-01T00:00:00Z, 2106-02-07T06:28:15Z]'
 
 
 def _within(low: float, high: float, kind=float):
-    """An argparse type: a finite ``kind`` (float or int) in [low, high], checked up front."""
+    """Make an argparse type: a finite ``kind`` (float or int) in [low, high]."""
     def parse(text: str):
         try:
             value = kind(text)

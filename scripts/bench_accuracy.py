@@ -1,4 +1,5 @@
-"""Accuracy benchmark: 60 seeded simulated strips, monitor estimate vs truth vs Duan eq. (11).
+"""
+Accuracy benchmark: 60 seeded simulated strips, monitor estimate vs truth vs Duan eq. (11).
 
 Grid: corner distortion 0, 5, 10, 20, 40 px x heading 0, 45, 90 deg x attitude wander 0.1, 1 deg
 x published attitude error 0.05, 3 deg (default 25-frame strip, 1280x960, f = 1100 px).

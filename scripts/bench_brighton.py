@@ -1,6 +1,9 @@
-"""Real photographs: the Brighton Beach survey (DJI Phantom 3, 18 images, 3 strips) imported
-with ``radist import-images`` at 1600 px width, replayed, and the estimated radial profile
-compared in pixels with the COLMAP reference self-calibration of ``info.json``.
+"""
+Benchmark on real photographs: the Brighton Beach survey.
+
+The Brighton Beach survey (DJI Phantom 3, 18 images, 3 strips) imported with ``radist
+import-images`` at 1600 px width, replayed, and the estimated radial profile compared in pixels
+with the COLMAP reference self-calibration of ``info.json``.
 
     python scripts/bench_brighton.py [--data ../shared/data/brighton_beach]
 

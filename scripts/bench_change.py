@@ -1,4 +1,5 @@
-"""Lens-change benchmark: seeded flights whose lens steps in flight, through the Pipeline.
+"""
+Lens-change benchmark: seeded flights whose lens steps in flight, through the Pipeline.
 
 Each flight: the default camera (1280x960, f = 1100 px) over 64 frames at 85 % overlap (a
 keyframe every other frame, 2 s apart), 10 px at the corner, and from frame 24 on 10 + STEP px

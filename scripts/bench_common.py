@@ -27,7 +27,8 @@ def machine() -> str:
 
 
 def feed_flight(pipeline, flight, on_image=None, events=None):
-    """Feed a simulated flight's poses and images in time order; return the last Estimate.
+    """
+    Feed a simulated flight's poses and images in time order; return the last Estimate.
 
     ``on_image(stamp, gray)`` replaces ``pipeline.add_image`` (for timing), if given; every
     event is appended to ``events`` when it is a list.

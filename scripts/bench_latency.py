@@ -1,4 +1,5 @@
-"""Latency benchmark: time per keyframe at 1280x960 on one core (decode -> estimate).
+"""
+Latency benchmark: time per keyframe at 1280x960 on one core (decode -> estimate).
 
 Rows: the default (KLT tracks) and each option tried for it. Frames are rendered first,
 wrapped in real sensor_msgs/Image (mono8) or CompressedImage (jpeg) rosbags messages, then

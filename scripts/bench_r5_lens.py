@@ -1,4 +1,5 @@
-"""Lens outside the model: do the phi and b_z trends part when the distortion is mostly r^5?
+"""
+Lens outside the model: do the phi and b_z trends part when the distortion is mostly r^5.
 
 The method fits kappa1 alone (``x_ideal = x_d (1 + kappa1 r^2)``). The Brighton Beach lens is
 mostly r^5 at the corner (COLMAP's k2 r^4 is 2.5x its k1 r^2), and there the two trends disagree.

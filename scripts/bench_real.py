@@ -1,5 +1,8 @@
-"""The real panel: every strip of ../shared/data imported, replayed with the default parameters
-and compared with the COLMAP block reference as pixel profiles.
+"""
+Benchmark on the real panel: every strip of the real surveys.
+
+Every strip of ../shared/data imported, replayed with the default parameters and compared with the
+COLMAP block reference as pixel profiles.
 
 Strips: Seneca A, B, C (senseFly Swinglet, NIR, fixed wing; `strips` of its info.json) each on
 its own, and the Brighton Beach survey (DJI Phantom 3, three strips) as one flight. Each is
@@ -65,8 +68,11 @@ def seneca_strips(data: Path) -> dict[str, list[Path]]:
 
 
 def reference_px(data: Path, radii_px: np.ndarray) -> np.ndarray:
-    """The COLMAP reference as r_ideal - r_dist (px, + = barrel) at distorted radii of the
-    1600 px image (COLMAP RADIAL: distorted = ideal (1 + k1 r^2 + k2 r^4)).
+    """
+    Return the COLMAP reference as r_ideal.
+
+    R_dist (px, + = barrel) at distorted radii of the 1600 px image (COLMAP RADIAL: distorted =
+    ideal (1 + k1 r^2 + k2 r^4)).
     """
     ref = json.loads((data / 'info.json').read_text())['colmap_reference']
     if 'params' in ref:  # Brighton: the run's own image size
@@ -108,7 +114,10 @@ def colmap_column(photos: list[Path], focal_px: float, ref_corner_px: float) -> 
 
 
 def colmap_tie_points(result: dict, focal_px: float, linked: bool) -> tuple[float, float]:
-    """The adjustment (straight-flight phi prior 10 deg, level flight 20 %: the images carry
+    """
+    Adjust COLMAP's tie points of consecutive registered images: corner px and sigma.
+
+    The adjustment (straight-flight phi prior 10 deg, level flight 20 %: the images carry
     kappa1) on COLMAP's tie points of consecutive registered images: corner px and sigma.
     With ``linked`` false each pair's observations get keypoint ids of their own, so no
     track spans three images.

@@ -1,4 +1,5 @@
-"""The realistic block: 24 seeded simulated strips with what real flights showed, all at once.
+"""
+The realistic block: 24 seeded simulated strips with what real flights showed, all at once.
 
 Corner distortion 0, 5, 10, 20 px x 6 seeds. Each strip draws, from its seed: a fixed wing's
 steady pitch (5-12 deg) and roll oscillation (0-8 deg), 1 m of GPS noise, a GPS altitude drift
@@ -40,7 +41,7 @@ SEEDS = range(500, 506)
 
 
 def realistic_spec(seed: int, corner_px: float) -> FlightSpec:
-    """The realism of one strip, drawn from its seed (the same for every corner)."""
+    """Draw the realism of one strip from its seed (the same for every corner)."""
     rng = np.random.default_rng(seed)
     return FlightSpec(
         corner_px=corner_px, seed=seed, frames=14, frame_period_s=2.0,
@@ -114,7 +115,10 @@ def report(results) -> str:
 
 
 def refined_lines(results) -> list[str]:
-    """The self-calibrating adjustment of each strip's pairs and the estimate a replay
+    """
+    Report each strip's self-calibrating adjustment and the published estimate.
+
+    The self-calibrating adjustment of each strip's pairs and the estimate a replay
     publishes after the flight (the linear trends over all pairs).
     """
     rows = [r for r in results if r['refined']]

@@ -1,8 +1,10 @@
-"""Throughput benchmark: frames per second of ``radist replay`` on a 300-frame simulated bag,
-with one job and with two jobs (two bags in parallel processes), on the local pool and on a
-local Dask cluster of two workers (``--engine dask``: the engine's overhead on one machine,
-also over eight 25-frame bags); and what a short bag costs: a 10-frame strip end to end, and
-the start-up (importing the replay module).
+"""
+Benchmark the replay throughput, the engines and the start-up.
+
+Frames per second of ``radist replay`` on a 300-frame simulated bag, with one job and with two jobs
+(two bags in parallel processes), on the local pool and on a local Dask cluster of two workers
+(``--engine dask``: the engine's overhead on one machine, also over eight 25-frame bags); and what
+a short bag costs: a 10-frame strip end to end, and the start-up (importing the replay module).
 
 The bag is a 10-strip lawnmower (25 images per strip, 301 images in all with the turns),
 1280x960 mono8 at 85 % forward overlap, in mcap. Each run is the real command line in a

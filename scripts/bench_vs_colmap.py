@@ -1,4 +1,5 @@
-"""The monitor beside what users would reach for: pycolmap's self-calibration, same strips.
+"""
+The monitor beside what users would reach for: pycolmap's self-calibration, same strips.
 
 On 12 seeded simulated strips (25 images 1280x960, 5 to 40 px at the corner, headings 0, 45,
 90 deg) it times, in one run:
@@ -41,7 +42,7 @@ HEADINGS = (0.0, 45.0, 90.0)
 
 
 def kappa1_from_simple_radial(f_px: float, k: float, spec: FlightSpec) -> float:
-    """The paper's kappa1 (normalized by the true focal) equivalent to COLMAP's (f, k)."""
+    """Convert COLMAP's (f, k) to the paper's kappa1 (normalized by the true focal)."""
     u, v = np.meshgrid(np.linspace(0, spec.width - 1, 41), np.linspace(0, spec.height - 1, 41))
     r_dist_px = np.hypot(u - (spec.width - 1) / 2, v - (spec.height - 1) / 2).ravel()
     d = r_dist_px / f_px

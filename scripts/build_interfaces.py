@@ -1,4 +1,5 @@
-"""Build msg_defs/ (radist_msgs) with colcon from the ros-jazzy-* PyPI wheels in this venv.
+"""
+Build msg_defs/ (radist_msgs) with colcon from the ros-jazzy-* PyPI wheels in this venv.
 
 The wheels' exported CMake files name the interpreter of the machine that built them
 (/opt/python/cp311-cp311/...); they are rewritten to this interpreter's include directory and

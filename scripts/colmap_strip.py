@@ -1,4 +1,5 @@
-"""pycolmap's self-calibration of one strip: the tool a user would reach for, as a benchmark.
+"""
+pycolmap's self-calibration of one strip: the tool a user would reach for, as a benchmark.
 
 Benchmark-only (``pip install pycolmap``, requirements-bench.txt); the product never imports it.
 The photos are resized to ``width_px``, SIFT-matched exhaustively and reconstructed
@@ -20,9 +21,11 @@ import cv2
 
 def colmap_strip(photos: list[Path], width_px: int, focal_px: float, seed: int = 1,
                  camera_model: str = 'RADIAL') -> dict:
-    """Reconstruct ``photos``; returns f, k1, k2 (COLMAP RADIAL; k2 = 0 for SIMPLE_RADIAL),
-    registered count, seconds, and ``tracks``: per registered image in name order,
-    {point3D id: (u, v) px}.
+    """
+    Reconstruct ``photos``.
+
+    Returns f, k1, k2 (COLMAP RADIAL; k2 = 0 for SIMPLE_RADIAL), registered count, seconds, and
+    ``tracks``: per registered image in name order, {point3D id: (u, v) px}.
     """
     import pycolmap  # benchmark-only requirement
 

@@ -1,4 +1,5 @@
-"""The live demo: monitor node + bag playback in real ROS 2 processes, estimates printed live.
+"""
+The live demo: monitor node + bag playback in real ROS 2 processes, estimates printed live.
 
 Starts `radist monitor` (parameters from config/monitor.yaml) and `radist play BAG` as separate
 processes on a private ROS domain, prints each ~/estimate as it arrives, then the truth beside

@@ -1,4 +1,5 @@
-"""Shared fixtures and the one table of test tolerances.
+"""
+Shared fixtures and the one table of test tolerances.
 
 Bags are written by the product's own writer (:func:`radist_ros.offline.simulate.
 write_flight_bag`), real rosbag2 / ROS 1 files; tests that inject bad input pass it message
@@ -82,7 +83,7 @@ def random_ground(rng, n, bx):
 
 @pytest.fixture(scope='session')
 def small_flight():
-    """A quick 640x480 strip with 8 px of corner distortion (paper convention)."""
+    """Simulate a quick 640x480 strip with 8 px of corner distortion (paper convention)."""
     return Flight(FlightSpec(corner_px=8.0, seed=5, **SMALL))
 
 

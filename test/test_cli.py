@@ -72,8 +72,12 @@ BASE = {'simulate': ['--out', '{tmp}/bag'], 'replay': ['{tmp}/missing_bag', '--o
 
 
 def test_every_numeric_option_refuses_bad_values_in_one_line(tmp_path, capsys):
-    """Fuzz: out of range, NaN, infinite, negative and huge values of every ranged option of
-    every command: exit 2, one line on stderr naming the option and its range, no output."""
+    """
+    Fuzz every numeric option of every command with bad values.
+
+    Out of range, NaN, infinite, negative and huge values of every ranged option of every command:
+    exit 2, one line on stderr naming the option and its range, no output.
+    """
     options = list(_ranged_options(build_parser()))
     assert {c for c, _, _ in options} >= {'simulate', 'replay', 'import-images', 'play'}
     for command, option, kind in options:

@@ -1,6 +1,8 @@
-"""ament's flake8 check, run as ament_python packages (camera_calibration) run it under colcon
-test: its configuration (99 columns, its ignore list), on the package, its tests, the scripts
-and the launch file.
+"""
+ament's flake8 check, run as ament_python packages (camera_calibration) run it under colcon test.
+
+Its configuration (99 columns, its ignore list), on the package, its tests, the scripts and the
+launch file.
 """
 
 import pytest

@@ -1,4 +1,5 @@
-"""The house: the README's layout agrees with the tree, and the layers keep their boundaries.
+"""
+The house: the README's layout agrees with the tree, and the layers keep their boundaries.
 
 Layers and what each may import (first party and third party):
 
@@ -72,8 +73,11 @@ def test_only_the_ros_layer_imports_rclpy():
 
 
 def test_importing_the_core_loads_no_adapter_library():
-    """The import graph at run time, not only the source: the whole core is importable
-    without rosbags, rclpy or matplotlib being loaded."""
+    """
+    The import graph at run time, not only the source.
+
+    The whole core is importable without rosbags, rclpy or matplotlib being loaded.
+    """
     code = ('import sys, importlib, pkgutil, radist_ros.core as c\n'
             'for m in pkgutil.iter_modules(c.__path__):\n'
             '    importlib.import_module(f"{c.__name__}.{m.name}")\n'
@@ -85,8 +89,12 @@ def test_importing_the_core_loads_no_adapter_library():
 
 
 def readme_layout() -> tuple[set[str], set[str]]:
-    """Packages and modules the README's layout block names: ``pkg/`` lines and the module
-    names (``name`` without ``.py``) listed after them, until the next package line."""
+    """
+    Return the packages and modules the README's layout block names.
+
+    ``pkg/`` lines and the module names (``name`` without ``.py``) listed after them, until the
+    next package line.
+    """
     text = (ROOT / 'README.md').read_text()
     block = text.split('## Layout', 1)[1].split('```')[1]
     packages, names, current = set(), set(), None

@@ -1,4 +1,5 @@
-"""Bags and messages without ROS: conversion to numpy, reading and writing with rosbags, salvage.
+"""
+Bags and messages without ROS: conversion to numpy, reading and writing with rosbags, salvage.
 
 Imports rosbags (and mcap), never rclpy. The public API is the modules below; none is imported
 until used.

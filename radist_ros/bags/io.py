@@ -1,4 +1,5 @@
-"""Reading and writing bags with rosbags (ROS 1 .bag, ROS 2 sqlite3 and mcap), no ROS needed.
+"""
+Reading and writing bags with rosbags (ROS 1 .bag, ROS 2 sqlite3 and mcap), no ROS needed.
 
 Errors from the storage layers are translated into :class:`BagError` with what and where.
 """
@@ -59,7 +60,8 @@ def header_msg(stamp_ns: int, frame_id: str):
 
 
 def _pixels(gray: np.ndarray, encoding: str) -> tuple[np.ndarray, int]:
-    """``gray`` laid out in ``encoding`` (uint8 rows), and the bytes per pixel.
+    """
+    ``gray`` laid out in ``encoding`` (uint8 rows), and the bytes per pixel.
 
     mono16 / 16UC1 scale by 257 (full range); colour encodings repeat the grey value; the
     Bayer encodings sample the grey image through the mosaic (every site carries the grey
@@ -124,10 +126,12 @@ def camera_info_msg(stamp_ns: int, width: int, height: int, K: np.ndarray,
 
 def pose_msg(stamp_ns: int, position_m: np.ndarray, map_from_optical: np.ndarray,
              frame_id: str = 'map', attitude_known: bool | None = None):
-    """geometry_msgs/PoseStamped of the camera optical frame in ``frame_id``; with
-    ``attitude_known`` given, a PoseWithCovarianceStamped whose rotation variances are -1 when
-    it is false (orientation not measured, :func:`~radist_ros.bags.messages.attitude_unknown`)
-    and whose covariance is otherwise zero (not stated).
+    """
+    geometry_msgs/PoseStamped of the camera optical frame in ``frame_id``.
+
+    With ``attitude_known`` given, a PoseWithCovarianceStamped whose rotation variances are -1 when
+    it is false (orientation not measured, :func:`~radist_ros.bags.messages.attitude_unknown`) and
+    whose covariance is otherwise zero (not stated).
     """
     t = TYPESTORE.types
     q = quaternion_xyzw_from_matrix(map_from_optical)
@@ -147,10 +151,13 @@ def pose_msg(stamp_ns: int, position_m: np.ndarray, map_from_optical: np.ndarray
 
 
 class BagWriter:
-    """A bag writer for a few topics: ``write(topic, msgtype, stamp_ns, msg)`` with ROS 2
-    (rosbags Jazzy) messages. ``storage`` is ``mcap`` or ``sqlite3`` (rosbag2 folder) or
-    ``ros1`` (a ROS 1 ``.bag`` file; messages are migrated to the Noetic definitions, e.g.
-    CameraInfo ``d``/``k`` become ``D``/``K`` and headers get ``seq``).
+    """
+    A bag writer for a few topics.
+
+    ``write(topic, msgtype, stamp_ns, msg)`` with ROS 2 (rosbags Jazzy) messages. ``storage`` is
+    ``mcap`` or ``sqlite3`` (rosbag2 folder) or ``ros1`` (a ROS 1 ``.bag`` file; messages are
+    migrated to the Noetic definitions, e.g. CameraInfo ``d``/``k`` become ``D``/``K`` and headers
+    get ``seq``).
 
     The bag is written under a hidden folder beside ``path`` and renamed into place when the
     ``with`` block ends without an error; after an error nothing is left, so a failed or
@@ -199,7 +206,7 @@ class BagWriter:
             shutil.rmtree(self._partial_dir, ignore_errors=True)
 
     def set_custom_data(self, key: str, value: str) -> None:
-        """A key of rosbag2 ``metadata.yaml`` ``custom_data`` (a ROS 1 bag has none: ignored)."""
+        """Set a key of rosbag2 ``metadata.yaml`` ``custom_data`` (ROS 1 bags: ignored)."""
         if not self._ros1:
             self._writer.set_custom_data(key, value)
 
@@ -250,7 +257,10 @@ PHOTO_SUFFIXES = ('.jpg', '.jpeg')
 
 
 def not_a_bag(path: Path) -> str:
-    """Why ``path`` cannot be a bag at all (no bag file in a folder, a file of another kind),
+    """
+    Say why ``path`` cannot be a bag at all, or '' when it may be one.
+
+    Why ``path`` cannot be a bag at all (no bag file in a folder, a file of another kind),
     naming what it is instead; '' when it may be one (damaged or not).
     """
     path = Path(path)
@@ -268,7 +278,7 @@ def not_a_bag(path: Path) -> str:
 
 
 def open_reader(paths: list[Path]) -> AnyReader:
-    """An opened AnyReader, or :class:`BagError` saying why the bag cannot be opened."""
+    """Open a bag with AnyReader; raise :class:`BagError` saying why it cannot be opened."""
     for path in paths:
         if not path.exists():
             raise BagError(f'{path}: no such bag')
@@ -283,8 +293,10 @@ def open_reader(paths: list[Path]) -> AnyReader:
 
 
 def read_messages(reader: AnyReader, topics: Topics):
-    """Yield (topic, msgtype, receive_time_ns, message) in time order; :class:`BagError` with
-    the last good timestamp when the bag turns out damaged part-way.
+    """
+    Yield (topic, msgtype, receive_time_ns, message) in time order.
+
+    :class:`BagError` with the last good timestamp when the bag turns out damaged part-way.
     """
     wanted = {topics.image, topics.pose} | ({topics.camera_info} if topics.camera_info else set())
     connections = [c for c in reader.connections if c.topic in wanted]
@@ -323,8 +335,11 @@ RESULT_TOPICS = {
 
 
 def msg_defs_dir() -> Path:
-    """The ``.msg`` files of radist_msgs: the source tree's ``msg_defs/msg`` or, installed,
-    ``share/radist_ros/msg_defs/msg`` (setup.py data_files).
+    """
+    Return the folder of radist_msgs' ``.msg`` files.
+
+    The source tree's ``msg_defs/msg`` or, installed, ``share/radist_ros/msg_defs/msg`` (setup.py
+    data_files).
     """
     candidates = [Path(__file__).resolve().parents[2] / 'msg_defs' / 'msg',
                   Path(sys.prefix) / 'share' / 'radist_ros' / 'msg_defs' / 'msg']
@@ -336,7 +351,10 @@ def msg_defs_dir() -> Path:
 
 
 def results_typestore():
-    """The Jazzy typestore with the radist_msgs types registered from the ``.msg`` files
+    """
+    Return the Jazzy typestore with the radist_msgs types registered.
+
+    The Jazzy typestore with the radist_msgs types registered from the ``.msg`` files
     (one source of truth: the same files colcon builds the interface package from).
     """
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -348,9 +366,12 @@ def results_typestore():
 
 
 def write_results_bag(path: Path, pairs, estimates, storage: str = 'mcap') -> None:
-    """Write the replay's results as a bag: ``/radist/estimate`` (DistortionEstimate),
-    ``/radist/relative_orientation`` (RelativeOrientation) and ``/radist/detected``
-    (std_msgs/Bool, on every change), each stamped with its keyframe's image stamp.
+    """
+    Write the replay's results as a bag.
+
+    ``/radist/estimate`` (DistortionEstimate), ``/radist/relative_orientation``
+    (RelativeOrientation) and ``/radist/detected`` (std_msgs/Bool, on every change), each stamped
+    with its keyframe's image stamp.
     """
     store = results_typestore()
     messages = []

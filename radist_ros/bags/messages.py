@@ -1,4 +1,5 @@
-"""ROS message <-> numpy conversion, for rclpy messages and rosbags messages alike.
+"""
+ROS message <-> numpy conversion, for rclpy messages and rosbags messages alike.
 
 Both libraries give messages the same field names, so these functions read and set attributes
 only (no ROS library is imported here); the one ROS 1 difference that matters (CameraInfo
@@ -78,7 +79,8 @@ def sec_nanosec(stamp_ns_: int) -> tuple[int, int]:
 
 
 def image_to_gray(msg) -> np.ndarray:
-    """sensor_msgs/Image to uint8 grayscale; checks encoding and that step/size agree.
+    """
+    sensor_msgs/Image to uint8 grayscale; checks encoding and that step/size agree.
 
     16-bit images are scaled by the significant bits of the frame's largest value (a 12-bit
     camera's 0-4095 becomes 0-255, not 0-15 as a fixed ``>> 8`` would make it); the features
@@ -124,7 +126,8 @@ def compressed_to_gray(msg) -> np.ndarray:
 
 
 def camera_from_info(msg) -> Camera | None:
-    """Camera from sensor_msgs/CameraInfo; None when K is unset (all zero) or not usable.
+    """
+    Camera from sensor_msgs/CameraInfo; None when K is unset (all zero) or not usable.
 
     A calibration in another model than :data:`DISTORTION_MODELS` (``equidistant``: a fisheye
     lens) raises ImageError ``unsupported_distortion_model``: treating it as undistorted would
@@ -148,7 +151,7 @@ def camera_from_info(msg) -> Camera | None:
 
 
 def is_ned_frame(frame_id: str) -> bool:
-    """True for a pose frame named as north-east-down (``map_ned``, ``odom_ned``...)."""
+    """Tell whether a pose frame is named as north-east-down (``map_ned``, ``odom_ned``...)."""
     return bool(NED_FRAME.search(frame_id or ''))
 
 
@@ -159,7 +162,10 @@ def pose_frame_convention(frame_id: str) -> str:
 
 
 def attitude_unknown(covariance) -> bool:
-    """True when a 6x6 pose covariance (x y z, then rotation about x y z) marks the orientation
+    """
+    Tell whether a 6x6 pose covariance marks the orientation as not measured.
+
+    True when a 6x6 pose covariance (x y z, then rotation about x y z) marks the orientation
     as not measured: a negative first rotation variance (as sensor_msgs/Imu marks it) or a
     rotation sigma of 90 deg or more.
     """
@@ -168,7 +174,10 @@ def attitude_unknown(covariance) -> bool:
 
 
 def pose_from_msg(msg, msgtype: str) -> tuple[int, np.ndarray, np.ndarray, bool]:
-    """(stamp_ns, position_m, quaternion_xyzw, attitude_known) of PoseStamped,
+    """
+    Read a pose message as (stamp_ns, position_m, quaternion_xyzw, attitude_known) in ENU.
+
+    (stamp_ns, position_m, quaternion_xyzw, attitude_known) of PoseStamped,
     PoseWithCovarianceStamped or Odometry (the pose of ``child_frame_id`` in
     ``header.frame_id``), in ENU; ``attitude_known`` is false when the covariance says so
     (:func:`attitude_unknown`). A pose in a NED frame (:func:`is_ned_frame`) is turned into
@@ -225,7 +234,10 @@ def fill_relative_orientation_msg(msg, rec) -> None:
 
 
 def corrected_distortion(camera: Camera, estimate) -> list[float]:
-    """The distortion vector of the corrected calibration, for CameraInfo's ``d`` and the
+    """
+    Return the distortion vector of the corrected calibration.
+
+    The distortion vector of the corrected calibration, for CameraInfo's ``d`` and the
     calibration files (5 plumb_bob values, or 8 when the prior had the rational_polynomial's 8).
 
     Without a calibration in CameraInfo, k1, k2, k3 of the OpenCV forward model are fitted over

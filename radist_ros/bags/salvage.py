@@ -1,4 +1,5 @@
-"""Read what survives of a damaged rosbag2: a recording cut off by a flat battery or a crash.
+"""
+Read what survives of a damaged rosbag2: a recording cut off by a flat battery or a crash.
 
 rosbags refuses such files at open (an mcap without its footer, an sqlite3 file shorter than
 its header says), yet everything before the damage is intact. :func:`open_salvage` reads it
@@ -41,8 +42,10 @@ class _McapFile:
         self.path = path
 
     def records(self):
-        """(channel id, topic, msgtype, log_time_ns, data) up to the damage; the damage as
-        the second element of a final ``(None, reason)``.
+        """
+        (channel id, topic, msgtype, log_time_ns, data) up to the damage.
+
+        The damage as the second element of a final ``(None, reason)``.
         """
         from mcap.records import Channel, Message, Schema
         from mcap.stream_reader import StreamReader
@@ -99,7 +102,8 @@ class _SqliteFile:
 
 
 class SalvageReader:
-    """What :mod:`radist_ros.bags.io` needs of an AnyReader, over a damaged storage file.
+    """
+    What :mod:`radist_ros.bags.io` needs of an AnyReader, over a damaged storage file.
 
     ``damage`` says where reading stopped ('' when the file turned out complete).
     """
@@ -156,14 +160,14 @@ class SalvageReader:
 
 
 def can_salvage(path: Path) -> bool:
-    """True for a rosbag2 folder or storage file that :class:`SalvageReader` could try."""
+    """Tell whether :class:`SalvageReader` could try a rosbag2 folder or storage file."""
     if path.is_dir():
         return any(f.suffix in SUFFIXES for f in path.iterdir())
     return path.suffix in SUFFIXES
 
 
 def open_salvage(path: Path, open_error: str) -> SalvageReader:
-    """A :class:`SalvageReader`, or BagError with both the open error and why salvage failed."""
+    """Open a :class:`SalvageReader`, or raise BagError with both errors."""
     if not can_salvage(path):
         raise BagError(open_error)
     try:

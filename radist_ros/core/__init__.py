@@ -1,4 +1,5 @@
-"""The ROS-free core: conventions, geometry, estimation and the pipeline (numpy, scipy, OpenCV).
+"""
+The ROS-free core: conventions, geometry, estimation and the pipeline (numpy, scipy, OpenCV).
 
 Nothing here imports rosbags, rclpy or matplotlib (``test/test_layout.py`` holds that). The
 adapters (:mod:`radist_ros.ros` live, :mod:`radist_ros.offline` from bags) feed one

@@ -1,4 +1,5 @@
-"""Self-calibrating adjustment of a window: poses, tie points and kappa1 together.
+"""
+Self-calibrating adjustment of a window: poses, tie points and kappa1 together.
 
 The linear trends (:mod:`radist_ros.core.estimation`) read kappa1 off phi and b_z with Duan's
 vertical-pair formulas. This adjustment states the same two references as priors of a bundle
@@ -65,8 +66,10 @@ FD_STEP = float(np.sqrt(np.finfo(float).eps))  # relative forward-difference ste
 
 @dataclass(frozen=True)
 class AdjustmentResult:
-    """kappa1 (paper convention, on top of the points as imaged) with its standard deviation;
-    with ``with_kappa2`` the model is ``x_ideal = x_dist (1 + kappa1 r^2 + kappa2 r^4)``.
+    """
+    kappa1 (paper convention, on top of the points as imaged) with its standard deviation.
+
+    With ``with_kappa2`` the model is ``x_ideal = x_dist (1 + kappa1 r^2 + kappa2 r^4)``.
 
     ``rms_px`` is the reprojection RMS of the inliers; ``chi2_red`` the reduced chi-square
     with the observation sigma ``sigma_px`` (robust, from the first solve); ``phi_prior_rms``
@@ -99,7 +102,10 @@ class _Chain:
 
 
 def _chains(pairs: list[PairData]) -> list[tuple[_Chain, list[PairData]]]:
-    """Split the window into runs of consecutive pairs of one strip, chained from their first
+    """
+    Split the window into runs of consecutive pairs of one strip.
+
+    Split the window into runs of consecutive pairs of one strip, chained from their first
     keyframe (:class:`~radist_ros.core.chaining.StripState`).
     """
     runs: list[list[PairData]] = []
@@ -124,7 +130,8 @@ def _chains(pairs: list[PairData]) -> list[tuple[_Chain, list[PairData]]]:
 
 
 def _tracks(run: list[PairData], first_camera: int):
-    """Tie points of a run: (camera, track, xy) per observation.
+    """
+    Tie points of a run: (camera, track, xy) per observation.
 
     A node is a keypoint of a keyframe (keypoint indices are unique per keyframe); edges are
     the matches of consecutive pairs and the skip matches of a pair (the keyframe before its
@@ -172,7 +179,8 @@ def _tracks(run: list[PairData], first_camera: int):
 
 def _intersect_rays(rotations: np.ndarray, centres: np.ndarray, cams: np.ndarray,
                     track: np.ndarray, ideal: np.ndarray, n_tracks: int) -> np.ndarray:
-    """Each track's point nearest (least squares) to the rays of all its observations.
+    """
+    Each track's point nearest (least squares) to the rays of all its observations.
 
     ``ideal`` are the observations after the distortion correction, in the photogrammetric
     frame (ray ``(x, y, -1)``); the point minimises the squared distances to the rays, a
@@ -190,9 +198,12 @@ def _intersect_rays(rotations: np.ndarray, centres: np.ndarray, cams: np.ndarray
 
 
 class _Problem:
-    """Unknowns and residuals of one window; the layout of the parameter vector is
-    ``[kappa1, kappa2?, per chain: (camera 1..n: rotvec, centre), (line a, c)]``. The tie
-    points are not unknowns: every evaluation places them (:func:`_intersect_rays`).
+    """
+    Unknowns and residuals of one window.
+
+    The layout of the parameter vector is ``[kappa1, kappa2?, per chain: (camera 1..n: rotvec,
+    centre), (line a, c)]``. The tie points are not unknowns: every evaluation places them
+    (:func:`_intersect_rays`).
     """
 
     def __init__(self, pairs: list[PairData], focal_px: float, phi_sigma_rad: float,
@@ -243,7 +254,7 @@ class _Problem:
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def _camera_columns(self, camera: int) -> np.ndarray:
-        """The parameter columns of a camera (none for a chain's first, fixed, camera)."""
+        """Return the parameter columns of a camera (none for a chain's first, fixed, camera)."""
         chain = int(np.searchsorted(self.first_cam, camera, side='right')) - 1
         j = camera - self.first_cam[chain]
         if j == 0:
@@ -252,10 +263,12 @@ class _Problem:
         return np.arange(start, start + CAMERA_PARAMS)
 
     def _jacobian_structure(self) -> csr_matrix:
-        """Which parameter each residual depends on, in the order residuals() returns them:
-        an observation on kappa1 (and kappa2) and every camera that sees its track (they place
-        its point); a phi prior on its two cameras' rotations; a height prior on its camera's
-        centre and its chain's line; the scale gauge on the second camera's centre.
+        """
+        Which parameter each residual depends on, in the order residuals() returns them.
+
+        An observation on kappa1 (and kappa2) and every camera that sees its track (they place its
+        point); a phi prior on its two cameras' rotations; a height prior on its camera's centre
+        and its chain's line; the scale gauge on the second camera's centre.
         """
         rows, cols = [], []
         n_obs = len(self.obs)
@@ -289,7 +302,10 @@ class _Problem:
         return csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(row, self.n_params))
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
-        """Forward differences of :meth:`residuals`, perturbing at once the columns of a group
+        """
+        Differentiate :meth:`residuals` forwards, a group of columns at a time.
+
+        Forward differences of :meth:`residuals`, perturbing at once the columns of a group
         (no residual depends on two of them): tracks span a few consecutive keyframes, so a
         40-camera flight needs about 35 evaluations instead of 240.
         """
@@ -311,7 +327,10 @@ class _Problem:
         return jac
 
     def _keep_tracks(self, max_tracks: int) -> None:
-        """Keep at most ``max_tracks`` tracks, the longest first (they tie three keyframes
+        """
+        Keep at most ``max_tracks`` tracks, the longest first, evenly spread over the rest.
+
+        Keep at most ``max_tracks`` tracks, the longest first (they tie three keyframes
         together), evenly spread over the rest: the solve time grows with the points while
         kappa1's precision saturates (on the simulated strips, 1000 to 1500 of them).
         """
@@ -402,7 +421,10 @@ class _Problem:
 
 
 def _column_groups(structure: csr_matrix) -> list[np.ndarray]:
-    """Columns in groups that share no row (greedy colouring of their conflict graph,
+    """
+    Group the columns so that no two in a group share a row.
+
+    Columns in groups that share no row (greedy colouring of their conflict graph,
     Curtis-Powell-Reid): one residual evaluation gives a whole group's derivatives.
     """
     conflicts = (structure.T @ structure).tocsr()
@@ -417,7 +439,8 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
                   phi_sigma_rad: float, use_pose_phi: bool, height_sigma_rel: float,
                   robust_scale_px: float = 1.0, with_kappa2: bool = False,
                   max_tracks: int = MAX_TRACKS) -> AdjustmentResult | None:
-    """Adjust the window's keyframes, tie points and kappa1 (see the module docstring).
+    """
+    Adjust the window's keyframes, tie points and kappa1 (see the module docstring).
 
     Returns None when the window holds too few tracks. Pairs must have been oriented
     (``ro``, ``depth_left``); runs of consecutive pairs of one strip are chained from their

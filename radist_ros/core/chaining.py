@@ -1,4 +1,5 @@
-"""Continuous relative orientation: chain the pairs of a strip against its first image.
+"""
+Continuous relative orientation: chain the pairs of a strip against its first image.
 
 Camera n+1 of a strip follows from camera n and pair n: ``R_(n+1) = R_n R_pair`` and
 ``C_(n+1) = C_n + s_n R_n B_pair``. The scale ``s_n`` is carried from pair to pair through tie
@@ -18,7 +19,8 @@ MIN_TIE_POINTS = 5
 
 
 def scale_transfer(previous: PairData, current: PairData) -> float | None:
-    """Scale of ``current``'s model relative to ``previous``'s, or None without tie points.
+    """
+    Scale of ``current``'s model relative to ``previous``'s, or None without tie points.
 
     The right image of ``previous`` is the left image of ``current``; tie points are keypoints
     of that shared image matched in both pairs.
@@ -63,7 +65,8 @@ class StripState:
 
 
 def chain(pairs: list[PairData]) -> np.ndarray:
-    """Continuous orientation table of one strip: rows (bx, by, bz, phi, omega, kappa) per image.
+    """
+    Continuous orientation table of one strip: rows (bx, by, bz, phi, omega, kappa) per image.
 
     The first row is the first image (all zero), as in Duan Table I.
     """

@@ -1,4 +1,5 @@
-"""A lens that changes in flight: a self-starting two-sided CUSUM on each new pair's kappa1.
+"""
+A lens that changes in flight: a self-starting two-sided CUSUM on each new pair's kappa1.
 
 Every pair gives kappa1 on its own through the phi trend (eq. 9: ``phi_j - phi_ref_j =
 -2 b_j kappa1``, :func:`per_pair_kappa1`) with the standard deviation the window's fit states
@@ -47,10 +48,12 @@ MIN_SCALE2 = 0.01
 
 @dataclass(frozen=True)
 class LensChange:
-    """An alarm. ``holding_from_newest`` is the pair holding the knock, counted in the sequence
-    given to :meth:`ChangeDetector.update` from the newest (-1 is the newest); the pairs after
-    it have the new lens. ``kappa1_*`` are per-pair means (paper convention); ``statistic`` is
-    the CUSUM.
+    """
+    An alarm of the change test.
+
+    ``holding_from_newest`` is the pair holding the knock, counted in the sequence given to
+    :meth:`ChangeDetector.update` from the newest (-1 is the newest); the pairs after it have the
+    new lens. ``kappa1_*`` are per-pair means (paper convention); ``statistic`` is the CUSUM.
     """
 
     holding_from_newest: int
@@ -81,10 +84,12 @@ def expected_delay_pairs(step_kappa1: float, delta_kappa1: float, sigma_kappa1: 
 
 
 def _holding_pair(run: list[tuple[float, float]], mu: float) -> int:
-    """Which pair of ``run`` holds the knock: its left image has the old lens and its right
-    image the new one, so its value is neither's. The maximum-likelihood split for the level
-    ``mu`` before it and one unknown level after it (a GLR change point with that pair left
-    out); the last pair cannot be it (nothing would follow).
+    """
+    Which pair of ``run`` holds the knock.
+
+    Its left image has the old lens and its right image the new one, so its value is neither's. The
+    maximum-likelihood split for the level ``mu`` before it and one unknown level after it (a GLR
+    change point with that pair left out); the last pair cannot be it (nothing would follow).
     """
     x, sigma = np.array(run).T
     w = 1.0 / sigma**2
@@ -94,9 +99,12 @@ def _holding_pair(run: list[tuple[float, float]], mu: float) -> int:
 
 
 def _normal_score(t: float, dof: int) -> float:
-    """The normal quantile of a Student t value: a self-starting CUSUM standardises each pair
-    by the scatter of those before it, so the t distribution of that ratio is mapped back to
-    the normal the log-likelihood ratios assume (Hawkins 1987).
+    """
+    Return the normal quantile of a Student t value.
+
+    A self-starting CUSUM standardises each pair by the scatter of those before it, so the t
+    distribution of that ratio is mapped back to the normal the log-likelihood ratios assume
+    (Hawkins 1987).
     """
     return float(np.clip(ndtri(stdtr(dof, t)), -ZMAX, ZMAX))  # t quantile -> normal score
 

@@ -1,4 +1,5 @@
-"""Distortion models, coordinate frames and angle conventions: every sign of the project.
+"""
+Distortion models, coordinate frames and angle conventions: every sign of the project.
 
 Image coordinates
     Pixels ``(u, v)``: OpenCV / ROS, origin at the top-left pixel centre, v down.
@@ -94,7 +95,8 @@ def corner_radius_norm(width: int, height: int, K: np.ndarray) -> float:
 
 
 def corner_distortion_px(kappa1: float, width: int, height: int, K: np.ndarray) -> float:
-    """Radial correction at the farthest image corner in pixels, ``kappa1 r^3 f`` (eq. 2).
+    """
+    Radial correction at the farthest image corner in pixels, ``kappa1 r^3 f`` (eq. 2).
 
     Signed like kappa1: positive = barrel (the ideal point lies farther out than the imaged one).
     """
@@ -116,7 +118,10 @@ def radial_profile_px(kappa1: float, radii_px: np.ndarray, focal_px: float) -> n
 
 def polynomial_profile_px(coefficients, radii_px: np.ndarray, focal_px: float,
                           kappa1_after: float = 0.0) -> np.ndarray:
-    """Radial correction ``r_ideal - r_dist`` (px) of a forward polynomial model at distorted
+    """
+    Return the radial correction (px) of a forward polynomial model at distorted radii.
+
+    Radial correction ``r_ideal - r_dist`` (px) of a forward polynomial model at distorted
     radii (px), signed like :func:`radial_profile_px` (positive = barrel).
 
     ``coefficients`` (k1, k2, k3) of ``r_dist = r_ideal (1 + k1 r^2 + k2 r^4 + k3 r^6)``, r the
@@ -149,7 +154,7 @@ def kappa1_per_mm2(kappa1: float, focal_mm: float) -> float:
 
 
 def _grid_radii_norm(width: int, height: int, K: np.ndarray, grid: int) -> np.ndarray:
-    """Normalized radii of a regular grid x grid lattice of pixels covering the image."""
+    """Return the normalized radii of a regular lattice of pixels covering the image."""
     u = np.linspace(0, width - 1, grid)
     v = np.linspace(0, height - 1, grid)
     grid_px = np.stack(np.meshgrid(u, v), axis=-1).reshape(-1, 2)
@@ -158,7 +163,8 @@ def _grid_radii_norm(width: int, height: int, K: np.ndarray, grid: int) -> np.nd
 
 def opencv_k1_from_kappa1(kappa1: float, width: int, height: int, K: np.ndarray,
                           grid: int = 41) -> float:
-    """Fit the OpenCV/plumb_bob forward model ``x_d = x_i (1 + k1 r_i^2)`` to the paper's model.
+    """
+    Fit the OpenCV/plumb_bob forward model ``x_d = x_i (1 + k1 r_i^2)`` to the paper's model.
 
     The fit minimises the squared image displacement over a regular grid covering the image
     (so corners count as much as they cover), rather than flipping the sign of kappa1.
@@ -171,7 +177,10 @@ def opencv_k1_from_kappa1(kappa1: float, width: int, height: int, K: np.ndarray,
 
 def opencv_radial_from_kappa1(kappa1: float, width: int, height: int, K: np.ndarray,
                               grid: int = 41) -> np.ndarray:
-    """(k1, k2, k3) of the OpenCV forward model ``x_d = x_i (1 + k1 r^2 + k2 r^4 + k3 r^6)``
+    """
+    Fit OpenCV's forward (k1, k2, k3) over the image to the paper's kappa1 model.
+
+    (k1, k2, k3) of the OpenCV forward model ``x_d = x_i (1 + k1 r^2 + k2 r^4 + k3 r^6)``
     fitted over the image to the paper's model: what a calibration file carries, since one
     OpenCV term differs from the paper's by up to 2 % of the corner distortion in shape
     (0.3 px of 15 px); three terms agree to well under 0.05 px.
@@ -239,7 +248,8 @@ def tilt_from_nadir_rad(map_from_optical: np.ndarray) -> float:
 
 def photo_relative_rotation(map_from_optical_left: np.ndarray,
                             map_from_optical_right: np.ndarray) -> np.ndarray:
-    """Rotation of the right camera in the left camera's photogrammetric frame (left_from_right).
+    """
+    Rotation of the right camera in the left camera's photogrammetric frame (left_from_right).
 
     Both inputs are ``map_from_optical``; the result is ``D (L^T R) D`` with ``D`` the
     photo_from_optical flip.

@@ -1,4 +1,5 @@
-"""kappa1 from the phi and b_z trends of a continuous relative orientation, and the detection test.
+"""
+kappa1 from the phi and b_z trends of a continuous relative orientation, and the detection test.
 
 Duan eq. (9)-(11): after relative orientation of a vertical pair with image-scale baseline ``b``
 (f = 1), radial distortion shows as ``phi' = -2 b kappa1`` and ``b_z = -b^2 kappa1``; chained
@@ -41,7 +42,7 @@ class TrendFit:
 
     @property
     def usable(self) -> bool:
-        """A finite estimate with a finite, non-zero standard error."""
+        """Tell whether an estimate is finite, with a finite, non-zero standard error."""
         return bool(np.isfinite(self.kappa1) and 0 < self.std < np.inf)
 
 
@@ -68,7 +69,8 @@ class DetectionTest:
 
 def fit_kappa1_phi(pairs: list[PairObservation], reference_sigma_rad: float,
                    use_reference: bool) -> TrendFit:
-    """Weighted fit of ``phi_j - phi_ref_j = -2 b_j (kappa1 - kappa1_applied_j)``.
+    """
+    Weighted fit of ``phi_j - phi_ref_j = -2 b_j (kappa1 - kappa1_applied_j)``.
 
     Each pair's variance is its orientation variance plus ``reference_sigma_rad^2`` (the
     accuracy of the relative attitude reference, or the wander allowed by the straight-flight
@@ -94,7 +96,8 @@ def fit_kappa1_phi(pairs: list[PairObservation], reference_sigma_rad: float,
 
 
 def fit_kappa1_bz(pairs: list[PairObservation]) -> TrendFit:
-    """Fit the parabola of the relative flight height, free of the real attitude changes.
+    """
+    Fit the parabola of the relative flight height, free of the real attitude changes.
 
     Each pair's baseline ``B_j = (b_j, b_yj, b_zj)`` is carried into the first camera frame of
     its strip by the product of the image rotations before it (as in
@@ -146,7 +149,8 @@ def fit_kappa1_bz(pairs: list[PairObservation]) -> TrendFit:
 
 def combine_trends(phi_fit: TrendFit, bz_fit: TrendFit, model_error_rel: float = 0.0,
                    model_error_kappa1: float = 0.0) -> TrendFit:
-    """Inverse-variance mean of the phi and b_z estimates, the best kappa1 of a window.
+    """
+    Inverse-variance mean of the phi and b_z estimates, the best kappa1 of a window.
 
     The two are nearly independent: the phi trend's error is the attitude reference's (or the
     real wander under the straight-flight assumption), the b_z trend's is the orientation noise
@@ -200,7 +204,8 @@ def fit_trends(pairs: list[PairObservation], reference_sigma_rad: float, use_ref
 
 def endpoint_kappa1(phi_n: float, bz_n: float, steps: int, f: float, b: float
                     ) -> tuple[float, float]:
-    """The paper's estimator, eq. (11): ``(kappa1 from (phi)_n, kappa1 from (b_z)_n)``.
+    """
+    Apply the paper's estimator, eq. (11): kappa1 from (phi)_n and from (b_z)_n.
 
     :param steps: n - 1, the number of pairs from image 1 to image n.
     :param f: focal length and ``b`` the per-pair baseline, in the same units as b_z.
@@ -213,7 +218,8 @@ def endpoint_kappa1(phi_n: float, bz_n: float, steps: int, f: float, b: float
 def decide_attitude_reference(pairs: list[PairObservation], attitude_accuracy_deg: float,
                               straight_flight_sigma_deg: float, check_factor: float,
                               enabled: bool = True) -> AttitudeDecision:
-    """Use the pose attitude as the phi reference only if it is worth it and agrees with images.
+    """
+    Use the pose attitude as the phi reference only if it is worth it and agrees with images.
 
     Radial distortion leaves omega' and kappa' of a vertical pair untouched (eq. 9), so the
     image rotations about x and z test the pose attitude independently of kappa1: their RMS
@@ -240,7 +246,8 @@ def decide_attitude_reference(pairs: list[PairObservation], attitude_accuracy_de
 
 
 def trends_agree(phi_fit: TrendFit, bz_fit: TrendFit) -> bool:
-    """The b_z curvature does not contradict the phi trend.
+    """
+    Tell whether the b_z curvature does not contradict the phi trend.
 
     A trend that gave no estimate (NaN: too few pairs for the b_z fit's tilt nuisance) cannot
     contradict the other. Otherwise they agree in sign, or one of them is within ``2 sigma`` of
@@ -258,7 +265,8 @@ def trends_agree(phi_fit: TrendFit, bz_fit: TrendFit) -> bool:
 def detection_test(best: TrendFit, phi_fit: TrendFit, bz_fit: TrendFit, corner_px: float,
                    p_max: float, r2_min: float, corner_min_px: float, min_pairs: int,
                    n_pairs: int) -> DetectionTest:
-    """The trend test on the best estimate ``best`` (see :func:`combine_trends`).
+    """
+    Run the trend test on the best estimate ``best`` (see :func:`combine_trends`).
 
     - kappa1 differs from zero: two-sided t-test, ``p < p_max`` (dof of ``best``);
     - the trends explain the data: ``R^2 >= r2_min``;
@@ -286,8 +294,11 @@ def detection_test(best: TrendFit, phi_fit: TrendFit, bz_fit: TrendFit, corner_p
 
 
 class Hysteresis:
-    """Debounces the detection flag: it rises after ``on_count`` passes in a row, falls after
-    ``off_count`` failures in a row, so one noisy keyframe does not flip it.
+    """
+    Debounces the detection flag.
+
+    It rises after ``on_count`` passes in a row, falls after ``off_count`` failures in a row, so
+    one noisy keyframe does not flip it.
     """
 
     def __init__(self, on_count: int = 2, off_count: int = 3):

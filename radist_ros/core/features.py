@@ -1,4 +1,7 @@
-"""Descriptor matching between keyframes (OpenCV SIFT, ORB or AKAZE), and what it shares with
+"""
+Descriptor matching between keyframes (OpenCV SIFT, ORB or AKAZE).
+
+Descriptor matching between keyframes (OpenCV SIFT, ORB or AKAZE), and what it shares with
 the KLT tracker of :mod:`radist_ros.core.tracking`: the records and the epipolar filter.
 
 Keypoints are detected on an optionally downscaled image (speed) and returned in full-resolution
@@ -20,8 +23,11 @@ FAINT_FRACTION = 0.5
 
 @dataclass
 class Features:
-    """Keypoints of one image: ``points_px`` (N, 2) full-resolution pixels and descriptors
-    (None for tracked corners, :class:`~radist_ros.core.tracking.Corners`).
+    """
+    Keypoints of one image.
+
+    ``points_px`` (N, 2) full-resolution pixels and descriptors (None for tracked corners,
+    :class:`~radist_ros.core.tracking.Corners`).
     """
 
     points_px: np.ndarray
@@ -78,8 +84,11 @@ class FeatureMatcher:
             self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
 
     def use_photo_regime(self, max_features: int) -> None:
-        """Photos seconds apart: ``max_features`` keypoints per image, and every image
-        contrast-normalised (survey fields are faint in places), not only faint ones.
+        """
+        Describe photos taken seconds apart.
+
+        ``max_features`` keypoints per image, and every image contrast-normalised (survey fields
+        are faint in places), not only faint ones.
         """
         self.max_features = max_features
         self.normalise_always = True
@@ -138,9 +147,11 @@ class FeatureMatcher:
 
 def epipolar_inliers(left_px: np.ndarray, right_px: np.ndarray, idx_left: np.ndarray,
                      idx_right: np.ndarray, threshold_px: float, min_matches: int) -> Matches:
-    """The matches that survive a loose fundamental-matrix RANSAC (``threshold_px``, full
-    resolution): gross outliers go, distorted corners stay. RANSAC draws from OpenCV's
-    thread-local RNG: the caller seeds it.
+    """
+    Keep the matches that survive a loose fundamental-matrix RANSAC (``threshold_px``).
+
+    Gross outliers go, distorted corners stay. RANSAC draws from OpenCV's thread-local RNG: the
+    caller seeds it.
     """
     empty = np.empty(0, dtype=int)
     _, mask = cv2.findFundamentalMat(left_px[idx_left], right_px[idx_right], cv2.FM_RANSAC,

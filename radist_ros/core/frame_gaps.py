@@ -1,4 +1,5 @@
-"""Frames that never arrived, told from gaps in the stamps of those that did.
+"""
+Frames that never arrived, told from gaps in the stamps of those that did.
 
 A node's own queue knows what it dropped; frames lost on the way (a best-effort transport, a
 driver that skips) leave only a gap in the stamps. As diagnostic_updater's frequency status does,
@@ -28,14 +29,14 @@ class FrameGaps:
 
     @property
     def period_s(self) -> float | None:
-        """The camera's frame period measured from the stamps (s), or None while too few."""
+        """Return the camera's frame period measured from the stamps (s), or None while too few."""
         if len(self._steps_ns) < MIN_STEPS:
             return None
         return float(np.percentile(self._steps_ns, 25)) / 1e9
 
     @property
     def steady(self) -> bool:
-        """True when most recent steps are one period (within STEADY_SPREAD) or a multiple."""
+        """Tell whether most recent steps are one period (within STEADY_SPREAD) or a multiple."""
         period = self.period_s
         if period is None:
             return False
@@ -44,8 +45,11 @@ class FrameGaps:
 
     @property
     def lost(self) -> int:
-        """Frames lost so far: steps still in the history are counted with the current period (so
-        early losses are recounted as the period firms up), older ones as they were counted.
+        """
+        Frames lost so far.
+
+        Steps still in the history are counted with the current period (so early losses are
+        recounted as the period firms up), older ones as they were counted.
         """
         return self._lost_before + self._count(self._steps_ns)
 
@@ -56,8 +60,10 @@ class FrameGaps:
         return int(sum(max(int(round(s / 1e9 / period)) - 1, 0) for s in steps_ns))
 
     def add(self, stamp_ns: int) -> None:
-        """Count one received frame. Stamps that do not advance are left to the pipeline's
-        ``out_of_order`` test.
+        """
+        Count one received frame.
+
+        Stamps that do not advance are left to the pipeline's ``out_of_order`` test.
         """
         last = self._last_ns
         if last is not None and stamp_ns <= last:

@@ -1,4 +1,5 @@
-"""Keyframe selection: near-vertical frames, spaced for a forward overlap, in straight strips.
+"""
+Keyframe selection: near-vertical frames, spaced for a forward overlap, in straight strips.
 
 Overlap is predicted from the pose: the camera displacement since the last keyframe, expressed in
 that keyframe's optical frame and divided by the height above ground, is the image shift in
@@ -26,7 +27,8 @@ HEIGHT_PAIRS = 5  # pairs whose H = B / b_x give the height: a few, as the terra
 
 @dataclass(frozen=True)
 class KeyframeDecision:
-    """``action`` is 'keyframe', 'skip' (too close to the last one) or 'reject' (``reason``).
+    """
+    ``action`` is 'keyframe', 'skip' (too close to the last one) or 'reject' (``reason``).
 
     A new strip is asked for by ``reason`` 'heading' (the flight direction turned), 'yaw' (the
     pose's camera yaw turned) or 'gap' (overlap below ``min_overlap``). The last two rest on
@@ -41,7 +43,10 @@ class KeyframeDecision:
 
 
 def chord_norm(direction_xy: np.ndarray, width: int, height: int, K: np.ndarray) -> float:
-    """Length (normalized units) of the image's chord through the principal point along a
+    """
+    Return the length of the image's chord through the principal point along a direction.
+
+    Length (normalized units) of the image's chord through the principal point along a
     unit direction of the image plane (optical x right, y down).
     """
     dx, dy = np.abs(direction_xy)
@@ -88,7 +93,8 @@ class KeyframeSelector:
         self._strip_direction: np.ndarray | None = None
 
     def decide(self, pose: CameraPose, tilt_margin_deg: float = 0.0) -> KeyframeDecision:
-        """Classify one frame by its pose; does not change state (see :meth:`accept`).
+        """
+        Classify one frame by its pose; does not change state (see :meth:`accept`).
 
         ``tilt_margin_deg`` widens the tilt gate by the pose attitude's own error, when the
         images have shown it to be worse than stated (the published tilt is then that uncertain).
@@ -119,8 +125,11 @@ class KeyframeSelector:
         return KeyframeDecision('keyframe', overlap=overlap)
 
     def height_m(self, pose: CameraPose) -> float | None:
-        """Height above ground (m): from the images when a pair has given it, else from the
-        pose above ``ground_altitude_m`` when positive, else unknown (None).
+        """
+        Return the height above ground (m).
+
+        From the images when a pair has given it, else from the pose above ``ground_altitude_m``
+        when positive, else unknown (None).
         """
         if self._heights_m:
             return float(np.median(self._heights_m))
@@ -128,8 +137,10 @@ class KeyframeSelector:
         return height if height > 0 else None
 
     def observe_height(self, pose_baseline_m: float, image_baseline: float) -> None:
-        """Take ``H = B / b_x`` from an oriented pair (B in m, b_x = base / height); the height
-        used is the median of the last :data:`HEIGHT_PAIRS` pairs (GPS noise on B).
+        """
+        Take ``H = B / b_x`` from an oriented pair (B in m, b_x = base / height).
+
+        The height used is the median of the last :data:`HEIGHT_PAIRS` pairs (GPS noise on B).
         """
         if pose_baseline_m > 0 and image_baseline > 0:
             self._heights_m.append(pose_baseline_m / image_baseline)

@@ -1,4 +1,5 @@
-"""Dependent relative orientation of one image pair (Duan et al. 2017, Sec. II-B and II-C).
+"""
+Dependent relative orientation of one image pair (Duan et al. 2017, Sec. II-B and II-C).
 
 All points are in the *aligned photogrammetric* frame of the pair: normalized (f = 1), y up,
 rotated about the principal point so that the baseline runs along +x. The left camera is fixed
@@ -28,7 +29,8 @@ def _check_pairs(left: np.ndarray, right: np.ndarray) -> None:
 
 
 def baseline_angle_rad(left_photo: np.ndarray, right_photo: np.ndarray) -> float:
-    """Direction of the baseline in the photogrammetric image plane, from the median parallax.
+    """
+    Direction of the baseline in the photogrammetric image plane, from the median parallax.
 
     A ground point moves against the flight in the next image (``x' = x - b``), so the flight
     direction is that of ``left - right``.
@@ -46,7 +48,8 @@ def align_points(points_photo: np.ndarray, baseline_angle: float) -> np.ndarray:
 
 def coplanarity_residuals_px(params: np.ndarray, bx: float, left: np.ndarray, right: np.ndarray,
                              focal_px: float = 1.0) -> np.ndarray:
-    """Coplanarity condition, Duan eq. (3), scaled to a vertical parallax in pixels.
+    """
+    Coplanarity condition, Duan eq. (3), scaled to a vertical parallax in pixels.
 
     ``F = B . (u x u')`` divided by ``bx`` is, for near-vertical images, ``y' - y``: the vertical
     parallax ``-q`` of eq. (5). Multiplying by ``focal_px`` expresses it in pixels.
@@ -65,7 +68,8 @@ def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
                                focal_px: float = 1.0, robust_scale_px: float = 1.0,
                                inlier_threshold_px: float = 3.0,
                                initial: np.ndarray | None = None) -> RelativeOrientation:
-    """Robust least squares relative orientation on all correspondences.
+    """
+    Robust least squares relative orientation on all correspondences.
 
     :param left: (N, 2) aligned photogrammetric points of the left image, N >= 6.
     :param right: (N, 2) the same points in the right image.
@@ -118,7 +122,8 @@ def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
 
 def triangulate_depths(left: np.ndarray, right: np.ndarray, ro: RelativeOrientation
                        ) -> tuple[np.ndarray, np.ndarray]:
-    """Depths of each point below the left and the right camera, in the pair's model units.
+    """
+    Depths of each point below the left and the right camera, in the pair's model units.
 
     Mid-point triangulation of ``lambda u - mu R u' = B`` with rays ``(x, y, -1)``, so lambda
     and mu are the depths along each camera's -z axis.
@@ -143,7 +148,8 @@ def triangulate_depths(left: np.ndarray, right: np.ndarray, ro: RelativeOrientat
 
 
 def six_point_orientation(q: np.ndarray, b: float, d: float, f: float = 1.0) -> dict[str, float]:
-    """The classic six-point solution, Duan eq. (6), from the vertical parallaxes q1..q6.
+    """
+    Solve the classic six-point orientation, Duan eq. (6), from the parallaxes q1..q6.
 
     Points (left image, Fig. 2): 1 at (0, 0), 2 at (b, 0), 3 at (0, d), 4 at (b, d),
     5 at (0, -d), 6 at (b, -d). The linear model is eq. (5),

@@ -1,4 +1,5 @@
-"""The monitor's parameters: one table shared by the replay CLI and the ROS node.
+"""
+The monitor's parameters: one table shared by the replay CLI and the ROS node.
 
 ``config/monitor.yaml`` holds the same names in the ROS 2 ``--params-file`` layout
 (``<node>: ros__parameters: {...}``); :func:`load_params_file` reads it without ROS.

@@ -1,4 +1,5 @@
-"""The monitor pipeline: frames, poses and intrinsics in; pair records and estimates out.
+"""
+The monitor pipeline: frames, poses and intrinsics in; pair records and estimates out.
 
 ROS-free and single-threaded: the rclpy node and the bag replay both feed one :class:`Pipeline`.
 A frame waits (in a short queue) until a pose at or after its stamp has arrived, so that the pose
@@ -60,8 +61,10 @@ class _Keyframe:
 
 @dataclass
 class _Candidate:
-    """The newest frame skipped for too much overlap (``overlap`` with the last keyframe): the
-    keyframe to fall back on when the next frame is farther from the target overlap (look-back;
+    """
+    The newest frame skipped for too much overlap (``overlap`` with the last keyframe).
+
+    The keyframe to fall back on when the next frame is farther from the target overlap (look-back;
     one image is kept).
     """
 
@@ -82,8 +85,10 @@ class _Strip:
 
 
 class Pipeline:
-    """Feed with :meth:`set_camera`, :meth:`add_pose`, :meth:`add_image`; each returns events
-    (:class:`Rejection`, :class:`PairRecord`, :class:`Estimate`).
+    """
+    Feed with :meth:`set_camera`, :meth:`add_pose`, :meth:`add_image`.
+
+    Each returns events (:class:`Rejection`, :class:`PairRecord`, :class:`Estimate`).
 
     ``on_pair`` is called with every pair the window takes, as the pipeline keeps it (its
     orientation is refined in place later): a replay's post-flight analysis keeps them all.
@@ -150,9 +155,11 @@ class Pipeline:
 
     def add_pose(self, stamp_ns: int, position_m, quaternion_xyzw,
                  attitude_known: bool = True) -> list:
-        """Buffer a pose of the pose frame (mount applied here); process frames it unblocks.
-        A pose whose ``attitude_known`` is false gives the position only: the tilt and yaw
-        tests and the phi reference then rest on the images.
+        """
+        Buffer a pose of the pose frame (mount applied here); process frames it unblocks.
+
+        A pose whose ``attitude_known`` is false gives the position only: the tilt and yaw tests
+        and the phi reference then rest on the images.
         """
         reason = self.poses.add(stamp_ns, position_m, quaternion_xyzw, attitude_known)
         if reason:
@@ -177,8 +184,10 @@ class Pipeline:
         return self._reject(stamp_ns, reason)
 
     def flush(self) -> list:
-        """Process every queued frame with the poses there are (end of a bag); a frame skipped
-        last for its overlap becomes the strip's last keyframe.
+        """
+        Process every queued frame with the poses there are (end of a bag).
+
+        A frame skipped last for its overlap becomes the strip's last keyframe.
         """
         events = self._drain(final=True)
         candidate, self._candidate = self._candidate, None
@@ -188,7 +197,10 @@ class Pipeline:
         return events
 
     def with_params(self, params: Params) -> 'Pipeline':
-        """A new pipeline on ``params`` (an empty window) that keeps this one's camera and its
+        """
+        Make a new pipeline on ``params`` that keeps this one's camera and counters.
+
+        A new pipeline on ``params`` (an empty window) that keeps this one's camera and its
         frame and pose counters, so a parameter change does not reset what users watch.
         """
         new = Pipeline(params, self.camera, self._on_pair)
@@ -290,8 +302,11 @@ class Pipeline:
 
     def _keyframe(self, frame: _Candidate, new_strip: bool, measure_overlap: bool = False,
                   verify_strip: str = '') -> list:
-        """Extract the frame's features; start a strip with it or pair it with the last one
-        (``verify_strip``: and start a strip with it if they do not pair).
+        """
+        Extract the frame's features.
+
+        Start a strip with it or pair it with the last one (``verify_strip``: and start a strip
+        with it if they do not pair).
         """
         previous = None if new_strip else self._previous
         features = frame.features
@@ -314,24 +329,26 @@ class Pipeline:
         return self.tracker is not None and not self.photo_rate
 
     def _extract(self, gray: np.ndarray, stamp_ns: int, previous: _Keyframe | None) -> Features:
-        """The features of a keyframe-to-be: tracked from ``previous`` or described."""
+        """Give a keyframe-to-be its features: tracked from ``previous`` or described."""
         if self._tracking:
             return self.tracker.extract(gray, previous.features if previous else None,
                                         stamp_ns)
         return self.matcher.extract(gray)
 
     def _describe(self, keyframe: _Keyframe) -> None:
-        """Descriptors for a keyframe that was tracked, from the image it keeps. The photo
-        rate's first keyframe is described before the photo budget is set, as it was when
-        every keyframe had descriptors: described like the rest (3000, every photo
-        normalised), Seneca strip C lost its first pair and its adjustment went from +22.6 to
-        -29.6 px (reference +19.4), so the photo path stays as it was.
+        """
+        Descriptors for a keyframe that was tracked, from the image it keeps.
+
+        The photo rate's first keyframe is described before the photo budget is set, as it was when
+        every keyframe had descriptors: described like the rest (3000, every photo normalised),
+        Seneca strip C lost its first pair and its adjustment went from +22.6 to -29.6 px
+        (reference +19.4), so the photo path stays as it was.
         """
         if keyframe.features.descriptors is None and keyframe.features.gray is not None:
             keyframe.features = self.matcher.extract(keyframe.features.gray)
 
     def _match(self, left: _Keyframe, right: _Keyframe) -> Matches:
-        """Matches of two keyframes, by tracks at video rate, else by descriptors."""
+        """Match two keyframes, by tracks at video rate, else by descriptors."""
         if self._tracking:
             return self.tracker.match(left.features, right.features)
         self._describe(left)
@@ -347,13 +364,16 @@ class Pipeline:
 
     def _add_pair(self, keyframe: _Keyframe, skip_above: float | None = None,
                   gray: np.ndarray | None = None, verify_strip: str = '') -> list:
-        """Orient ``keyframe`` against the last one. With ``skip_above`` (no height known to
-        predict the overlap) the overlap is measured on the matches, and a frame that still
-        overlaps more than that is skipped instead, kept as the look-back candidate. With
-        ``verify_strip`` ('gap' or 'yaw': what the pose predicted) the images decide whether
-        the strip goes on: after a predicted yaw turn any failure to pair straight on starts a
-        new strip, as the turn did before; after a predicted gap only too little overlap
-        (:data:`STRIP_BREAKS`) does, and a false orientation is rejected as anywhere else.
+        """
+        Orient ``keyframe`` against the last one.
+
+        With ``skip_above`` (no height known to predict the overlap) the overlap is measured on the
+        matches, and a frame that still overlaps more than that is skipped instead, kept as the
+        look-back candidate. With ``verify_strip`` ('gap' or 'yaw': what the pose predicted) the
+        images decide whether the strip goes on: after a predicted yaw turn any failure to pair
+        straight on starts a new strip, as the turn did before; after a predicted gap only too
+        little overlap (:data:`STRIP_BREAKS`) does, and a false orientation is rejected as anywhere
+        else.
         """
         prev, strip, p = self._previous, self._strip, self.params
 
@@ -434,7 +454,8 @@ class Pipeline:
 
     def _match_skip(self, pair: PairData, before: _Keyframe, keyframe: _Keyframe,
                     angle_rad: float) -> None:
-        """Match the keyframe before ``pair``'s left one with its right one (k-1 with k+1).
+        """
+        Match the keyframe before ``pair``'s left one with its right one (k-1 with k+1).
 
         At photo overlap (60-70 %) few keypoints of the middle image pass the ratio test in
         both of its pairs, so few tie points see three keyframes; these matches close the
@@ -452,7 +473,10 @@ class Pipeline:
             self._photo(keyframe.features.points_px[matches.idx_right]), angle_rad)
 
     def _plausible(self, ro, left: CameraPose, right: CameraPose) -> bool:
-        """The pair's relative tilt ``arccos(cos phi cos omega)`` is within the two cameras'
+        """
+        Tell whether the pair's relative tilt and crab are plausible for its cameras.
+
+        The pair's relative tilt ``arccos(cos phi cos omega)`` is within the two cameras'
         tilts from nadir (the tilt gate for an unknown attitude) plus three attitude sigmas
         each - or within
         :data:`MIN_RELATIVE_TILT_BOUND_DEG`, whichever is larger, so that a gimbal publishing
@@ -469,14 +493,17 @@ class Pipeline:
                     max(abs(ro.by), abs(ro.bz)) <= MAX_BASE_RATIO * abs(ro.bx))
 
     def _tilt_bound_rad(self, pose: CameraPose) -> float:
-        """The camera's tilt from nadir: the pose's, or the tilt gate when it is unknown."""
+        """Return the camera's tilt from nadir: the pose's, or the tilt gate when it is unknown."""
         if pose.attitude_known:
             return tilt_from_nadir_rad(pose.map_from_optical)
         return float(np.radians(self.params.max_tilt_deg))
 
     def _test_change(self, stamp_ns: int) -> list[LensChangeRecord]:
-        """Test the newest pair for a lens change; on an alarm restart the window with the
-        pairs of the new lens (:mod:`radist_ros.core.change`) and return the change.
+        """
+        Test the newest pair for a lens change.
+
+        On an alarm restart the window with the pairs of the new lens
+        (:mod:`radist_ros.core.change`) and return the change.
         """
         if self._change is None:
             return []
@@ -503,8 +530,10 @@ class Pipeline:
         return [record]
 
     def _estimate(self, stamp_ns: int) -> Estimate:
-        """The running window's estimate, with the debounced flag; ``method`` ends in
-        ``/since_change`` once the window restarted at a lens change.
+        """
+        Return the running window's estimate, with the debounced flag.
+
+        ``method`` ends in ``/since_change`` once the window restarted at a lens change.
         """
         result = estimate_window(list(self.window), self.camera, self.params, stamp_ns)
         decision = result.attitude

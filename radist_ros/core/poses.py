@@ -1,4 +1,5 @@
-"""A bounded buffer of camera poses, interpolated to image stamps.
+"""
+A bounded buffer of camera poses, interpolated to image stamps.
 
 Poses are ``map_from_pose`` (ENU map, REP-103). The camera optical frame sits in the pose frame
 at the mount (rotation + lever arm), so ``map_from_optical = map_from_pose @ pose_from_optical``.
@@ -17,8 +18,10 @@ from .conventions import matrix_from_quaternion_xyzw
 
 @dataclass(frozen=True)
 class CameraPose:
-    """Camera optical centre (m, map frame) and ``map_from_optical`` rotation; with
-    ``attitude_known`` false the rotation is a placeholder (nadir or whatever the source
+    """
+    Camera optical centre (m, map frame) and ``map_from_optical`` rotation.
+
+    With ``attitude_known`` false the rotation is a placeholder (nadir or whatever the source
     wrote) and nothing may rest on it.
     """
 
@@ -68,7 +71,7 @@ class PoseBuffer:
         return ''
 
     def covers(self, stamp_ns: int) -> bool:
-        """True when a pose at or after ``stamp_ns`` has arrived (interpolation possible)."""
+        """Tell whether a pose at or after ``stamp_ns`` has arrived (interpolation possible)."""
         return bool(self._stamps) and self._stamps[-1] >= stamp_ns
 
     def at(self, stamp_ns: int) -> CameraPose | str:

@@ -1,4 +1,5 @@
-"""Plain records of the core: inputs, intermediate pairs and the events the pipeline emits.
+"""
+Plain records of the core: inputs, intermediate pairs and the events the pipeline emits.
 
 Behaviour lives elsewhere; these hold values. Stamps are int nanoseconds; baselines are
 normalized (f = 1, base / height); angles are radians; kappa1 values are in the paper's
@@ -15,7 +16,10 @@ from .conventions import kappa1_from_opencv_k1
 
 @dataclass(frozen=True)
 class Camera:
-    """Image size (px), pinhole matrix K (px) and a prior plumb_bob calibration D (OpenCV k1,
+    """
+    Image size, pinhole matrix K and a prior plumb_bob calibration D.
+
+    Image size (px), pinhole matrix K (px) and a prior plumb_bob calibration D (OpenCV k1,
     k2, p1, p2, k3; zeros when the camera is uncalibrated).
     """
 
@@ -29,7 +33,7 @@ class Camera:
         return bool(np.any(np.asarray(self.D) != 0))
 
     def prior_kappa1(self) -> float:
-        """The prior's k1 expressed in the paper's convention (fitted over the image)."""
+        """Return the prior's k1 expressed in the paper's convention (fitted over the image)."""
         if not self.has_prior:
             return 0.0
         return kappa1_from_opencv_k1(float(self.D[0]), self.width, self.height, self.K)
@@ -78,7 +82,10 @@ class PairObservation:
 
 @dataclass
 class PairData:
-    """One keyframe pair with its points in the aligned photogrammetric frame (see
+    """
+    One keyframe pair with its points in the aligned photogrammetric frame.
+
+    One keyframe pair with its points in the aligned photogrammetric frame (see
     :mod:`radist_ros.core.orientation`), as the window keeps it.
 
     ``left`` / ``right`` are the points as imaged, after any prior calibration from CameraInfo
@@ -129,7 +136,8 @@ class Rejection:
 
 @dataclass(frozen=True)
 class PairRecord:
-    """One oriented keyframe pair and the strip's continuous orientation up to its right image.
+    """
+    One oriented keyframe pair and the strip's continuous orientation up to its right image.
 
     ``b*`` are normalized (base / height of the strip's first pair), angles in radians;
     ``cum_*`` are the right camera's values relative to the strip's first image.
@@ -158,10 +166,12 @@ class PairRecord:
 
 @dataclass(frozen=True)
 class LensChangeRecord:
-    """A lens change found in flight (:mod:`radist_ros.core.change`): at keyframe ``stamp_ns``
-    the test alarmed; the change lies between the keyframes ``before_ns`` and ``after_ns`` and
-    the window restarted at ``after_ns``. kappa1 in the paper convention, per-pair means; the
-    corner values are px at the farthest image corner (positive = barrel).
+    """
+    A lens change found in flight (:mod:`radist_ros.core.change`).
+
+    At keyframe ``stamp_ns`` the test alarmed; the change lies between the keyframes ``before_ns``
+    and ``after_ns`` and the window restarted at ``after_ns``. kappa1 in the paper convention,
+    per-pair means; the corner values are px at the farthest image corner (positive = barrel).
     """
 
     stamp_ns: int
@@ -179,7 +189,8 @@ class LensChangeRecord:
 
 @dataclass(frozen=True)
 class Estimate:
-    """kappa1 over a window of pairs, with its uncertainty, the method and the verdict.
+    """
+    kappa1 over a window of pairs, with its uncertainty, the method and the verdict.
 
     ``test_passed`` is the detection test of this window alone; ``detected`` is the flag after
     the hysteresis of the running window (the same as ``test_passed`` for a window estimated

@@ -1,4 +1,5 @@
-"""Re-correct the points with the estimate (eq. 2) and re-orient until the trend is gone.
+"""
+Re-correct the points with the estimate (eq. 2) and re-orient until the trend is gone.
 
 Each pair keeps its matched points and remembers the ``kappa1_applied`` it was last corrected
 with. The estimator uses ``phi_j = -2 b_j (kappa1 - kappa1_applied_j)``, which is exact to first
@@ -22,7 +23,10 @@ def image_scale_baseline(left: np.ndarray, right: np.ndarray) -> float:
 
 def orient_pair(pair: PairData, kappa1_applied: float, focal_px: float,
                 robust_scale_px: float) -> None:
-    """Correct the pair's points with ``kappa1_applied`` (paper convention) and solve its
+    """
+    Correct the pair's points with ``kappa1_applied`` and solve its orientation in place.
+
+    Correct the pair's points with ``kappa1_applied`` (paper convention) and solve its
     relative orientation in place.
     """
     left = correct_points(pair.left, kappa1_applied)
@@ -36,7 +40,8 @@ def orient_pair(pair: PairData, kappa1_applied: float, focal_px: float,
 
 
 def is_stale(pair: PairData, kappa1: float, tolerance: float, kappa_floor: float) -> bool:
-    """True when ``pair.kappa1_applied`` differs from ``kappa1`` by more than the tolerance.
+    """
+    Tell whether ``pair.kappa1_applied`` differs from ``kappa1`` beyond the tolerance.
 
     ``kappa_floor`` (the kappa1 of a negligible corner shift) stops endless re-orienting of
     distortion-free pairs whose estimate only wanders in the noise.
@@ -46,7 +51,8 @@ def is_stale(pair: PairData, kappa1: float, tolerance: float, kappa_floor: float
 
 def refine(pairs: list[PairData], estimate, focal_px: float, robust_scale_px: float,
            tolerance: float, kappa_floor: float, max_iterations: int):
-    """Alternate ``estimate(pairs)`` and re-orientation of stale pairs; return (estimate, rounds).
+    """
+    Alternate ``estimate(pairs)`` and re-orientation of stale pairs; return (estimate, rounds).
 
     ``estimate`` returns an object with a ``kappa1`` attribute.
     """

@@ -1,4 +1,5 @@
-"""Corners tracked from keyframe to keyframe (pyramidal Lucas-Kanade): the video-rate matcher.
+"""
+Corners tracked from keyframe to keyframe (pyramidal Lucas-Kanade): the video-rate matcher.
 
 At video rate consecutive keyframes differ by a shift of a third of the image, a little
 rotation and, on a pitched fixed-wing camera, a perspective change, which is what KLT tracking
@@ -45,7 +46,8 @@ _CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
 @dataclass
 class Corners(Features):
-    """Tracked corners of one keyframe (no descriptors) and what the next keyframe needs.
+    """
+    Tracked corners of one keyframe (no descriptors) and what the next keyframe needs.
 
     ``gray`` is the image tracked from; ``tracked_from`` the serial of the keyframe its first
     ``len(track_idx[0])`` points were tracked from, with the index pairs (there, here) in
@@ -79,8 +81,10 @@ class KltTracker:
 
     def extract(self, gray: np.ndarray, previous: Corners | None = None,
                 stamp_ns: int | None = None) -> Corners:
-        """Corners of an 8-bit grayscale image taken at ``stamp_ns``: ``previous``'s tracked
-        into it (when given), topped up with new ones to ``max_features``.
+        """
+        Corners of an 8-bit grayscale image taken at ``stamp_ns``.
+
+        ``previous``'s tracked into it (when given), topped up with new ones to ``max_features``.
         """
         if gray.ndim != 2 or gray.dtype != np.uint8:
             raise ValueError(f'expected a 2-D uint8 image, got {gray.dtype} {gray.shape}')
@@ -96,7 +100,7 @@ class KltTracker:
         return corners
 
     def match(self, left: Corners, right: Corners) -> Matches:
-        """The points of ``right`` tracked from ``left`` that survive the epipolar RANSAC."""
+        """Return the points of ``right`` tracked from ``left`` that pass the epipolar RANSAC."""
         empty = np.empty(0, dtype=int)
         if len(left.points_px) < self.min_matches or len(right.points_px) < self.min_matches:
             return Matches(empty, empty, 'textureless: too few keypoints')
@@ -111,8 +115,10 @@ class KltTracker:
 
     def _track(self, previous: Corners, gray: np.ndarray,
                stamp_ns: int | None) -> tuple[np.ndarray, np.ndarray]:
-        """Indices into ``previous`` of the points tracked into ``gray``, and where they went:
-        from the last pair's motion first, from the ORB homography if that loses them.
+        """
+        Track ``previous``'s points into ``gray``: their indices and where they went.
+
+        From the last pair's motion first, from the ORB homography if that loses them.
         """
         start = previous.points_px
         guess = _repeat_motion(previous, stamp_ns)
@@ -128,8 +134,10 @@ class KltTracker:
 
     def _lk(self, before: np.ndarray, after: np.ndarray, start_px: np.ndarray,
             guess_px: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-        """Forward-backward LK from ``guess_px``: the kept indices, their positions, and how
-        many points the guess put inside the image.
+        """
+        Forward-backward LK from ``guess_px``.
+
+        The kept indices, their positions, and how many points the guess put inside the image.
         """
         inside = _inside(guess_px, after.shape)
         idx = np.flatnonzero(inside)
@@ -147,7 +155,10 @@ class KltTracker:
         return idx[keep], ahead[keep].astype(float), len(idx)
 
     def _orb_homography(self, before: np.ndarray, after: np.ndarray) -> np.ndarray | None:
-        """The homography (full-resolution px) of ORB matches between small copies of the
+        """
+        Return the homography (px) of ORB matches between small copies of the images.
+
+        The homography (full-resolution px) of ORB matches between small copies of the
         images, or None where they do not match.
         """
         s = min(1.0, PREDICTION_SIDE_PX / max(before.shape))
@@ -171,7 +182,10 @@ class KltTracker:
         return np.linalg.inv(scale) @ homography @ scale
 
     def _detect(self, gray: np.ndarray, taken_px: np.ndarray, budget: int) -> np.ndarray:
-        """Up to ``budget`` new corners, spaced as ``max_features`` evenly spread would be,
+        """
+        Detect up to ``budget`` new corners, away from the points already taken.
+
+        Up to ``budget`` new corners, spaced as ``max_features`` evenly spread would be,
         none near a point already taken (full-resolution pixels).
         """
         if budget <= 0:
@@ -199,7 +213,10 @@ def _apply(homography: np.ndarray, points_px: np.ndarray) -> np.ndarray:
 
 def _motion(previous: Corners, idx_prev: np.ndarray, tracked_px: np.ndarray,
             stamp_ns: int | None) -> tuple[np.ndarray, int] | None:
-    """The homography from ``previous`` to the tracked points, and the time step (ns; 0 when
+    """
+    Return the homography from ``previous`` to the tracked points and the time step.
+
+    The homography from ``previous`` to the tracked points, and the time step (ns; 0 when
     a stamp is missing), for the next keyframe's prediction.
     """
     if len(idx_prev) < 8:
@@ -215,7 +232,10 @@ def _motion(previous: Corners, idx_prev: np.ndarray, tracked_px: np.ndarray,
 
 
 def _repeat_motion(previous: Corners, stamp_ns: int | None) -> np.ndarray | None:
-    """Where ``previous``'s points go if the camera moves on as in the pair before, the motion
+    """
+    Predict where ``previous``'s points go if the camera moves on as in the pair before.
+
+    Where ``previous``'s points go if the camera moves on as in the pair before, the motion
     scaled by the ratio of the time steps (1 without stamps); None without a pair before.
     """
     if previous.motion is None:
@@ -229,7 +249,7 @@ def _repeat_motion(previous: Corners, stamp_ns: int | None) -> np.ndarray | None
 
 
 def _inside(points_px: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """The points at least :data:`BORDER_PX` inside an image of ``shape`` (rows, columns)."""
+    """Keep the points at least :data:`BORDER_PX` inside an image of ``shape`` (rows, columns)."""
     h, w = shape
     return (points_px[:, 0] >= BORDER_PX) & (points_px[:, 1] >= BORDER_PX) & \
         (points_px[:, 0] <= w - 1 - BORDER_PX) & (points_px[:, 1] <= h - 1 - BORDER_PX)

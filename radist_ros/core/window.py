@@ -1,4 +1,5 @@
-"""kappa1 of a window of oriented pairs: the phi reference, refinement, both trends, the test.
+"""
+kappa1 of a window of oriented pairs: the phi reference, refinement, both trends, the test.
 
 :func:`estimate_window` serves the running pipeline (its sliding window, every keyframe) and the
 post-flight analysis (one strip, a whole flight) alike. It keeps no state: the debounced flag
@@ -39,8 +40,11 @@ class WindowResult:
 
 
 def reference_sigma_rad(decision: AttitudeDecision, params: Params) -> float:
-    """Per-pair sigma of the phi reference (rad): the relative attitude of two poses when it is
-    used (sqrt 2 x their accuracy), else the wander the straight-flight assumption allows.
+    """
+    Per-pair sigma of the phi reference (rad).
+
+    The relative attitude of two poses when it is used (sqrt 2 x their accuracy), else the wander
+    the straight-flight assumption allows.
     """
     return float(np.radians(np.sqrt(2.0) * params.attitude_accuracy_deg if decision.used
                             else params.straight_flight_sigma_deg))
@@ -89,7 +93,9 @@ def estimate_window(pairs: list[PairData], camera: Camera, params: Params,
 
 @dataclass(frozen=True)
 class RefinedEstimate:
-    """The self-calibrating adjustment of a window (:func:`~radist_ros.core.adjustment.
+    """
+    The self-calibrating adjustment of a window (:func:`~radist_ros.core.adjustment.
+
     adjust_window`) beside the linear estimate it started from.
 
     ``trusted``: converged, and kappa1 does not rest on a prior its residuals contradict
@@ -119,9 +125,11 @@ class RefinedEstimate:
 
 def adjustment_pairs(pairs: list[PairData], max_keyframes: int = MAX_ADJUSTED_KEYFRAMES
                      ) -> list[PairData]:
-    """The pairs a flight's adjustment takes: whole strips, the longest first, while their
-    keyframes fit in ``max_keyframes`` (the longest strip's last pairs when even it does not),
-    in flight order.
+    """
+    Return the pairs a flight's adjustment takes.
+
+    Whole strips, the longest first, while their keyframes fit in ``max_keyframes`` (the longest
+    strip's last pairs when even it does not), in flight order.
     """
     strips: dict[int, list[PairData]] = {}
     for pair in pairs:
@@ -139,7 +147,10 @@ def adjustment_pairs(pairs: list[PairData], max_keyframes: int = MAX_ADJUSTED_KE
 
 def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear: Estimate,
                   attitude: AttitudeDecision) -> RefinedEstimate | None:
-    """Adjust ``pairs`` from the ``linear`` estimate with the same phi reference it used
+    """
+    Adjust ``pairs`` from the ``linear`` estimate with the same phi reference it used.
+
+    Adjust ``pairs`` from the ``linear`` estimate with the same phi reference it used
     (``attitude``) and level flight; None when the window has too few tie points.
 
     A prior whose RMS residual exceeds :data:`PRIOR_RMS_LIMIT` of its sigmas is contradicted

@@ -1,4 +1,5 @@
-"""After the flight, from files: replay of bags, its analysis and report, the simulator, photos.
+"""
+After the flight, from files: replay of bags, its analysis and report, the simulator, photos.
 
 May import the core and :mod:`radist_ros.bags`, never rclpy. The public API is the modules
 below; none is imported until used (the report brings in matplotlib).

@@ -1,4 +1,5 @@
-"""Post-flight analysis of one replayed flight: what a report and a summary need after the run.
+"""
+Post-flight analysis of one replayed flight: what a report and a summary need after the run.
 
 A :class:`FlightAnalysis` is fed as the pipeline runs - its events (:meth:`collect`), every pair
 the window takes (:meth:`keep_pair`, the pipeline's ``on_pair``), the pose track and the frames
@@ -40,7 +41,10 @@ KEYFRAME = 'keyframe'
 
 @dataclass(frozen=True)
 class StripTrend:
-    """One strip's continuous orientation (rows bx, by, bz, phi, omega, kappa per image,
+    """
+    One strip's continuous orientation before and after correction.
+
+    One strip's continuous orientation (rows bx, by, bz, phi, omega, kappa per image,
     against its first image, as :func:`radist_ros.core.chaining.chain`) before and after the
     points are corrected with the estimate.
     """
@@ -63,7 +67,10 @@ class Profile:
 
 @dataclass(frozen=True)
 class ResidualProfile:
-    """The tie points' coplanarity residual (their vertical parallax, px) against the image
+    """
+    The tie points' coplanarity residual against the image radius, before and after.
+
+    The tie points' coplanarity residual (their vertical parallax, px) against the image
     radius, before correction (the points as imaged) and after correction with the estimate,
     each pair re-oriented: RMS per band of radius (px, the larger of the point's two radii as
     imaged, bands from the centre to the corner). Gross errors are left out as the relative
@@ -138,7 +145,10 @@ class ReportData:
 
 def chain_corrected(pairs: list[PairData], kappa1_applied: float, focal_px: float,
                     robust_scale_px: float) -> tuple[np.ndarray, list[PairData]]:
-    """:func:`~radist_ros.core.chaining.chain` of one strip's consecutive pairs re-oriented
+    """
+    Chain one strip's pairs re-oriented with ``kappa1_applied``.
+
+    :func:`~radist_ros.core.chaining.chain` of one strip's consecutive pairs re-oriented
     with ``kappa1_applied`` (paper convention; 0 = the points as imaged), the scale transferred
     again, and the re-oriented copies. The pairs themselves are left as they are, so
     before/after views of one strip agree on everything but the correction (Duan Fig. 8, 9).
@@ -172,13 +182,13 @@ class FlightAnalysis:
         self._pairs.append(pair)
 
     def add_pose_position(self, stamp_ns: int, position_m: np.ndarray) -> None:
-        """A pose's position for the map of image centres (non-finite ones are left out)."""
+        """Keep a pose's position for the map of image centres (non-finite ones are left out)."""
         if np.all(np.isfinite(position_m)):
             self.pose_stamps.append(stamp_ns)
             self.pose_east_north.append((float(position_m[0]), float(position_m[1])))
 
     def saw_frame(self, stamp_ns: int) -> None:
-        """A frame arrived; it stays 'skipped' unless an event says otherwise."""
+        """Note that a frame arrived; it stays 'skipped' unless an event says otherwise."""
         self.frame_status.setdefault(stamp_ns, SKIPPED)
 
     def collect(self, events) -> None:
@@ -198,16 +208,14 @@ class FlightAnalysis:
 
     # -- after the run ------------------------------------------------------------------------
     def current_lens_pairs(self) -> list[PairData]:
-        """The kept pairs of the lens the flight ended with: after the last lens change."""
+        """Return the kept pairs of the lens the flight ended with (after the last lens change)."""
         if not self.lens_changes:
             return self._pairs
         start = self.lens_changes[-1].after_ns
         return [q for q in self._pairs if q.stamp_left_ns >= start]
 
     def strips(self) -> dict[int, list[PairData]]:
-        """The pairs of the current lens (:meth:`current_lens_pairs`), by strip id, in flight
-        order.
-        """
+        """Return the pairs of the current lens by strip id, in flight order."""
         strips: dict[int, list[PairData]] = {}
         for pair in self.current_lens_pairs():
             strips.setdefault(pair.strip_id, []).append(pair)
@@ -215,7 +223,10 @@ class FlightAnalysis:
 
     def combined_estimates(self, camera: Camera | None
                            ) -> tuple[list[dict], Estimate | None, RefinedEstimate | None]:
-        """Each strip of two pairs or more on its own, then all pairs of the flight together
+        """
+        Estimate each strip, the whole flight, and the flight's self-calibrating adjustment.
+
+        Each strip of two pairs or more on its own, then all pairs of the flight together
         (the per-pair increments combine across strips, Duan eq. 10 summed over strips), and
         the self-calibrating adjustment of the flight (``refine_adjustment``, its longest
         strips), beside it as a cross-check and not published: on the realistic simulated
@@ -246,9 +257,11 @@ class FlightAnalysis:
     def report_data(self, title: str, summary: dict, truth_kappa1: float | None,
                     camera: Camera | None, best: Estimate | None, t0_ns: int,
                     names: dict[int, str] | None = None) -> ReportData:
-        """What the report draws: the estimates over time, the map of frames by status (and
-        photo file ``names`` by stamp), each strip's trends before and after correction with
-        ``best``, the radial profiles.
+        """
+        Gather what the report draws.
+
+        The estimates over time, the map of frames by status (and photo file ``names`` by stamp),
+        each strip's trends before and after correction with ``best``, the radial profiles.
         """
         data = ReportData(title=title, summary=summary, truth_kappa1=truth_kappa1)
         if self.estimates:
@@ -279,7 +292,10 @@ class FlightAnalysis:
         return data
 
     def _frame_map(self, data: ReportData, names: dict[int, str]) -> None:
-        """Image centres interpolated from the pose track, in flight order, with each frame's
+        """
+        Place the image centres on the map, from the pose track, in flight order.
+
+        Image centres interpolated from the pose track, in flight order, with each frame's
         status and file name.
         """
         stamps = sorted(self.frame_status)
@@ -298,7 +314,10 @@ class FlightAnalysis:
 
 def radial_profiles(camera: Camera, best: Estimate, truth_kappa1: float | None
                     ) -> list[Profile]:
-    """The estimate's radial profile (on top of the CameraInfo calibration) with its 1-sigma
+    """
+    Return the radial profiles: the estimate's, the calibration's, and the truth's.
+
+    The estimate's radial profile (on top of the CameraInfo calibration) with its 1-sigma
     band, the calibration's own, and the truth when known, from the centre to the corner.
     """
     f = camera.K[0, 0]

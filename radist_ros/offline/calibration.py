@@ -1,4 +1,5 @@
-"""The corrected calibration a replay writes, in the forms users load it in.
+"""
+The corrected calibration a replay writes, in the forms users load it in.
 
 The distortion vector is :func:`~radist_ros.bags.messages.corrected_distortion` (the one the
 node publishes on ``~/camera_info``); K, R and P are CameraInfo's. Three files:

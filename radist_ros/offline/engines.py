@@ -1,4 +1,5 @@
-"""Where the bags of a multi-bag replay run: this machine's process pool, or a Dask cluster.
+"""
+Where the bags of a multi-bag replay run: this machine's process pool, or a Dask cluster.
 
 Both engines take the same jobs and give the same results: ``fn(job)`` runs once per job in a
 worker process and returns its result (it catches its own errors, so a failing job is a
@@ -110,10 +111,12 @@ def _dask(fn, jobs, died, workers, address) -> Iterator[tuple[int, dict]]:
 
 
 def _bounded(client, fn, jobs, died, as_completed, KilledWorker) -> Iterator[tuple[int, dict]]:
-    """Run the jobs on ``client``'s cluster with no more tasks in flight than it has worker
-    threads: a task waits at the driver, never in a worker's queue, so a worker that dies
-    takes only the task it was running (Dask counts a death against every task assigned to
-    the worker, and would report an innocent bag queued behind one that kills its process).
+    """
+    Run the jobs on ``client``'s cluster with no more tasks in flight than it has worker threads.
+
+    A task waits at the driver, never in a worker's queue, so a worker that dies takes only the
+    task it was running (Dask counts a death against every task assigned to the worker, and would
+    report an innocent bag queued behind one that kills its process).
     """
     waiting = list(enumerate(jobs))[::-1]
     futures = {}

@@ -1,4 +1,5 @@
-"""The fleet summary of a multi-bag replay: each camera's distortion over time, across flights.
+"""
+The fleet summary of a multi-bag replay: each camera's distortion over time, across flights.
 
 A lens that drifts (a loosening mount, a lens knocked a little more on every landing) moves
 less within one flight than the monitor can tell, but shows as a trend over many. Every bag
@@ -34,9 +35,12 @@ NO_FRAME_ID = '(no CameraInfo frame id)'
 
 
 def camera_group(key: str) -> Callable[[dict], str]:
-    """``entry -> camera name`` for ``--camera-key``: ``frame_id`` (CameraInfo's
-    ``header.frame_id``), ``folder`` (the folder the bag lies in, for archives kept per
-    aircraft) or ``regex:PATTERN`` (its first group, or the whole match, in the bag's path).
+    """
+    ``entry -> camera name`` for ``--camera-key``.
+
+    ``frame_id`` (CameraInfo's ``header.frame_id``), ``folder`` (the folder the bag lies in, for
+    archives kept per aircraft) or ``regex:PATTERN`` (its first group, or the whole match, in the
+    bag's path).
 
     Raises ValueError for any other key or a pattern that does not compile.
     """
@@ -59,7 +63,7 @@ def camera_group(key: str) -> Callable[[dict], str]:
 
 
 def fleet_rows(entries: list[dict], group: Callable[[dict], str]) -> list[dict]:
-    """A row per bag (:data:`FLEET_COLUMNS`), by camera and then by time."""
+    """Make a row per bag (:data:`FLEET_COLUMNS`), by camera and then by time."""
     rows = [{'camera': group(e), 'start_utc': e.get('start_utc', ''), 'bag': e['bag'],
              'ok': bool(e.get('ok')), 'detected': bool(e.get('detected')),
              'corner_distortion_px': e.get('corner_distortion_px', float('nan')),
@@ -81,8 +85,11 @@ def _usable(rows: list[dict]) -> list[dict]:
 
 
 def drift(rows: list[dict]) -> dict[str, dict]:
-    """Per camera: flights, the weighted line's slope in px per day and its standard
-    deviation (None with fewer than three usable flights), and the time span in days.
+    """
+    Fit each camera's drift across its flights.
+
+    Flights, the weighted line's slope in px per day and its standard deviation (None with fewer
+    than three usable flights), and the time span in days.
     """
     out = {}
     for camera in sorted({r['camera'] for r in rows}):
@@ -107,7 +114,7 @@ def drift(rows: list[dict]) -> dict[str, dict]:
 
 
 def fleet_csv(rows: list[dict]) -> str:
-    """The rows as CSV, :data:`FLEET_COLUMNS`; NaN where a bag has no estimate."""
+    """Write the rows as CSV, :data:`FLEET_COLUMNS`; NaN where a bag has no estimate."""
     buf = io.StringIO()
     writer = csv.DictWriter(buf, FLEET_COLUMNS, lineterminator='\n', extrasaction='ignore')
     writer.writeheader()
@@ -116,7 +123,10 @@ def fleet_csv(rows: list[dict]) -> str:
 
 
 def fleet_plot(rows: list[dict], drifts: dict[str, dict]) -> bytes:
-    """Corner distortion (px, +-1 sigma) per camera against the flight's start time, the
+    """
+    Plot the corner distortion per camera against the flight's start time.
+
+    Corner distortion (px, +-1 sigma) per camera against the flight's start time, the
     camera's drift in its label.
     """
     fig = Figure(figsize=(7.5, 4.2))
@@ -151,7 +161,7 @@ def _num(value, digits: int = 2) -> str:
 
 
 def index_html(rows: list[dict], drifts: dict[str, dict], out_root: Path) -> str:
-    """The replay's index page: the drift per camera, the plot, a row per bag."""
+    """Write the replay's index page: the drift per camera, the plot, a row per bag."""
     def report_link(row):
         folder = Path(row['out']).name
         return (f'<a href="{html.escape(folder)}/report.html">report</a>'
@@ -188,7 +198,10 @@ standard deviation; flight start: the bag's first message (UTC).</p>
 
 def write_fleet(out_root: Path, entries: list[dict], group: Callable[[dict], str],
                 write) -> None:
-    """Write ``fleet.csv``, ``fleet.png`` and ``index.html`` into ``out_root`` with
+    """
+    Write ``fleet.csv``, ``fleet.png`` and ``index.html`` into ``out_root``.
+
+    Write ``fleet.csv``, ``fleet.png`` and ``index.html`` into ``out_root`` with
     ``write(path, data)``.
     """
     rows = fleet_rows(entries, group)

@@ -1,4 +1,5 @@
-"""Geotagged survey photos: EXIF and XMP tags to camera intrinsics and an ENU camera pose.
+"""
+Geotagged survey photos: EXIF and XMP tags to camera intrinsics and an ENU camera pose.
 
 What a drone writes into each JPEG, and how it is read here:
 
@@ -94,7 +95,10 @@ def _dms(values, ref: str) -> float:
 
 
 def _xmp(packet: bytes | str | None) -> dict[str, float]:
-    """Numeric tags of the namespaces in :data:`XMP_NAMESPACES`, as ``'prefix:Name'``, from an
+    """
+    Read the numeric tags of :data:`XMP_NAMESPACES` from an XMP packet, parsed as XML.
+
+    Numeric tags of the namespaces in :data:`XMP_NAMESPACES`, as ``'prefix:Name'``, from an
     XMP packet, parsed as XML (attributes and element text alike); {} when there is none.
     """
     if not packet:
@@ -214,7 +218,10 @@ def enu_from_geodetic(lat_deg, lon_deg, alt_m, origin: tuple[float, float, float
 
 
 def map_from_optical(yaw_deg: float, pitch_deg: float, roll_deg: float) -> np.ndarray:
-    """ENU-from-optical rotation of a camera with DJI gimbal angles (yaw clockwise from north,
+    """
+    Return the ENU-from-optical rotation of a camera with DJI gimbal angles.
+
+    ENU-from-optical rotation of a camera with DJI gimbal angles (yaw clockwise from north,
     pitch -90 = looking straight down with the image top towards ``yaw``).
     """
     ned_from_frd = Rotation.from_euler('ZYX', [yaw_deg, pitch_deg, roll_deg],
@@ -224,7 +231,10 @@ def map_from_optical(yaw_deg: float, pitch_deg: float, roll_deg: float) -> np.nd
 
 def airframe_map_from_optical(heading_deg: float, pitch_deg: float,
                               roll_deg: float) -> np.ndarray:
-    """ENU-from-optical rotation of a camera fixed in the airframe, looking straight down with
+    """
+    Return the ENU-from-optical rotation of a camera fixed in the airframe.
+
+    ENU-from-optical rotation of a camera fixed in the airframe, looking straight down with
     the image top towards the nose, from the airframe's NED Tait-Bryan angles (heading
     clockwise from north, pitch nose up, roll right wing down).
     """
@@ -235,7 +245,7 @@ def airframe_map_from_optical(heading_deg: float, pitch_deg: float,
 
 
 def camera_map_from_optical(tags: PhotoTags) -> np.ndarray:
-    """The photo's camera rotation (ENU from optical) by where its attitude came from."""
+    """Return the photo's camera rotation (ENU from optical) by where its attitude came from."""
     if tags.attitude_source == 'sensefly_airframe':
         return airframe_map_from_optical(*tags.attitude_deg)
     return map_from_optical(*tags.attitude_deg)
@@ -251,7 +261,8 @@ TOPICS = {'image': '/camera/image_raw/compressed', 'camera_info': '/camera/camer
 def import_images(folder: Path, out: Path, width_px: int | None = None,
                   sensor_width_mm: float | None = None, ground_alt_m: float | None = None,
                   storage: str = 'mcap', quality: int = 95) -> dict:
-    """Write a folder of geotagged JPEGs as a bag; return what was imported.
+    """
+    Write a folder of geotagged JPEGs as a bag; return what was imported.
 
     Per photo, in time order, all stamped with its capture time: CompressedImage (the file's
     own bytes, or re-encoded at ``width_px``), CameraInfo (fx = fy from the EXIF focal length,
@@ -322,14 +333,17 @@ def import_images(folder: Path, out: Path, width_px: int | None = None,
 
 
 def photos_path(bag: Path) -> Path:
-    """The side table of an imported bag, ``<bag>.photos.json`` beside it: the ENU origin and
-    each photo's file, stamp, position and attitude, so results can name the files.
+    """
+    Return the side table of an imported bag, ``<bag>.photos.json`` beside it.
+
+    The ENU origin and each photo's file, stamp, position and attitude, so results can name the
+    files.
     """
     return Path(str(bag).rstrip('/') + '.photos.json')
 
 
 def _photo_table(bag: Path) -> dict:
-    """The side table of an imported bag, or an empty dict (other bags, unreadable table)."""
+    """Read the side table of an imported bag, or an empty dict (other bags, unreadable)."""
     try:
         table = json.loads(photos_path(bag).read_text())
     except (OSError, ValueError):
@@ -346,6 +360,6 @@ def photo_names(bag: Path) -> dict[int, str]:
 
 
 def pixel_size_um(bag: Path) -> float | None:
-    """The pixel pitch (um at the sensor) of an imported bag's images, None when unknown."""
+    """Return the pixel pitch (um at the sensor) of an imported bag's images, None if unknown."""
     value = _photo_table(bag).get('pixel_size_um')
     return float(value) if isinstance(value, int | float) and value > 0 else None

@@ -1,4 +1,5 @@
-"""Replay recorded bags through the pipeline; write the summary, the table, the report.
+"""
+Replay recorded bags through the pipeline; write the summary, the table, the report.
 
 The bag adapter: it reads messages in time order, converts them
 (:mod:`radist_ros.bags.messages`) and feeds one :class:`~radist_ros.core.pipeline.Pipeline`,
@@ -54,20 +55,23 @@ MAX_LISTED = 500  # rejected frames listed one by one in summary.json
 
 
 def utc_iso(stamp_ns: int) -> str:
-    """A stamp in ns since the Unix epoch (UTC) as ISO 8601: ``2023-11-14T22:13:20.000Z``."""
+    """Format a stamp in ns since the Unix epoch as ISO 8601 UTC: ``2023-11-14T22:13:20.000Z``."""
     return datetime.fromtimestamp(stamp_ns // 10**6 / 1e3, UTC).isoformat(
         timespec='milliseconds').replace('+00:00', 'Z')
 
 
 def _umask() -> int:
-    """The process's umask (reading it means setting it: put straight back)."""
+    """Return the process's umask (reading it means setting it: put straight back)."""
     mask = os.umask(0)
     os.umask(mask)
     return mask
 
 
 def write_atomic(path: Path, data: str | bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path`` and rename it into place, so an
+    """
+    Write ``data`` to a temporary file beside ``path`` and rename it into place.
+
+    Write ``data`` to a temporary file beside ``path`` and rename it into place, so an
     interrupted run never leaves a half-written file.
     """
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -83,8 +87,11 @@ def write_atomic(path: Path, data: str | bytes) -> None:
 
 
 def estimates_csv(pairs: list[PairRecord], estimates: list[Estimate]) -> str:
-    """One row per keyframe pair: its orientation, the strip's cumulative values, and the
-    estimate made at that keyframe (kappa1 in the paper's convention).
+    """
+    Write the estimates table: one row per keyframe pair.
+
+    Its orientation, the strip's cumulative values, and the estimate made at that keyframe (kappa1
+    in the paper's convention).
     """
     by_stamp = {e.stamp_ns: e for e in estimates}
     out = io.StringIO()
@@ -204,8 +211,11 @@ class Replay:
         }
 
     def _rejected_frames(self) -> list[dict]:
-        """Each rejected frame (the first MAX_LISTED): seconds from the start, the reason and,
-        for a bag of imported photos, the file (its ``<bag>.photos.json``).
+        """
+        Each rejected frame (the first MAX_LISTED).
+
+        Seconds from the start, the reason and, for a bag of imported photos, the file (its
+        ``<bag>.photos.json``).
         """
         names, t0 = photo_names(self.bag), self.first_ns or 0
         rejected = [(stamp, status) for stamp, status in sorted(self.analysis.frame_status.items())
@@ -214,7 +224,7 @@ class Replay:
                 for stamp, status in rejected[:MAX_LISTED]]
 
     def _change_dict(self, change) -> dict:
-        """A lens change with its stamps also as seconds from the bag's first message."""
+        """Describe a lens change with its stamps also as seconds from the bag's first message."""
         t0 = self.first_ns or 0
         return {**change.as_dict(), 'found_s': (change.stamp_ns - t0) / 1e9,
                 'before_s': (change.before_ns - t0) / 1e9, 'after_s': (change.after_ns - t0) / 1e9}
@@ -228,7 +238,10 @@ class Replay:
 
 
 def _truth_kappa1(bag: Path) -> float | None:
-    """kappa1 of the lens the flight ends with, from the simulator's ``<bag>.truth.json``
+    """
+    Return kappa1 of the lens the flight ends with, from the simulator's truth file.
+
+    kappa1 of the lens the flight ends with, from the simulator's ``<bag>.truth.json``
     beside the bag (after its lens change, if it has one), when there is one.
     """
     path = truth_path(bag)
@@ -243,7 +256,7 @@ def _truth_kappa1(bag: Path) -> float | None:
 
 
 def _progress(reader, topics: bagio.Topics, label: str, quiet: bool):
-    """A tqdm bar over the bag's messages (frames, strips, rate); off when not a terminal."""
+    """Make a tqdm bar over the bag's messages (frames, strips, rate); off when not a terminal."""
     from tqdm import tqdm
 
     wanted = {topics.image, topics.pose, topics.camera_info}
@@ -253,8 +266,11 @@ def _progress(reader, topics: bagio.Topics, label: str, quiet: bool):
 
 
 def open_any(bag: Path):
-    """(reader, salvage note): rosbags' reader, or for a bag it refuses (cut-off mcap or
-    sqlite3) the salvage reader and a note saying so; BagError when neither can read it.
+    """
+    Open a bag: (reader, salvage note).
+
+    Rosbags' reader, or for a bag it refuses (cut-off mcap or sqlite3) the salvage reader and a
+    note saying so; BagError when neither can read it.
     """
     try:
         return bagio.open_reader([bag]), ''
@@ -270,11 +286,13 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
                pose_topic: str | None = None, camera_info_topic: str | None = None,
                write_bag: Path | None = None, quiet: bool = True, report: bool = True,
                source: dict | None = None) -> dict:
-    """Run a bag through the pipeline; write ``out_dir/summary.json``, ``estimates.csv``,
-    ``report.html`` with its PNGs (unless ``report`` is false) and, with ``write_bag``, a
-    results bag. Returns the summary; ``source`` (the input's
-    :func:`~radist_ros.offline.sources.fingerprint`) is kept in it as ``input``, and a bag
-    without an estimate says why in ``failure``.
+    """
+    Run a bag through the pipeline.
+
+    Write ``out_dir/summary.json``, ``estimates.csv``, ``report.html`` with its PNGs (unless
+    ``report`` is false) and, with ``write_bag``, a results bag. Returns the summary; ``source``
+    (the input's :func:`~radist_ros.offline.sources.fingerprint`) is kept in it as ``input``, and a
+    bag without an estimate says why in ``failure``.
 
     Raises :class:`bagio.BagError` for a bag that cannot be used at all; a bag damaged part-way
     gets its partial outputs written first, then the error is raised.
@@ -344,9 +362,12 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
 
 
 def _one_thread_per_worker() -> None:
-    """Run a parallel replay worker on one thread: the BLAS and OpenCV thread pools are sized
-    for the whole machine, and two workers each running two threads on two cores took 1.7
-    times as long as the same two bags replayed one after the other (docs/benchmarks.md).
+    """
+    Run a parallel replay worker on one thread.
+
+    The BLAS and OpenCV thread pools are sized for the whole machine, and two workers each running
+    two threads on two cores took 1.7 times as long as the same two bags replayed one after the
+    other (docs/benchmarks.md).
     """
     import cv2
     from threadpoolctl import threadpool_limits
@@ -356,7 +377,7 @@ def _one_thread_per_worker() -> None:
 
 
 def index_entry(summary: dict, out_dir: Path) -> dict:
-    """A bag's line of ``index.json``, from its summary: success, kappa1 or the failure."""
+    """Make a bag's line of ``index.json`` from its summary: success, kappa1 or the failure."""
     failure = summary.get('error') or summary.get('failure') or ''
     return {'bag': summary.get('input', {}).get('bag', summary['bag']), 'out': str(out_dir),
             'ok': not failure, 'error': failure, 'kappa1': summary['kappa1'],
@@ -369,7 +390,7 @@ def index_entry(summary: dict, out_dir: Path) -> dict:
 
 
 def _done_before(out_dir: Path, source: dict) -> dict | None:
-    """The summary in ``out_dir`` when it was computed from this very input, else None."""
+    """Return the summary in ``out_dir`` when it was computed from this very input, else None."""
     try:
         summary = json.loads((out_dir / 'summary.json').read_text())
     except (OSError, ValueError):
@@ -378,8 +399,10 @@ def _done_before(out_dir: Path, source: dict) -> dict | None:
 
 
 def _replay_job(job: dict) -> dict:
-    """One bag of :func:`replay_many` (runs in a worker process): its index entry. Skipped,
-    with the entry of its earlier summary, when that summary has the same input (resume).
+    """
+    One bag of :func:`replay_many` (runs in a worker process): its index entry.
+
+    Skipped, with the entry of its earlier summary, when that summary has the same input (resume).
     """
     _one_thread_per_worker()
     entry = {'bag': str(job['bag']), 'out': str(job['out_dir'])}
@@ -409,7 +432,7 @@ def _replay_job(job: dict) -> dict:
 
 
 def _died(job: dict, reason: str) -> dict:
-    """The index entry of a bag whose worker died (see :mod:`.engines`)."""
+    """Make the index entry of a bag whose worker died (see :mod:`.engines`)."""
     return {'bag': str(job['bag']), 'out': str(job['out_dir']), 'ok': False,
             'error': reason, 'seconds': float('nan')}
 
@@ -432,7 +455,10 @@ def replay_many(bags: list, params: Params, out_root: Path, jobs: int = 1,
                 topics: tuple = (None, None, None), write_bag_name: str | None = None,
                 on_done=None, engine: str = 'local', address: str | None = None,
                 force: bool = False, camera_key: str = 'frame_id') -> list[dict]:
-    """Replay several bags (paths or URLs, :mod:`.sources`) on ``engine`` (:mod:`.engines`),
+    """
+    Replay several bags on an engine and write the index and the fleet summary.
+
+    Replay several bags (paths or URLs, :mod:`.sources`) on ``engine`` (:mod:`.engines`),
     ``jobs`` at a time on this machine's pool or on a Dask cluster (a local one of ``jobs``
     workers, or the one at ``address``); write ``out_root/index.json`` (one entry per bag:
     ok, error, kappa1...) after each bag, then the fleet summary (:mod:`.fleet`) with the

@@ -1,4 +1,5 @@
-"""The flight report: PNG plots and one self-contained ``report.html`` (images embedded).
+"""
+The flight report: PNG plots and one self-contained ``report.html`` (images embedded).
 
 Rendering only: :mod:`radist_ros.offline.analysis` assembles the
 :class:`~radist_ros.offline.analysis.ReportData` from what the pipeline produced. Plots are drawn
@@ -24,7 +25,7 @@ MARGINS = {'left': 0.12, 'right': 0.89, 'bottom': 0.13, 'top': 0.91}
 
 
 def _figure(height_in: float = 4.2):
-    """A figure (Agg, no pyplot state: nothing to close, safe in any thread) and its axes."""
+    """Make a figure (Agg, no pyplot state: nothing to close, safe in any thread) and its axes."""
     fig = Figure(figsize=(7.5, height_in))
     fig.subplots_adjust(**MARGINS)
     return fig, fig.add_subplot()
@@ -53,7 +54,10 @@ def _empty(fig, ax, text: str) -> None:
 
 
 def _trend_fit(rows: np.ndarray, column: int, degree: int) -> np.ndarray | None:
-    """Polynomial coefficients (highest first, through the strip's first image, where the
+    """
+    Fit the polynomial trend of (phi)_n or (b_z)_n over (b_x)_n through the first image.
+
+    Polynomial coefficients (highest first, through the strip's first image, where the
     chain is zero by definition) of a trend over (b_x)_n: the line of (phi)_n, the parabola
     of (b_z)_n (Duan eq. 9); None with too few images.
     """
@@ -67,7 +71,10 @@ def _trend_fit(rows: np.ndarray, column: int, degree: int) -> np.ndarray | None:
 
 def _trend_plot(data: ReportData, column: int, scale: float, ylabel: str, title: str,
                 degree: int) -> bytes:
-    """(phi)_n or (b_z)_n against (b_x)_n, before (open, dashed) and after (filled) correction,
+    """
+    Plot (phi)_n or (b_z)_n against (b_x)_n, before and after correction, with the fits.
+
+    (phi)_n or (b_z)_n against (b_x)_n, before (open, dashed) and after (filled) correction,
     each with its fitted line (phi) or parabola (b_z), dotted. Beside each strip's last image,
     what is left after correction: the slope of (phi)_n (the real attitude change along the
     strip) or, for (b_z)_n, the slope as the camera's tilt from the baseline (a nuisance the
@@ -275,8 +282,10 @@ def _table(summary: dict) -> str:
 
 
 def _verdict(summary: dict) -> str:
-    """The answer first: detected or not, kappa1 and the corner distortion with their sigmas,
-    and why - the detection test's terms and the references used or dropped.
+    """
+    Say the answer first: detected or not, kappa1 and the corner distortion, and why.
+
+    The detection test's terms and the references used or dropped.
     """
     last = summary.get('last_estimate')
     if not last:
@@ -331,7 +340,7 @@ def _fmt(value) -> str:
 
 
 def report_html(data: ReportData, plots: dict[str, bytes]) -> str:
-    """The report as one HTML string, plots embedded as data: URIs (readable offline)."""
+    """Render the report as one HTML string, plots embedded as data: URIs (readable offline)."""
     conventions = ''.join(f'<li><b>{html.escape(k)}</b>: {html.escape(v)}</li>'
                           for k, v in data.summary.get('conventions', {}).items())
     figures = ''.join(

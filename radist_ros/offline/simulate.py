@@ -1,4 +1,5 @@
-"""A simulated UAV strip over textured terrain, seen through a radially distorted camera.
+"""
+A simulated UAV strip over textured terrain, seen through a radially distorted camera.
 
 The camera is nadir-looking with its image x axis east and y south (yaw locked north-up, like a
 gimbal in that mode), so ``heading_deg`` (compass: 0 north, 90 east) sets the direction of flight
@@ -225,9 +226,11 @@ class Flight:
         return position + np.array([0.0, 0.0, self.spec.altitude_m]), direction, bank
 
     def true_rotation(self, t_s: float, wander_rotvec: np.ndarray) -> np.ndarray:
-        """True map_from_optical at ``t_s``: wander x bank and roll (about the direction of
-        flight) x pitch (about the across-track axis, right-handed about the right wing) x
-        nadir.
+        """
+        Return the true map_from_optical at ``t_s``.
+
+        Wander x bank and roll (about the direction of flight) x pitch (about the across-track
+        axis, right-handed about the right wing) x nadir.
         """
         spec = self.spec
         rot = Rotation.from_rotvec(wander_rotvec).as_matrix()
@@ -244,7 +247,7 @@ class Flight:
         return rot @ NADIR_NORTH_UP
 
     def turn_frames(self) -> list[int]:
-        """Indices of the images taken while banked in a turn (|bank| > 0)."""
+        """Return the indices of the images taken while banked in a turn (|bank| > 0)."""
         if self.spec.strips == 1:
             return []
         return [i for i, t in enumerate(self.image_times_s)
@@ -321,8 +324,11 @@ class Flight:
             yield self.spec.start_ns + int(round(t * 1e9)), self.render(i, rng)
 
     def published_positions(self) -> np.ndarray:
-        """Pose positions (m) as the pose topic gives them: the true camera centres with the GPS
-        noise and altitude drift of the spec, relative to the pose origin.
+        """
+        Pose positions (m) as the pose topic gives them.
+
+        The true camera centres with the GPS noise and altitude drift of the spec, relative to the
+        pose origin.
         """
         spec = self.spec
         positions = self.position(self.pose_times_s)
@@ -345,7 +351,7 @@ class Flight:
             yield self.spec.start_ns + int(round(t * 1e9)), positions[i], published
 
     def truth(self) -> dict:
-        """The known answer, with its conventions spelled out."""
+        """Return the known answer, with its conventions spelled out."""
         spec = self.spec
         return {
             'kappa1': self.kappa1,
@@ -389,8 +395,10 @@ def write_flight_bag(flight: Flight, out: Path, storage: str = 'mcap', encoding:
                      *, D=(0.0, 0.0, 0.0, 0.0, 0.0), pose_type: str = POSE_TYPES[0],
                      pose_msg=None, image_msg=None, with_poses: bool = True,
                      with_images: bool = True, with_camera_info: bool = True) -> Path:
-    """Write the flight as a bag at ``out`` and its truth beside it (:func:`truth_path`); return
-    ``out``. The one writer of simulated flights (CLI, tests and benchmarks).
+    """
+    Write the flight as a bag at ``out`` and its truth beside it (:func:`truth_path`).
+
+    Return ``out``. The one writer of simulated flights (CLI, tests and benchmarks).
 
     ``storage``: mcap or sqlite3 (rosbag2 folder) or ros1 (``.bag`` file). ``encoding``: an
     Image encoding of :data:`~radist_ros.bags.IMAGE_ENCODINGS` on ``/camera/image_raw``, or

@@ -1,4 +1,5 @@
-"""Where a bag lies, and what it was: a path, or a URL of an object store; its fingerprint.
+"""
+Where a bag lies, and what it was: a path, or a URL of an object store; its fingerprint.
 
 A replay reads a bag where it lies. A path (a bag file or a rosbag2 folder) is read in
 place by whichever process replays it, so on a cluster it must be one every worker sees (a
@@ -26,12 +27,12 @@ SIDE_TABLES = ('.truth.json', '.photos.json')
 
 
 def is_url(source: str | Path) -> bool:
-    """True for ``scheme://...`` (an fsspec URL), false for a local path."""
+    """Tell whether ``source`` is a URL (``scheme://...``, fsspec) rather than a local path."""
     return '://' in str(source)
 
 
 def source_name(source: str | Path) -> str:
-    """The bag's own name (file or folder), for its output folder."""
+    """Return the bag's own name (file or folder), for its output folder."""
     return PurePosixPath(str(source).rstrip('/')).name if is_url(source) else Path(source).name
 
 
@@ -59,7 +60,8 @@ def _stat_url(url: str) -> tuple[int, str]:
 
 
 def fingerprint(source: str | Path, params: Params, topics, write_bag: str | None) -> dict:
-    """What a result was computed from; JSON types only (it is compared after a round trip).
+    """
+    Describe what a result is computed from; JSON types only (compared after a round trip).
 
     Raises FileNotFoundError (an OSError) when the bag is not there.
     """
@@ -78,8 +80,10 @@ def fingerprint(source: str | Path, params: Params, topics, write_bag: str | Non
 
 @contextmanager
 def local_bag(source: str | Path):
-    """The bag as a local path: a path as it is, a URL copied into a temporary folder that is
-    removed on exit.
+    """
+    Give the bag as a local path.
+
+    A path as it is, a URL copied into a temporary folder that is removed on exit.
     """
     if not is_url(source):
         yield Path(source)

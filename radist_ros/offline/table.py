@@ -1,4 +1,5 @@
-"""kappa1 from a continuous relative orientation computed elsewhere (Duan Table I layout).
+"""
+kappa1 from a continuous relative orientation computed elsewhere (Duan Table I layout).
 
 One row per image: ``image, bx, by, bz, phi, omega, kappa``, cumulative against the first image
 (which is all zero), lengths in the table's units, angles in radians. For every n the paper's
@@ -51,7 +52,8 @@ def read_table(path: str | Path) -> tuple[list[str], np.ndarray]:
 def table_estimates(table: np.ndarray, focal: float, baseline: float, params: Params,
                     corner_radius: float | None = None, pixel_size: float | None = None
                     ) -> list[dict]:
-    """For n = 2..N: kappa1 from (b_z)_n and (phi)_n (eq. 11) and the detection verdict.
+    """
+    For n = 2..N: kappa1 from (b_z)_n and (phi)_n (eq. 11) and the detection verdict.
 
     The corner-size criterion is applied only when ``corner_radius`` (table units) and
     ``pixel_size`` (table units per pixel) are given.

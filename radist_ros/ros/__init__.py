@@ -1,4 +1,5 @@
-"""The live adapters: the only modules that import rclpy and the generated ROS interfaces.
+"""
+The live adapters: the only modules that import rclpy and the generated ROS interfaces.
 
 The public API is the modules below; none is imported until used (``node`` needs the built
 ``radist_msgs``, ``play`` does not).

@@ -1,4 +1,5 @@
-"""The radist monitor as an rclpy node: a thin adapter feeding the shared Pipeline.
+"""
+The radist monitor as an rclpy node: a thin adapter feeding the shared Pipeline.
 
 Executor callbacks only convert cheap things (poses) and enqueue; one worker thread owns the
 Pipeline, decodes images and does all geometry. The image queue is bounded and drops its oldest
@@ -283,8 +284,10 @@ class MonitorNode(Node):
                 self.get_logger().error(f'frame skipped after an internal error: {err!r}')
 
     def _decode(self, msg) -> list:
-        """Decode ``msg`` to 8-bit gray and hold it for :meth:`_ready_frames`; a frame that
-        cannot be decoded is rejected at once (no CameraInfo is needed to tell).
+        """
+        Decode ``msg`` to 8-bit gray and hold it for :meth:`_ready_frames`.
+
+        A frame that cannot be decoded is rejected at once (no CameraInfo is needed to tell).
         """
         stamp, t0 = stamp_ns(msg.header), time.perf_counter()
         try:
@@ -298,8 +301,11 @@ class MonitorNode(Node):
         return []
 
     def _ready_frames(self) -> list:
-        """The held frames to process now, oldest first: all of them once there is a camera,
-        otherwise those that waited ``camera_info_wait_s`` for a CameraInfo (to be rejected).
+        """
+        Return the held frames to process now, oldest first.
+
+        All of them once there is a camera, otherwise those that waited ``camera_info_wait_s`` for
+        a CameraInfo (to be rejected).
         """
         if not self._held:  # the worker also wakes for every pose: nothing to convert then
             return []
@@ -324,7 +330,7 @@ class MonitorNode(Node):
         return ready
 
     def _pipeline_stats(self) -> dict:
-        """The pipeline's counters, copied (under ``_lock``) for the diagnostics timer."""
+        """Copy the pipeline's counters (under ``_lock``) for the diagnostics timer."""
         pipe = self._pipeline
         return {'frames_received': pipe.frames_received, 'keyframes': pipe.keyframes,
                 'frames_dropped': pipe.frames_dropped,
@@ -399,8 +405,11 @@ class MonitorNode(Node):
         self._pub_diag.publish(self.diagnostics())
 
     def diagnostics(self) -> DiagnosticArray:
-        """One DiagnosticStatus: OK, WARN (distortion detected, frames rejected or lost, a QoS
-        problem) or ERROR (no recent image or pose). Keys are listed in the README.
+        """
+        Make the monitor's DiagnosticStatus.
+
+        OK, WARN (distortion detected, frames rejected or lost, a QoS problem) or ERROR (no recent
+        image or pose). Keys are listed in the README.
         """
         est = self._estimate
         now = time.monotonic_ns()

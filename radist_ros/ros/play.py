@@ -1,4 +1,5 @@
-"""Publish a recorded bag onto live ROS 2 topics with its original timing (``ros2 bag play``).
+"""
+Publish a recorded bag onto live ROS 2 topics with its original timing (``ros2 bag play``).
 
 rosbags reads the bag, rclpy publishes the serialized CDR as it is (ROS 1 bags are converted
 to CDR first), so no message is decoded on the way. Message classes come from the installed
@@ -18,7 +19,7 @@ from ..bags.io import BagError, open_reader
 
 
 def message_class(msgtype: str):
-    """The rclpy message class of ``pkg/msg/Name``."""
+    """Return the rclpy message class of ``pkg/msg/Name``."""
     package, kind, name = msgtype.split('/')
     try:
         return getattr(importlib.import_module(f'{package}.{kind}'), name)
@@ -32,7 +33,8 @@ ACK_WAIT_S = 10.0  # at the end, how long reliable samples may take to be acknow
 def play(node, bag: Path, rate: float = 1.0, topics: list[str] | None = None,
          loop: bool = False, should_stop=lambda: False, wait_for_subscribers_s: float = 1.0,
          reliability: str = 'reliable') -> int:
-    """Publish ``bag`` through ``node``'s publishers; return the number of messages sent.
+    """
+    Publish ``bag`` through ``node``'s publishers; return the number of messages sent.
 
     :param rate: playback speed factor (2 = twice as fast as recorded).
     :param topics: only these topics (default: all).

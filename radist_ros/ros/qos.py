@@ -1,4 +1,5 @@
-"""Subscriptions whose QoS follows the publishers on their topic, as ``ros2 bag record`` does.
+"""
+Subscriptions whose QoS follows the publishers on their topic, as ``ros2 bag record`` does.
 
 A reliable subscription hears nothing from a best-effort publisher (MAVROS poses, most camera
 drivers' sensor-data QoS); a best-effort subscription to a reliable publisher gets best-effort
@@ -26,7 +27,7 @@ MODES = ('auto', 'reliable', 'best_effort')
 
 
 def following_profile(offered: list[QoSProfile], depth: int) -> QoSProfile:
-    """The subscription QoS compatible with every offered profile and as strong as they allow."""
+    """Choose the QoS compatible with every offered profile and as strong as they allow."""
     reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
     latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
@@ -41,7 +42,8 @@ def _name(policy) -> str:
 
 
 class FollowingSubscription:
-    """One subscription of ``node`` on ``topic`` whose QoS follows ``mode`` (see module doc).
+    """
+    One subscription of ``node`` on ``topic`` whose QoS follows ``mode`` (see module doc).
 
     Call :meth:`follow` periodically on the executor thread; it is cheap (one graph query).
     Counters are plain ints written by middleware-event callbacks on the executor thread.

@@ -1,5 +1,9 @@
-"""Message round trips through real CDR (rosbags): every image encoding, stamps, intrinsics,
-poses and the results messages; malformed images give the rejection key."""
+"""
+Message round trips through real CDR (rosbags).
+
+Every image encoding, stamps, intrinsics, poses and the results messages; malformed images give the
+rejection key.
+"""
 
 import numpy as np
 import pytest
@@ -15,8 +19,11 @@ K = camera_matrix(550.0, 551.0, 319.5, 239.5)
 
 
 def gray_image(seed=0, shape=(48, 64)):
-    """A smooth random image: the Bayer mosaics interpolate neighbours, so noise would not
-    survive them while real scenes do."""
+    """
+    Make a smooth random image.
+
+    The Bayer mosaics interpolate neighbours, so noise would not survive them while real scenes do.
+    """
     import cv2
 
     rng = np.random.default_rng(seed)
@@ -190,8 +197,12 @@ def test_an_odd_width_yuv422_image_is_a_size_mismatch():
 
 @pytest.mark.parametrize('frame_id', ['map_ned', 'odom_ned', 'uav1/ned'])
 def test_a_ned_pose_is_read_as_enu(frame_id):
-    """A camera pose written in a NED frame (x north, y east, z down) reads back as the same
-    pose in ENU: position and rotation."""
+    """
+    Read a camera pose written in a NED frame back as the same pose in ENU.
+
+    A camera pose written in a NED frame (x north, y east, z down) reads back as the same
+    pose in ENU: position and rotation.
+    """
     rng = np.random.default_rng(7)
     enu_from_optical = Rotation.from_rotvec(rng.normal(0, 0.3, 3)).as_matrix()
     position_enu = np.array([12.0, -3.0, 80.0])
@@ -229,8 +240,11 @@ def test_a_fisheye_calibration_is_refused_and_a_rational_one_kept():
 
 @pytest.mark.parametrize('storage', bagio.STORAGES)
 def test_a_bag_is_renamed_into_place_only_when_complete(tmp_path, storage):
-    """A writer that fails part-way leaves nothing (no half bag to block the rerun); one that
-    completes leaves the bag under its name, readable, and no temporary folder."""
+    """
+    A writer that fails part-way leaves nothing (no half bag to block the rerun).
+
+    One that completes leaves the bag under its name, readable, and no temporary folder.
+    """
     name = 'flight.bag' if storage == 'ros1' else 'flight'
     msg = bagio.image_msg(5, gray_image())
     with pytest.raises(RuntimeError):

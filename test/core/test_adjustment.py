@@ -1,6 +1,9 @@
-"""The self-calibrating adjustment against strips of known truth: exact geometry (vertical and
-tilted), noisy points with and without the priors that break the critical configuration, and
-the track selection and which strips of a long flight are adjusted."""
+"""
+The self-calibrating adjustment against strips of known truth.
+
+Exact geometry (vertical and tilted), noisy points with and without the priors that break the
+critical configuration, and the track selection and which strips of a long flight are adjusted.
+"""
 
 import numpy as np
 import pytest
@@ -18,8 +21,12 @@ KAPPA1 = 0.03  # about 15 px at the corner of a 1280x960 image at f = 1000 px
 
 
 def strip_pairs(pitch_rad=0.0, noise_px=0.0, cameras=6, base=0.35, seed=0):
-    """Oriented pairs of a straight, level strip at height 1 over gently rough ground, seen
-    through a kappa1 lens (paper convention); every camera pitched by ``pitch_rad``."""
+    """
+    Orient the pairs of a straight, level strip seen through a kappa1 lens.
+
+    Oriented pairs of a straight, level strip at height 1 over gently rough ground, seen
+    through a kappa1 lens (paper convention); every camera pitched by ``pitch_rad``.
+    """
     rng = np.random.default_rng(seed)
     n = 6000
     ground = np.column_stack([rng.uniform(-0.8, base * (cameras - 1) + 0.8, n),
@@ -59,9 +66,12 @@ def test_an_exact_strip_gives_kappa1_vertical_or_tilted(pitch_deg):
 
 @pytest.mark.parametrize('seed', [1, 2, 3])
 def test_noisy_points_give_kappa1_within_its_sigma(seed):
-    """Straight nadir strip, 0.3 px of noise: kappa1 within 2 sigma and the noise measured.
-    Residuals left in the corrected frame would shrink with kappa1 and pull it low (about
-    -20 %, 2.4 sigma, on these strips)."""
+    """
+    Straight nadir strip, 0.3 px of noise: kappa1 within 2 sigma and the noise measured.
+
+    Residuals left in the corrected frame would shrink with kappa1 and pull it low (about -20 %,
+    2.4 sigma, on these strips).
+    """
     pairs = strip_pairs(noise_px=0.3, seed=seed)
     result = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01)
     assert abs(result.kappa1 - KAPPA1) < TOL['sigma_cover'] * result.kappa1_std
@@ -69,9 +79,12 @@ def test_noisy_points_give_kappa1_within_its_sigma(seed):
 
 
 def test_the_priors_carry_part_of_kappa1_on_a_nadir_strip():
-    """The same strip with the straight and level flight priors loosened a hundredfold:
-    kappa1's sigma grows by half at least (parallel nadir images are a weak configuration for
-    self-calibration; the three-fold tie points and the relief still hold kappa1 here)."""
+    """
+    The same strip with the straight and level flight priors loosened a hundredfold.
+
+    Kappa1's sigma grows by half at least (parallel nadir images are a weak configuration for
+    self-calibration; the three-fold tie points and the relief still hold kappa1 here).
+    """
     pairs = strip_pairs(noise_px=0.3, seed=1)
     tight = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01)
     loose = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(20.0), False, 1.0)
@@ -97,8 +110,11 @@ def test_too_few_tie_points_give_no_result():
 
 
 def test_a_long_flight_is_adjusted_over_its_longest_strips():
-    """Whole strips, the longest first, within the keyframe budget; a strip longer than the
-    budget gives its newest pairs."""
+    """
+    Whole strips, the longest first, within the keyframe budget.
+
+    A strip longer than the budget gives its newest pairs.
+    """
     pairs = [PairData(strip, k, k + 1, np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1),
                       np.zeros(1), None)
              for strip, count in ((1, 3), (2, 10), (3, 30), (4, 5)) for k in range(count)]
@@ -109,8 +125,12 @@ def test_a_long_flight_is_adjusted_over_its_longest_strips():
 
 
 def test_the_grouped_jacobian_is_the_dense_forward_difference():
-    """Columns perturbed together share no residual: the grouped Jacobian equals scipy's
-    dense forward differences, in fewer evaluations than unknowns on a 10-camera strip."""
+    """
+    Columns perturbed together share no residual.
+
+    The grouped Jacobian equals scipy's dense forward differences, in fewer evaluations than
+    unknowns on a 10-camera strip.
+    """
     from scipy.optimize._numdiff import approx_derivative
 
     problem = _Problem(strip_pairs(noise_px=0.3, cameras=10), FOCAL_PX, 1e-3, False, 1e-3,

@@ -56,9 +56,12 @@ def test_strip_state_composes_bases_and_rotations():
 
 
 def test_chained_exact_strip_recovers_the_camera_path():
-    """Three cameras of a level strip, spaced 1 : 1.5, slightly rotated, over rough ground:
-    oriented pair by pair and chained, the cumulative baseline keeps the true spacing (scale
-    transferred through the tie points) and the rotation the true one."""
+    """
+    Three cameras of a level strip, spaced 1 : 1.5, slightly rotated, over rough ground.
+
+    Oriented pair by pair and chained, the cumulative baseline keeps the true spacing (scale
+    transferred through the tie points) and the rotation the true one.
+    """
     rng = np.random.default_rng(3)
     centres = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0], [0.5, 0.0, 0.0]])
     rotations = [rotation_from_phi_omega_kappa(*angles) for angles in

@@ -1,5 +1,9 @@
-"""The lens-change test: per-pair kappa1 against the closed form, the CUSUM's false-alarm bound
-and its delay on seeded streams, and a change found in a rendered flight."""
+"""
+The lens-change test of the stream (CUSUM).
+
+Per-pair kappa1 against the closed form, the CUSUM's false-alarm bound and its delay on seeded
+streams, and a change found in a rendered flight.
+"""
 
 import numpy as np
 import pytest
@@ -20,7 +24,7 @@ DELTA = 0.007                  # about 3 px at the corner of the default camera
 
 
 def pair(kappa1, rng=None, kappa1_applied=0.0):
-    """A pair whose phi carries ``kappa1`` (eq. 9) plus reference noise of SIGMA_REF_RAD."""
+    """Make a pair whose phi carries ``kappa1`` (eq. 9) plus reference noise of SIGMA_REF_RAD."""
     noise = rng.normal(0.0, SIGMA_REF_RAD) if rng is not None else 0.0
     return PairObservation(strip_id=1, b=B, phi_rad=-2 * B * (kappa1 - kappa1_applied) + noise,
                            phi_std_rad=0.0, bz=0.0, bz_std=1e-4, omega_rad=0.0, kappa_rad=0.0,
@@ -58,8 +62,11 @@ def run(stream, detector):
 
 
 def test_false_alarms_stay_under_the_stated_rate():
-    """10 000 pairs of an unchanged lens: at most 0.5 alarms per 1000 (16 000 pairs over four
-    seeds measured 0.15 per 1000)."""
+    """
+    10 000 pairs of an unchanged lens.
+
+    At most 0.5 alarms per 1000 (16 000 pairs over four seeds measured 0.15 per 1000).
+    """
     rng = np.random.default_rng(11)
     detector = ChangeDetector(DELTA, 0.5, window_pairs=16)
     alarms = run([pair(0.03, rng) for _ in range(10000)], detector)
@@ -68,14 +75,17 @@ def test_false_alarms_stay_under_the_stated_rate():
 
 @pytest.mark.parametrize('step_corner_factor', [-2.0, 1.5, 2.0, 4.0])
 def test_a_step_is_found_where_it_happened_and_soon(step_corner_factor):
-    """Steps of 1.5-4 delta up or down, 50 seeds: 12 pairs of the old lens, the pair holding the
-    knock (a third of the step, as on rendered strips), then the new lens. Found in 90 %
-    (within 30 pairs), never before it, after Wald's delay plus three pairs at most (median;
-    the holding pair, and the self-starting level absorbs part of the step), and located:
-    the holding pair named exactly in 35 % of the flights, within one pair in 70 %, no pair
-    of the old lens kept in 75 %. (100 seeds measured: found 95-100 %, 42-76 % exact, 79-99
-    % within one, 80-87 % without an old pair; the benchmark on rendered flights is
-    docs/benchmarks.md.)"""
+    """
+    Steps of 1.5-4 delta up or down, 50 seeds.
+
+    12 pairs of the old lens, the pair holding the knock (a third of the step, as on rendered
+    strips), then the new lens. Found in 90 % (within 30 pairs), never before it, after Wald's
+    delay plus three pairs at most (median; the holding pair, and the self-starting level absorbs
+    part of the step), and located: the holding pair named exactly in 35 % of the flights, within
+    one pair in 70 %, no pair of the old lens kept in 75 %. (100 seeds measured: found 95-100 %,
+    42-76 % exact, 79-99 % within one, 80-87 % without an old pair; the benchmark on rendered
+    flights is docs/benchmarks.md.)
+    """
     step = step_corner_factor * DELTA
     bound = expected_delay_pairs(step, DELTA, SIGMA_KAPPA1, threshold(0.5)) + 3
     delays, offsets = [], []

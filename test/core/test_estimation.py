@@ -64,8 +64,12 @@ def test_bz_fit_recovers_the_parabola():
 
 
 def level_strip_pairs(kappa1, n, wander_rad, seed, b=0.3):
-    """Exact relative orientations of a level strip whose cameras wander, plus the distortion
-    signature of eq. (9) (phi' = -2 b kappa1, b_z = -b^2 kappa1), in pair units (height 1)."""
+    """
+    Make the exact relative orientations of a level strip with the distortion of eq. (9).
+
+    Exact relative orientations of a level strip whose cameras wander, plus the distortion
+    signature of eq. (9) (phi' = -2 b kappa1, b_z = -b^2 kappa1), in pair units (height 1).
+    """
     rng = np.random.default_rng(seed)
     cams = [Rotation.from_rotvec(rng.normal(0, wander_rad, 3)).as_matrix() for _ in range(n + 1)]
     pairs = []
@@ -146,8 +150,11 @@ def test_hysteresis_does_not_flicker():
 
 
 def test_an_unusable_bz_fit_never_vetoes_the_detection():
-    """Two pairs per strip leave the b_z fit no degree of freedom (NaN): it cannot contradict
-    a clear phi trend, so the test passes on phi alone."""
+    """
+    Two pairs per strip leave the b_z fit no degree of freedom (NaN).
+
+    It cannot contradict a clear phi trend, so the test passes on phi alone.
+    """
     phi = TrendFit(0.03, 0.001, 1.0, 0.9, 5)
     no_bz = TrendFit(float('nan'), float('inf'), float('nan'), 0.0, 0)
     assert trends_agree(phi, no_bz) and trends_agree(no_bz, phi)

@@ -37,8 +37,12 @@ def test_keypoints_are_in_full_resolution_pixels(small_flight):
 
 
 def test_contrast_normalisation_finds_keypoints_in_faint_fields():
-    """A field at a fifth of the contrast: CLAHE on the detection image finds several times the
-    keypoints that the plain image gives (Seneca NIR: 51 -> 316 at the worst photo)."""
+    """
+    A field at a fifth of the contrast.
+
+    CLAHE on the detection image finds several times the keypoints that the plain image gives
+    (Seneca NIR: 51 -> 316 at the worst photo).
+    """
     faint = Flight(FlightSpec(corner_px=8.0, seed=5, texture_contrast=0.2, **SMALL))
     gray = next(faint.images())[1]
     plain = FeatureMatcher('sift', 800, contrast_clip=0.0).extract(gray)

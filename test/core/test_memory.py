@@ -33,9 +33,13 @@ def long_texture(frames: int, seed: int = 3) -> np.ndarray:
 
 @pytest.mark.slow
 def test_memory_does_not_grow_with_flight_length():
-    """RSS sampled every 100 frames after a warm-up: its slope over 1200 frames must stay far
-    below what keeping the pairs would cost (one pair's points are ~16 kB, ~16 MB per 1000
-    keyframes). The bound is the earlier 3000-frame test's, 8 MB over 2500 frames."""
+    """
+    RSS sampled every 100 frames after a warm-up.
+
+    Its slope over 1200 frames must stay far below what keeping the pairs would cost (one pair's
+    points are ~16 kB, ~16 MB per 1000 keyframes). The bound is the earlier 3000-frame test's, 8 MB
+    over 2500 frames.
+    """
     frames, warm_up = 1200, 200
     tex = long_texture(frames)
     gsd = ALT / F

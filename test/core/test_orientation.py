@@ -31,8 +31,12 @@ def test_recovers_parameters_exactly_without_distortion():
 
 
 def test_gross_false_matches_are_dropped_and_solved_without():
-    """Soft-L1 alone leaves a bounded pull: two false matches hundreds of pixels off moved phi
-    by tenths of a degree on simulated 45 deg strips. The re-solve without them is exact."""
+    """
+    Soft-L1 alone leaves a bounded pull.
+
+    Two false matches hundreds of pixels off moved phi by tenths of a degree on simulated 45 deg
+    strips. The re-solve without them is exact.
+    """
     rng = np.random.default_rng(1)
     bx = 0.3
     truth = np.array([0.004, -0.006, 0.01, -0.008, 0.02])

@@ -1,5 +1,9 @@
-"""The pipeline: frames wait for poses, every rejection reason, events, whole strips, and a
-lens that changes in flight."""
+"""
+The ROS-free pipeline, frame by frame.
+
+Frames wait for poses, every rejection reason, events, whole strips, and a lens that changes in
+flight.
+"""
 
 import heapq
 
@@ -96,7 +100,8 @@ def test_a_new_calibration_restarts_the_window(small_flight):
 
 def run_in_memory(spec, params=None, on_pair=None, published_rotation=None, pipes=None,
                   attitude_known=True):
-    """Feed a simulated flight to a Pipeline without a bag: (flight, events).
+    """
+    Feed a simulated flight to a Pipeline without a bag: (flight, events).
 
     ``published_rotation(t_s, map_from_optical)`` replaces the published attitude; the
     pipeline is appended to ``pipes`` when given; ``attitude_known`` false publishes
@@ -145,9 +150,13 @@ def test_events_of_a_strip_and_every_pair_handed_out(small_flight):
 
 
 def test_implausible_orientations_are_told_apart():
-    """The mirror solution of near-planar ground (seed 30 at heading 45, 1 deg wander, before
+    """
+    Refuse the mirror solution and a crabbing pair; pass a real one.
+
+    The mirror solution of near-planar ground (seed 30 at heading 45, 1 deg wander, before
     the look-back keyframes: a 9.9 deg relative tilt where the cameras tilt ~4 deg together) is
-    refused; so is a pair crabbing by more than half its base; a real one passes."""
+    refused; so is a pair crabbing by more than half its base; a real one passes.
+    """
     from radist_ros.core.poses import CameraPose
     from radist_ros.core.records import RelativeOrientation
 
@@ -172,8 +181,12 @@ def test_implausible_orientations_are_told_apart():
 
 @pytest.mark.slow
 def test_a_wandering_strip_over_planar_ground_at_45_deg():
-    """Seed 30, heading 45, 1 deg wander: where a mirror orientation once sank the attitude
-    check (kappa1 55 % off), the estimate is within 10 % with the attitude reference kept."""
+    """
+    Seed 30, heading 45, 1 deg wander.
+
+    Where a mirror orientation once sank the attitude check (kappa1 55 % off), the estimate is
+    within 10 % with the attitude reference kept.
+    """
     flight, events = run_in_memory(FlightSpec(corner_px=10.0, heading_deg=45.0,
                                               attitude_noise_deg=1.0, attitude_error_deg=0.05,
                                               seed=30))
@@ -185,9 +198,13 @@ def test_a_wandering_strip_over_planar_ground_at_45_deg():
 @pytest.mark.slow
 @pytest.mark.parametrize('corner_px,seed', [(5.0, 41), (5.0, 42), (0.0, 43)])
 def test_wandering_badly_published_attitude(corner_px, seed):
-    """1 deg of real wander, published 3 deg off: the attitude is dropped and the phi trend
-    drowns in the wander (std 30-80 % of a 5 px signal), but the chained b_z
-    cancels the real rotations, so 5 px is found within 5 % and 0 px is not flagged."""
+    """
+    1 deg of real wander, published 3 deg off.
+
+    The attitude is dropped and the phi trend drowns in the wander (std 30-80 % of a 5 px signal),
+    but the chained b_z cancels the real rotations, so 5 px is found within 5 % and 0 px is not
+    flagged.
+    """
     spec = FlightSpec(corner_px=corner_px, attitude_noise_deg=1.0, attitude_error_deg=3.0,
                       seed=seed, **dict(SMALL, frames=17))   # 6-7 pairs
     flight, events = run_in_memory(spec)
@@ -206,9 +223,12 @@ def test_wandering_badly_published_attitude(corner_px, seed):
 
 @pytest.mark.slow
 def test_lens_of_r5_only_keeps_the_trends_together():
-    """A 15 px corner made wholly of an r^5 term, which the kappa1 model lacks: the phi and b_z
-    trends still agree (so the Brighton disagreement is not explained by the lens shape) and
-    the corner comes out within 10 %."""
+    """
+    A 15 px corner made wholly of an r^5 term, which the kappa1 model lacks.
+
+    The phi and b_z trends still agree (so the Brighton disagreement is not explained by the lens
+    shape) and the corner comes out within 10 %.
+    """
     base = FlightSpec(seed=44, **dict(SMALL, frames=17))
     r_c = corner_radius_norm(base.width, base.height, base.K)
     spec = FlightSpec(seed=44, kappa1=0.0, kappa2=15.0 / base.focal_px / r_c**5,
@@ -233,9 +253,13 @@ def strips_and_last(events):
 
 @pytest.mark.slow
 def test_a_video_lawnmower_stays_at_the_video_rate_through_its_turns():
-    """The frames of a banked turn are refused (tilt); the next strip's first keyframe follows
-    the last one taken before the turn, not a keyframe the frame before. It used to switch
-    the whole flight to photo-rate SIFT (3000 keypoints, 4x the time per keyframe)."""
+    """
+    The frames of a banked turn are refused (tilt).
+
+    The next strip's first keyframe follows the last one taken before the turn, not a keyframe the
+    frame before. It used to switch the whole flight to photo-rate SIFT (3000 keypoints, 4x the
+    time per keyframe).
+    """
     spec = FlightSpec(corner_px=10.0, seed=31, strips=2, frames=16, turn_bank_deg=35.0,
                       **{k: v for k, v in SMALL.items() if k != 'frames'})
     pipes = []
@@ -249,9 +273,13 @@ def test_a_video_lawnmower_stays_at_the_video_rate_through_its_turns():
 @pytest.mark.slow
 @pytest.mark.parametrize('seed', [1, 2])
 def test_a_strip_at_the_target_overlap_with_gps_noise_stays_one_strip(seed):
-    """12 photos at exactly the 70 % target overlap, 1 m of GPS noise: a frame skipped at a
-    predicted 0.71 used to leave the next one below min_overlap and split the strip (4 strips,
-    no b_z fit, flag down). The skipped frame is kept and taken when it is nearer the target."""
+    """
+    12 photos at exactly the 70 % target overlap, 1 m of GPS noise.
+
+    A frame skipped at a predicted 0.71 used to leave the next one below min_overlap and split the
+    strip (4 strips, no b_z fit, flag down). The skipped frame is kept and taken when it is nearer
+    the target.
+    """
     spec = FlightSpec(frames=12, seed=seed, **REALISTIC)
     pipes = []
     flight, events = run_in_memory(spec, pipes=pipes)
@@ -263,9 +291,12 @@ def test_a_strip_at_the_target_overlap_with_gps_noise_stays_one_strip(seed):
 
 @pytest.mark.slow
 def test_a_pose_origin_at_the_camera_loses_no_frame():
-    """Poses relative to the first camera (z = 0 there, as VIO starts): the height above
-    ground comes from the first pair's images (H = B / b_x), so no frame is rejected and the
-    keyframes are those of the same flight with poses above the ground."""
+    """
+    Poses relative to the first camera (z = 0 there, as VIO starts).
+
+    The height above ground comes from the first pair's images (H = B / b_x), so no frame is
+    rejected and the keyframes are those of the same flight with poses above the ground.
+    """
     spec = FlightSpec(corner_px=8.0, seed=2, pose_origin='first_camera', **SMALL)
     flight, events = run_in_memory(spec)
     _, reference = run_in_memory(FlightSpec(corner_px=8.0, seed=2, **SMALL))
@@ -278,8 +309,12 @@ def test_a_pose_origin_at_the_camera_loses_no_frame():
 @pytest.mark.slow
 @pytest.mark.parametrize('pitch_deg,roll_deg', [(12.0, 0.0), (8.0, 8.0)])
 def test_a_tilted_fixed_wing_strip_is_estimated(pitch_deg, roll_deg):
-    """Nose 12 deg up (or 8 deg up and rolling +-8 deg): within the 15 deg gate, and the linear
-    trends hold on the tilted pairs (the b_z tilt nuisance takes the steady pitch)."""
+    """
+    Nose 12 deg up (or 8 deg up and rolling +-8 deg).
+
+    Within the 15 deg gate, and the linear trends hold on the tilted pairs (the b_z tilt nuisance
+    takes the steady pitch).
+    """
     spec = FlightSpec(corner_px=8.0, seed=3, pitch_deg=pitch_deg, roll_amplitude_deg=roll_deg,
                       **SMALL)
     flight, events = run_in_memory(spec)
@@ -291,9 +326,12 @@ def test_a_tilted_fixed_wing_strip_is_estimated(pitch_deg, roll_deg):
 
 @pytest.mark.slow
 def test_positions_without_an_attitude_rest_on_the_images():
-    """A compact camera with GPS and no attitude, nose 12 deg up: no frame is refused on a
-    tilt it cannot know, the phi reference is the straight-flight assumption, and kappa1 is
-    found (the b_z trend and the image rotations carry it)."""
+    """
+    A compact camera with GPS and no attitude, nose 12 deg up.
+
+    No frame is refused on a tilt it cannot know, the phi reference is the straight-flight
+    assumption, and kappa1 is found (the b_z trend and the image rotations carry it).
+    """
     spec = FlightSpec(corner_px=8.0, seed=3, pitch_deg=12.0, **SMALL)
     flight, events = run_in_memory(spec, attitude_known=False)
     assert reasons(events) == []
@@ -305,8 +343,11 @@ def test_positions_without_an_attitude_rest_on_the_images():
 
 @pytest.mark.slow
 def test_a_yaw_jump_of_the_published_attitude_does_not_end_the_strip():
-    """The autopilot's heading jumps 20 deg for two seconds (a senseFly 'Heading' is the GPS
-    track): the pose says the camera turned, the images say it did not, the strip goes on."""
+    """
+    The autopilot's heading jumps 20 deg for two seconds (a senseFly 'Heading' is the GPS track).
+
+    The pose says the camera turned, the images say it did not, the strip goes on.
+    """
     from scipy.spatial.transform import Rotation
 
     jump = Rotation.from_euler('z', 20.0, degrees=True).as_matrix()
@@ -324,10 +365,13 @@ def test_a_yaw_jump_of_the_published_attitude_does_not_end_the_strip():
 @pytest.mark.slow
 @pytest.mark.parametrize('corner_after_px', [None, 15.0])
 def test_a_lens_change_is_found_where_it_happened(corner_after_px):
-    """10 px, then a knock to 15 px at frame 26 of 50: one change, placed in the pair holding
-    it or the next one (so the new window keeps no image of the old lens), found within 6
-    keyframes, and the estimate after it is of the new lens alone.
-    The same flight without the knock raises no alarm."""
+    """
+    10 px, then a knock to 15 px at frame 26 of 50.
+
+    One change, placed in the pair holding it or the next one (so the new window keeps no image of
+    the old lens), found within 6 keyframes, and the estimate after it is of the new lens alone.
+    The same flight without the knock raises no alarm.
+    """
     change = {} if corner_after_px is None else dict(change_at_frame=26,
                                                      corner_px_after=corner_after_px)
     spec = FlightSpec(**{**SMALL, 'frames': 50}, corner_px=10.0, seed=5, **change)

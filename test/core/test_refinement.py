@@ -12,14 +12,17 @@ TRUTH = np.array([0.004, -0.006, 0.01, -0.008, 0.02])  # by, bz, phi, omega, kap
 
 
 def exact(ro, bx=0.3) -> bool:
-    """The orientation is the true one: angles, and the base up to the model scale (b_x is
-    the median x-parallax, not the true 0.3)."""
+    """
+    Tell whether the orientation is the true one.
+
+    Angles, and the base up to the model scale (b_x is the median x-parallax, not the true 0.3).
+    """
     scaled = np.concatenate([ro.params[:2] * bx / ro.bx, ro.params[2:]])
     return bool(np.allclose(scaled, TRUTH, atol=TOL['orientation_exact']))
 
 
 def distorted_pair(kappa1, seed=0, bx=0.3):
-    """An exact pair whose points went through a lens of ``kappa1`` (paper convention)."""
+    """Make an exact pair whose points went through a lens of ``kappa1`` (paper convention)."""
     left, right = project_pair(random_ground(np.random.default_rng(seed), 400, bx), bx, TRUTH)
     return PairData(1, 0, 1, distort_points(left, kappa1), distort_points(right, kappa1),
                     np.arange(400), np.arange(400), None)

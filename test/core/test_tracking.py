@@ -34,8 +34,12 @@ def assert_tracked(error_px, median_px=TOL['klt_median_px'], max_px=TOL['klt_max
 
 @pytest.mark.parametrize('shift_px', [(3.3, -1.7), (-120.4, 95.25), (-121.0, 95.0)])
 def test_a_shifted_image_is_tracked_to_the_shift(frame, shift_px):
-    """A shift far beyond the LK pyramid's reach (a third of the image) is predicted by phase
-    correlation; every kept point lands on start + shift."""
+    """
+    Track a shift far beyond the LK pyramid's reach to start + shift.
+
+    A shift far beyond the LK pyramid's reach (a third of the image) is predicted by phase
+    correlation; every kept point lands on start + shift.
+    """
     before, after = moved(frame, np.array([[1.0, 0, shift_px[0]], [0, 1, shift_px[1]]]))
     tracker = KltTracker(max_features=400)
     first = tracker.extract(before)
@@ -46,8 +50,12 @@ def test_a_shifted_image_is_tracked_to_the_shift(frame, shift_px):
 
 
 def test_a_rotated_image_is_tracked_to_the_rotation(frame):
-    """1 deg about the optical axis: the translating LK window loses about 0.05 px per degree
-    of roll between two keyframes (photos, which swing more, are matched by SIFT)."""
+    """
+    1 deg about the optical axis.
+
+    The translating LK window loses about 0.05 px per degree of roll between two keyframes (photos,
+    which swing more, are matched by SIFT).
+    """
     rotation = cv2.getRotationMatrix2D((185.0, 125.0), 1.0, 1.0)  # about the centre
     before, after = moved(frame, rotation)
     tracker = KltTracker(max_features=400)
@@ -61,8 +69,12 @@ def test_a_rotated_image_is_tracked_to_the_rotation(frame):
 
 
 def test_tracks_keep_their_index_through_three_keyframes(small_flight):
-    """The 3-fold tie points of the scale transfer: points of keyframe 2 tracked from 1 and on
-    into 3, and new corners fill the budget where the tracks left."""
+    """
+    The 3-fold tie points of the scale transfer.
+
+    Points of keyframe 2 tracked from 1 and on into 3, and new corners fill the budget where the
+    tracks left.
+    """
     frames = [g for _, g in small_flight.images()]
     tracker = KltTracker(max_features=500)
     a = tracker.extract(frames[0])
@@ -93,9 +105,13 @@ def test_a_textureless_frame_gives_no_corners():
 
 
 def test_a_pitched_strip_is_tracked_and_the_pair_before_predicts_the_next(monkeypatch):
-    """Nose 12 deg up: the image motion varies by 70 px across the frame, which a single
-    shift does not predict. The strip's first pair is predicted by an ORB homography; after
-    it, the motion of the pair before (scaled by the time steps) predicts the next."""
+    """
+    Nose 12 deg up.
+
+    The image motion varies by 70 px across the frame, which a single shift does not predict. The
+    strip's first pair is predicted by an ORB homography; after it, the motion of the pair before
+    (scaled by the time steps) predicts the next.
+    """
     spec = FlightSpec(corner_px=8.0, seed=3, pitch_deg=12.0, **SMALL)
     frames = list(Flight(spec).images())
     tracker = KltTracker(max_features=800)

@@ -16,7 +16,7 @@ pytestmark = pytest.mark.slow  # end to end: a CLI subprocess or a replay each
 
 
 def run_cli(*args):
-    """The real command in a subprocess: exit code and stderr (checks there is no traceback)."""
+    """Run the real command in a subprocess: exit code and stderr (checks for no traceback)."""
     proc = subprocess.run([sys.executable, '-m', 'radist_ros', *args], capture_output=True,
                           text=True, timeout=300)
     assert 'Traceback' not in proc.stderr
@@ -34,8 +34,12 @@ def test_missing_bag(tmp_path):
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_truncated_bag_keeps_what_came_before(tmp_path, small_flight, storage):
-    """A recording cut off at 80 %: one line and exit 1, yet the estimate from the first part
-    is written (summary marked partial, table, report)."""
+    """
+    A recording cut off at 80 %.
+
+    One line and exit 1, yet the estimate from the first part is written (summary marked partial,
+    table, report).
+    """
     bag = write_flight_bag(small_flight, tmp_path / 'bag', storage)
     db = next(bag.glob('*.mcap' if storage == 'mcap' else '*.db3'))
     data = db.read_bytes()
@@ -142,8 +146,11 @@ def test_all_poses_nan_gives_one_line_error(tmp_path, small_flight):
 
 
 def test_only_tilted_frames_gives_one_line_error(tmp_path, small_flight):
-    """An oblique camera (5 deg beyond the tilt gate throughout): every frame rejected as tilt,
-    the reason on one line, the summary and report still written."""
+    """
+    An oblique camera (5 deg beyond the tilt gate throughout).
+
+    Every frame rejected as tilt, the reason on one line, the summary and report still written.
+    """
     from scipy.spatial.transform import Rotation
 
     from radist_ros.core.params import make_params
@@ -211,8 +218,11 @@ def test_intrinsics_fall_back_to_parameters(tmp_path, small_flight):
 
 
 def test_what_is_not_a_bag_is_named(tmp_path):
-    """A folder of photos, an empty folder, a file of another kind: one line saying what the
-    path is, and for photos the command that makes a bag of them."""
+    """
+    A folder of photos, an empty folder, a file of another kind.
+
+    One line saying what the path is, and for photos the command that makes a bag of them.
+    """
     photos = tmp_path / 'images'
     photos.mkdir()
     (photos / 'IMG_0001.JPG').write_bytes(b'\xff\xd8 a photo')

@@ -1,5 +1,9 @@
-"""The corrected calibration a replay writes: each form loads back and undistorts as the
-estimate says (camera_info_manager YAML, OpenCV FileStorage, COLMAP cameras.txt)."""
+"""
+The corrected calibration a replay writes.
+
+Each form loads back and undistorts as the estimate says (camera_info_manager YAML, OpenCV
+FileStorage, COLMAP cameras.txt).
+"""
 
 import cv2
 import numpy as np
@@ -39,8 +43,12 @@ def grid_px(camera, n=15):
 
 
 def test_the_camera_info_yaml_undistorts_as_the_estimate_says():
-    """Distorted pixels through cv2.undistortPoints with the loaded K and D land where the
-    paper-convention kappa1 puts them, within the model fit over the image."""
+    """
+    Undistort with the loaded K and D as the paper-convention kappa1 says.
+
+    Distorted pixels through cv2.undistortPoints with the loaded K and D land where the
+    paper-convention kappa1 puts them, within the model fit over the image.
+    """
     camera = Camera(1280, 960, K)
     files = calibration_files(camera, estimate(KAPPA1, camera), 'nadir_cam')
     doc = yaml.safe_load(files['calibration.yaml'])

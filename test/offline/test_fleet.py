@@ -1,4 +1,5 @@
-"""Fleet scale: many bags on the local pool or a Dask cluster, resume, the fleet summary.
+"""
+Fleet scale: many bags on the local pool or a Dask cluster, resume, the fleet summary.
 
 Six simulated flights of two cameras over three days (camera A's lens drifts 3 px a day,
 camera B's holds still) are replayed on the local process pool and on a local Dask cluster
@@ -78,7 +79,7 @@ def test_a_dask_cluster_with_a_worker_killed_mid_run_gives_the_local_pools_resul
 
 
 def _attempt(job):
-    """A job of the engine tests: appends to its log, then returns, or kills its process."""
+    """Append to the job's log, then return, or kill the process (the engine tests' job)."""
     name, log = job
     with open(log, 'a') as f:
         f.write(f'{os.getpid()}\n')

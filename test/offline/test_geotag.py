@@ -1,5 +1,9 @@
-"""Geotagged photos: ENU and attitude against closed forms, tags of real JPEGs written by
-Pillow, the import into a real bag, and the Brighton Beach survey when its data is present."""
+"""
+Import of geotagged photos.
+
+ENU and attitude against closed forms, tags of real JPEGs written by Pillow, the import into a real
+bag, and the Brighton Beach survey when its data is present.
+"""
 
 import json
 import zlib
@@ -149,9 +153,12 @@ def test_import_folder_into_a_bag(tmp_path, capsys, monkeypatch):
 
 
 def test_focal_plane_resolution_follows_a_resize(tmp_path):
-    """FocalPlaneXResolution belongs to the frame the camera wrote (ExifImageWidth): a photo
-    resized to 90 % afterwards (as Seneca's 3600 px JPEGs of a 4000 px frame) has a focal of
-    90 % in pixels, not the full frame's."""
+    """
+    Scale FocalPlaneXResolution from the frame the camera wrote (ExifImageWidth).
+
+    A photo resized to 90 % afterwards (as Seneca's 3600 px JPEGs of a 4000 px frame) has a focal
+    of 90 % in pixels, not the full frame's.
+    """
     path = write_photo(tmp_path / 'IMG_0.JPG', 46.8, -91.9, 198.0, '2016:06:23 16:32:10')
     with Image.open(path) as image:
         exif = image.getexif()
@@ -168,8 +175,12 @@ def test_focal_plane_resolution_follows_a_resize(tmp_path):
 
 
 def test_photos_without_attitude_tags_import_with_the_attitude_unknown(tmp_path):
-    """A compact camera with GPS writes no attitude: the photos keep their positions and
-    their poses say the orientation is not measured (rotation variance -1)."""
+    """
+    A compact camera with GPS writes no attitude.
+
+    The photos keep their positions and their poses say the orientation is not measured (rotation
+    variance -1).
+    """
     folder = tmp_path / 'photos'
     folder.mkdir()
     for i in range(3):
@@ -192,8 +203,12 @@ def test_photos_without_attitude_tags_import_with_the_attitude_unknown(tmp_path)
 @pytest.mark.skipif(not (BRIGHTON / 'images').is_dir(),
                     reason='../shared/data/brighton_beach absent')
 def test_brighton_beach_survey(tmp_path):
-    """18 real photos: three strips, pincushion, corner correction within 2 sigma of the
-    COLMAP reference profile at 1600 px (-17.7 px at the corner in our sign)."""
+    """
+    18 real photos.
+
+    Three strips, pincushion, corner correction within 2 sigma of the COLMAP reference profile at
+    1600 px (-17.7 px at the corner in our sign).
+    """
     from radist_ros.core.conventions import polynomial_profile_px
 
     bag = tmp_path / 'brighton'

@@ -1,4 +1,5 @@
-"""Simulated strips written as real bags and replayed end to end through `radist replay`.
+"""
+Simulated strips written as real bags and replayed end to end through `radist replay`.
 
 One case per storage (rosbag2 mcap and sqlite3, ROS 1) and per transport (Image, CompressedImage);
 every encoding is covered by the fast message round trips of ``test/bags/test_messages.py``.
@@ -100,9 +101,12 @@ def test_bad_attitude_is_dropped_with_reason(tmp_path, small_flight):
 @pytest.mark.parametrize('pose_type', ['geometry_msgs/msg/PoseWithCovarianceStamped',
                                        'nav_msgs/msg/Odometry'])
 def test_replay_body_pose_types_with_the_px4_mount(tmp_path, small_flight, pose_type):
-    """base_link poses (FLU in ENU) with the README's PX4 nadir mount in the parameter file give
-    the same estimate as the camera-frame PoseStamped bag of the same flight."""
+    """
+    Give body poses with the PX4 mount the same estimate as camera-frame poses.
 
+    base_link poses (FLU in ENU) with the README's PX4 nadir mount in the parameter file give
+    the same estimate as the camera-frame PoseStamped bag of the same flight.
+    """
     from radist_ros.core.conventions import matrix_from_quaternion_xyzw
 
     mount = [0.70710678, -0.70710678, 0.0, 0.0]
@@ -137,8 +141,12 @@ def test_replay_body_pose_types_with_the_px4_mount(tmp_path, small_flight, pose_
 
 
 def test_a_lens_change_in_the_summary_report_and_estimate(tmp_path, capsys):
-    """A knock from 10 to 15 px at frame 26 of 50: the summary lists the change (seconds from
-    the start), the estimate and the truth are of the new lens, the report shows it."""
+    """
+    A knock from 10 to 15 px at frame 26 of 50.
+
+    The summary lists the change (seconds from the start), the estimate and the truth are of the
+    new lens, the report shows it.
+    """
     bag = tmp_path / 'knock'
     assert main(['simulate', '--out', str(bag), '--frames', '50', '--corner-px', '10',
                  '--change-at-frame', '26', '--corner-px-after', '15', '--seed', '5',
@@ -176,8 +184,11 @@ def test_ned_poses_give_the_enu_estimate(tmp_path, small_flight):
 
 
 def test_outputs_follow_the_umask(tmp_path):
-    """Replay outputs are written through temporary files: their mode is what the umask asks
-    (0644 under 022), not mkstemp's owner-only 0600."""
+    """
+    Replay outputs are written through temporary files.
+
+    Their mode is what the umask asks (0644 under 022), not mkstemp's owner-only 0600.
+    """
     import os
     import stat
 

@@ -1,5 +1,9 @@
-"""The replay's outputs beyond the summary: report.html in a real browser, results bags,
-several bags in parallel, a two-strip lawnmower with a banked turn."""
+"""
+The replay's outputs beyond the summary.
+
+Report.html in a real browser, results bags, several bags in parallel, a two-strip lawnmower with a
+banked turn.
+"""
 
 import json
 import re
@@ -28,7 +32,7 @@ CHROMIUM_FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic
 
 @pytest.fixture(scope='module')
 def replayed(tmp_path_factory):
-    """A small strip replayed with a results bag: (bag, output folder)."""
+    """Replay a small strip with a results bag: (bag, output folder)."""
     root = tmp_path_factory.mktemp('report')
     flight = Flight(FlightSpec(corner_px=8.0, seed=21, **SMALL))
     write_flight_bag(flight, root / 'flight')
@@ -124,7 +128,7 @@ def test_several_bags_in_parallel_one_bad(tmp_path, replayed, capsys):
 
 
 def _replay_stderr(bag, out, *extra, tty=False):
-    """stderr of a real ``radist replay``; on a pseudo-terminal when ``tty``."""
+    """Return the stderr of a real ``radist replay``; on a pseudo-terminal when ``tty``."""
     import os
     import pty
 
@@ -247,8 +251,12 @@ def test_lawnmower_turn_rejected_strips_combined(tmp_path, monkeypatch):
 
 
 def test_the_report_opens_with_the_verdict(replayed):
-    """Detected or not, kappa1 and the corner with their sigmas, why, and the truth, before
-    the tables and plots."""
+    """
+    Open the report with the verdict, the truth beside it.
+
+    Detected or not, kappa1 and the corner with their sigmas, why, and the truth, before
+    the tables and plots.
+    """
     root, flight = replayed
     html = (root / 'out' / 'report.html').read_text()
     summary = json.loads((root / 'out' / 'summary.json').read_text())

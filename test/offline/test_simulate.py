@@ -49,8 +49,12 @@ def test_low_contrast_texture():
 
 
 def test_a_lens_that_changes_at_a_frame():
-    """Frames before ``change_at_frame`` are imaged through the first lens, the rest through
-    the second; the truth gives both and where the change is."""
+    """
+    Image the frames before ``change_at_frame`` through the first lens, the rest the second.
+
+    Frames before ``change_at_frame`` are imaged through the first lens, the rest through
+    the second; the truth gives both and where the change is.
+    """
     plain = Flight(spec(corner_px=10.0))
     changed = Flight(spec(corner_px=10.0, change_at_frame=5, corner_px_after=15.0))
     rng_a, rng_b = np.random.default_rng(0), np.random.default_rng(0)

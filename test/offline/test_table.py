@@ -1,5 +1,8 @@
-"""kappa1 from a continuous relative orientation table: the paper's Table I -> Table II, and
-tables that are not right."""
+"""
+kappa1 from a continuous relative orientation table.
+
+The paper's Table I -> Table II, and tables that are not right.
+"""
 
 import json
 
@@ -66,9 +69,13 @@ def test_comments_are_skipped_and_names_kept(tmp_path):
 
 
 def test_corner_criterion_applies_only_with_the_pixel_geometry():
-    """A clean linear phi trend (0.02 rad per pair, far above the 0.2 deg straight-flight
+    """
+    Apply the corner criterion only with the pixel geometry.
+
+    A clean linear phi trend (0.02 rad per pair, far above the 0.2 deg straight-flight
     sigma) of a kappa1 whose corner shift is 1 px: detected without the corner criterion, not
-    with it (1 px < detect_min_corner_px)."""
+    with it (1 px < detect_min_corner_px).
+    """
     kappa1, b, n = 1e-4, 100.0, 9
     phi = -2 * b * kappa1 * np.arange(n)
     table = np.column_stack([b * np.arange(n), np.zeros(n), -b**2 * kappa1 * np.arange(n)**2,

@@ -1,4 +1,5 @@
-"""Plain `colcon build` at the repository root builds both packages (radist_msgs, radist_ros).
+"""
+Plain `colcon build` at the repository root builds both packages (radist_msgs, radist_ros).
 
 colcon stops crawling at a directory that is a package, so msg_defs/ under the root
 package.xml is only found through colcon_defaults.yaml. This builds a copy of the tracked files

@@ -1,5 +1,9 @@
-"""launch/monitor.launch.py: installed by setup.py, its arguments, and (where launch_ros is
-importable: a real Jazzy install, not the PyPI wheels this repository tests with) its node."""
+"""
+The launch file, launch/monitor.launch.py.
+
+Installed by setup.py, its arguments, and (where launch_ros is importable: a real Jazzy install,
+not the PyPI wheels this repository tests with) its node.
+"""
 
 import ast
 import importlib.util

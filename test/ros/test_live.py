@@ -1,5 +1,9 @@
-"""The live path between processes, as a user runs it: `radist monitor` and `radist play` (or a
-camera driver) in separate processes over Fast DDS, on a loaded CPU."""
+"""
+The live path between processes, as a user runs it.
+
+`radist monitor` and `radist play` (or a camera driver) in separate processes over Fast DDS, on a
+loaded CPU.
+"""
 
 import csv
 import os
@@ -37,10 +41,14 @@ def _radist(*args):
 
 
 def test_every_frame_of_a_full_size_strip_arrives_on_a_loaded_cpu(tmp_path):
-    """12 frames of 1280 x 960 mono8 at 1 Hz (the issue's case: 3-6 of 12 arrived best effort)
+    """
+    Receive every frame of a full-size strip on a loaded CPU.
+
+    12 frames of 1280 x 960 mono8 at 1 Hz (the issue's case: 3-6 of 12 arrived best effort)
     with both cores kept busy: every frame is received and every estimate is the replay's of
     the same keyframe (the replay may add one: at the end of a bag the last frame skipped for
-    its overlap becomes a keyframe, which a live stream cannot know)."""
+    its overlap becomes a keyframe, which a live stream cannot know).
+    """
     flight = Flight(FlightSpec(frames=FRAMES, frame_overlap=0.7, corner_px=15.0, seed=3))
     bag = write_flight_bag(flight, tmp_path / 'strip')
     replay_bag(bag, make_params({}), tmp_path / 'replay')

@@ -92,8 +92,12 @@ def wait_until(predicate, timeout_s=60.0):
 
 
 def play_and_settle(node, probe, bag, rate=3.0, frames=25, reliability='reliable'):
-    """Play the bag, wait until the worker has taken every frame and the probe holds the
-    node's latest estimate."""
+    """
+    Play the bag and wait until the probe holds the node's latest estimate.
+
+    Play the bag, wait until the worker has taken every frame and the probe holds the
+    node's latest estimate.
+    """
     play(probe.node, bag, rate=rate, wait_for_subscribers_s=5.0, reliability=reliability)
     assert wait_until(lambda: node._pipeline.frames_received >= frames and not node._images)
     time.sleep(0.5)  # the bag's trailing poses
@@ -345,8 +349,11 @@ def test_play_topic_filter_and_unknown_topic(bags):
 
 
 def test_best_effort_publishers_connect_and_a_forced_mismatch_is_named(bags):
-    """MAVROS-style best-effort poses and camera: the default (auto) subscriptions follow them;
-    forcing a reliable image subscription hears nothing and /diagnostics says why."""
+    """
+    MAVROS-style best-effort poses and camera: the default (auto) subscriptions follow them.
+
+    Forcing a reliable image subscription hears nothing and /diagnostics says why.
+    """
     path, truth = bags['raw15']
     with monitor_graph() as (node, probe):
         play_and_settle(node, probe, path, reliability='best_effort')
@@ -376,9 +383,13 @@ def test_counters_survive_a_parameter_change(bags):
 
 
 def test_frames_wait_for_the_first_camera_info():
-    """A frame ahead of the first CameraInfo waits for it (camera_info_wait_s) instead of being
+    """
+    Hold a frame ahead of the first CameraInfo instead of rejecting it.
+
+    A frame ahead of the first CameraInfo waits for it (camera_info_wait_s) instead of being
     rejected; without any CameraInfo it goes on to the pipeline once the wait is over (to be
-    rejected there as no_camera_info when its poses come)."""
+    rejected there as no_camera_info when its poses come).
+    """
     from sensor_msgs.msg import CameraInfo
 
     frame = Image(height=4, width=4, encoding='mono8', step=4, data=bytes(16))
@@ -404,8 +415,12 @@ def test_frames_wait_for_the_first_camera_info():
 
 
 def test_a_lens_change_in_flight_is_published(tmp_path):
-    """10 px, then 15 px from frame 26 of 50: /diagnostics counts the change and says WARN
-    with it, the estimates after it say since_change and are of the new lens."""
+    """
+    10 px, then 15 px from frame 26 of 50.
+
+    /diagnostics counts the change and says WARN with it, the estimates after it say since_change
+    and are of the new lens.
+    """
     from conftest import SMALL
 
     flight = Flight(FlightSpec(**{**SMALL, 'frames': 50}, corner_px=10.0, seed=5,
@@ -425,9 +440,12 @@ def test_a_lens_change_in_flight_is_published(tmp_path):
 
 
 def test_two_cameras_in_two_namespaces_are_told_apart(bags):
-    """Two monitors (/uav1 on the played camera, /uav2 on a silent one): each status on
-    /diagnostics carries its node's full name and its camera's frame id, and only /uav1 counts
-    frames."""
+    """
+    Two monitors (/uav1 on the played camera, /uav2 on a silent one).
+
+    Each status on /diagnostics carries its node's full name and its camera's frame id, and only
+    /uav1 counts frames.
+    """
     path, _ = bags['raw0']
 
     def remaps(ns, prefix):
