@@ -19,5 +19,6 @@ CHECKED = ('radist_ros', 'test', 'scripts', 'launch', 'setup.py')
 @pytest.mark.pep257
 def test_pep257(capsys):
     rc = ament_pep257.main(argv=[str(ROOT / p) for p in CHECKED])
-    found = [line for line in capsys.readouterr().out.splitlines() if ': D' in line]
+    report = capsys.readouterr()
+    found = [line for line in (report.out + report.err).splitlines() if ': D' in line]
     assert rc == 0, f'{len(found)} docstring style errors:\n' + '\n'.join(found)

@@ -14,9 +14,9 @@ import numpy as np
 
 from ..core.conventions import (
     matrix_from_quaternion_xyzw,
-    opencv_radial_from_kappa1,
     quaternion_xyzw_from_matrix,
 )
+from ..core.lens_models import Kappa, Then, from_camera_info, to_camera_info
 from ..core.records import Camera
 
 NS_PER_S = 1_000_000_000
@@ -235,22 +235,19 @@ def fill_relative_orientation_msg(msg, rec) -> None:
 
 def corrected_distortion(camera: Camera, estimate) -> list[float]:
     """
-    Return the distortion vector of the corrected calibration.
+    Return CameraInfo's ``d`` of the corrected calibration (5 plumb_bob or 8 rational values).
 
-    The distortion vector of the corrected calibration, for CameraInfo's ``d`` and the
-    calibration files (5 plumb_bob values, or 8 when the prior had the rational_polynomial's 8).
-
-    Without a calibration in CameraInfo, k1, k2, k3 of the OpenCV forward model are fitted over
-    the image to the estimate's kappa1 (one OpenCV term differs from the paper's model by
-    0.3 px at the corner of a 15 px lens, three agree to 0.05 px); with one, the estimate's
-    ``k1_opencv`` (fitted to the total kappa1) replaces its k1 and its other terms are kept.
+    The corrected lens is CameraInfo's calibration (plumb_bob or rational_polynomial, as
+    ``camera.D`` holds it) followed by the estimate's kappa1, which was estimated on the
+    points that calibration had corrected (without one: the estimate alone).
+    :func:`~radist_ros.core.lens_models.to_camera_info` fits it over the image: ``plumb_bob``
+    when its five coefficients stay within 0.05 px of it, else ``rational_polynomial``.
     """
-    if not camera.has_prior:
-        k1, k2, k3 = opencv_radial_from_kappa1(estimate.kappa1_total, camera.width,
-                                               camera.height, camera.K)
-        return [float(k1), float(k2), 0.0, 0.0, float(k3)]
-    d = [float(v) for v in np.asarray(camera.D, float)]
-    size = 8 if len(d) == 8 else 5
-    out = (d + [0.0] * size)[:size]
-    out[0] = float(estimate.k1_opencv)
-    return out
+    if camera.has_prior:
+        prior = from_camera_info('rational_polynomial' if len(camera.D) == 8 else 'plumb_bob',
+                                 camera.D)
+        model = Then(prior, Kappa(float(estimate.kappa1)))
+    else:
+        model = Kappa(float(estimate.kappa1_total))
+    _, d, _ = to_camera_info(model, camera.width, camera.height, camera.K)
+    return [float(v) for v in d]

@@ -175,23 +175,6 @@ def opencv_k1_from_kappa1(kappa1: float, width: int, height: int, K: np.ndarray,
     return float(np.sum(r_ideal**3 * (r_dist - r_ideal)) / np.sum(r_ideal**6))
 
 
-def opencv_radial_from_kappa1(kappa1: float, width: int, height: int, K: np.ndarray,
-                              grid: int = 41) -> np.ndarray:
-    """
-    Fit OpenCV's forward (k1, k2, k3) over the image to the paper's kappa1 model.
-
-    (k1, k2, k3) of the OpenCV forward model ``x_d = x_i (1 + k1 r^2 + k2 r^4 + k3 r^6)``
-    fitted over the image to the paper's model: what a calibration file carries, since one
-    OpenCV term differs from the paper's by up to 2 % of the corner distortion in shape
-    (0.3 px of 15 px); three terms agree to well under 0.05 px.
-    """
-    r_dist = _grid_radii_norm(width, height, K, grid)
-    r_ideal = r_dist * (1.0 + kappa1 * r_dist**2)
-    design = np.column_stack([r_ideal**3, r_ideal**5, r_ideal**7])
-    coefficients, *_ = np.linalg.lstsq(design, r_dist - r_ideal, rcond=None)
-    return coefficients
-
-
 def kappa1_from_opencv_k1(k1: float, width: int, height: int, K: np.ndarray,
                           grid: int = 41) -> float:
     """Fit the paper's correction model to an OpenCV/plumb_bob ``k1`` (inverse of the above)."""

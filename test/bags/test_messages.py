@@ -5,6 +5,7 @@ Every image encoding, stamps, intrinsics, poses and the results messages; malfor
 rejection key.
 """
 
+import cv2
 import numpy as np
 import pytest
 from conftest import TOL
@@ -12,6 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from radist_ros.bags import io as bagio
 from radist_ros.bags import messages
+from radist_ros.core import lens_models
 from radist_ros.core.conventions import camera_matrix, quaternion_xyzw_from_matrix
 from radist_ros.core.records import Camera, Estimate, PairRecord
 
@@ -168,10 +170,19 @@ def test_results_messages_carry_every_field():
     assert (msg.strip_id, msg.b_z, msg.kappa, msg.kappa1_applied) == (2, -0.02, -0.002, 0.03)
 
 
-def test_corrected_distortion_keeps_a_prior_but_k1():
-    prior = Camera(640, 480, K, np.array([0.1, 0.2, 0.3, 0.4, 0.5]))
-    est = type('E', (), {'k1_opencv': -0.03, 'kappa1_total': 0.03})
-    assert messages.corrected_distortion(prior, est) == [-0.03, 0.2, 0.3, 0.4, 0.5]
+def test_corrected_distortion_is_the_prior_then_the_estimate():
+    """The published D undistorts as CameraInfo's calibration followed by the estimate."""
+    prior_d = np.array([-0.05, 0.01, 1e-4, -2e-4, 0.001])
+    est = type('E', (), {'kappa1': 0.02, 'kappa1_total': 0.03})
+    d = messages.corrected_distortion(Camera(640, 480, K, prior_d), est)
+    grid = lens_models.image_grid_norm(640, 480, K, 15)
+    expected = lens_models.Kappa(0.02).undistort(
+        lens_models.from_camera_info('plumb_bob', prior_d).undistort(grid))
+    assert len(d) == 5
+    got = cv2.undistortPointsIter(grid.reshape(-1, 1, 2), np.eye(3), np.array(d), None, None,
+                                  (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14))
+    assert np.max(np.linalg.norm(got.reshape(-1, 2) - expected, axis=1)) * K[0, 0] < \
+        TOL['opencv_px']
     none = messages.corrected_distortion(Camera(640, 480, K), est)
     assert none[2:4] == [0.0, 0.0] and none[0] == pytest.approx(-0.03, rel=0.15)
 

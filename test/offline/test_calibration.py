@@ -18,6 +18,7 @@ from radist_ros.core.conventions import (
     norm_from_px,
     opencv_k1_from_kappa1,
 )
+from radist_ros.core.lens_models import Kappa, from_camera_info, image_grid_norm
 from radist_ros.core.records import Camera, Estimate
 from radist_ros.offline.calibration import calibration_files
 
@@ -80,14 +81,32 @@ def test_the_opencv_and_colmap_forms_carry_the_same_numbers():
                                                           D[4], 0, 0, 0], rel=1e-9)
 
 
-def test_a_prior_calibration_keeps_its_other_terms_and_rational_stays_rational():
-    prior = np.array([-0.02, 0.003, 1e-4, -2e-4, 0.001, 0.01, 0.0, 0.0])
+@pytest.mark.parametrize('prior', [
+    [-0.02, 0.003, 1e-4, -2e-4, 0.001, 0.01, 0.0, 0.0],  # a mild rational calibration
+    [-0.1, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0],  # wide angle: five terms fall short
+])
+def test_a_prior_calibration_then_the_estimate_is_what_the_files_say(prior):
+    """
+    Undistort with the written D as the CameraInfo calibration followed by the estimate.
+
+    The richest form needed: plumb_bob when its five terms stay within 0.05 px over the
+    image, else rational_polynomial (the wide-angle prior).
+    """
+    prior = np.array(prior)
     camera = Camera(1280, 960, K, prior)
     est = estimate(KAPPA1, camera)
     files = calibration_files(camera, est, 'cam')
     doc = yaml.safe_load(files['calibration.yaml'])
-    assert doc['distortion_model'] == 'rational_polynomial'
-    assert doc['distortion_coefficients']['data'] == pytest.approx([est.k1_opencv,
-                                                                    *prior[1:]])
+    D = np.array(doc['distortion_coefficients']['data'])
+    assert doc['distortion_model'] == ('rational_polynomial' if D.size == 8 else 'plumb_bob')
+    if prior[5] > 0.1:
+        assert doc['distortion_model'] == 'rational_polynomial'
+    grid = image_grid_norm(1280, 960, K, 15)
+    expected = Kappa(KAPPA1).undistort(from_camera_info('rational_polynomial', prior)
+                                       .undistort(grid))
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+    got = cv2.undistortPointsIter(grid.reshape(-1, 1, 2), np.eye(3), D, None, None,
+                                  criteria).reshape(-1, 2)
+    assert np.max(np.linalg.norm(got - expected, axis=1)) * K[0, 0] < TOL['opencv_px']
     line = files['colmap_cameras.txt'].strip().splitlines()[-1].split()
     assert line[1] == 'FULL_OPENCV' and len(line) == 4 + 12  # fx fy cx cy, 8 coefficients
