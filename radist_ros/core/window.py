@@ -94,9 +94,9 @@ def estimate_window(pairs: list[PairData], camera: Camera, params: Params,
 @dataclass(frozen=True)
 class RefinedEstimate:
     """
-    The self-calibrating adjustment of a window (:func:`~radist_ros.core.adjustment.
+    The self-calibrating adjustment of a window beside the linear estimate it started from.
 
-    adjust_window`) beside the linear estimate it started from.
+    The adjustment is :func:`~radist_ros.core.adjustment.adjust_window`.
 
     ``trusted``: converged, and kappa1 does not rest on a prior its residuals contradict
     (:func:`refine_window`); ``reason`` says why or why not. ``agrees``: within
