@@ -27,6 +27,7 @@
     straight_flight_sigma_deg: 0.2
     level_flight_sigma_rel: 0.01
     refine_adjustment: true
+    compare_models: false
     attitude_check_factor: 3.0
     model_error_rel: 0.01
     model_error_corner_px: 0.25

@@ -44,6 +44,7 @@ from scipy.spatial.transform import Rotation
 
 from .chaining import StripState
 from .conventions import phi_omega_kappa_from_rotation
+from .lens_models import Division, Hyperbolic, Kappa
 from .orientation import GROSS_ERROR_SIGMAS
 from .records import PairData
 
@@ -62,6 +63,10 @@ SCALE_GAUGE_SIGMA = 1e-3
 RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))
 CAMERA_PARAMS = 6  # rotation vector (rad) and centre (model units)
 FD_STEP = float(np.sqrt(np.finfo(float).eps))  # relative forward-difference step (scipy's)
+# the correction models the adjustment fits (radial, ideal from distorted: they map each
+# observation in closed form), with the number of coefficients each frees
+MODELS = {'kappa1': (Kappa, 1), 'kappa1+kappa2': (Kappa, 2), 'hyperbolic': (Hyperbolic, 2),
+          'division': (Division, 2)}
 
 
 @dataclass(frozen=True)
@@ -69,7 +74,11 @@ class AdjustmentResult:
     """
     kappa1 (paper convention, on top of the points as imaged) with its standard deviation.
 
-    With ``with_kappa2`` the model is ``x_ideal = x_dist (1 + kappa1 r^2 + kappa2 r^4)``.
+    ``model`` names the correction fitted (:data:`MODELS`); ``coefficients`` are its own, the
+    first of which is ``kappa1`` for the kappa models (for the others, their first term). The
+    default is the paper's model, ``x_ideal = x_dist (1 + kappa1 r^2)``. ``chi2`` is the
+    weighted sum of squares (observations and priors) of the final solve, which
+    :func:`compare_models` compares.
 
     ``rms_px`` is the reprojection RMS of the inliers; ``chi2_red`` the reduced chi-square
     with the observation sigma ``sigma_px`` (robust, from the first solve); ``phi_prior_rms``
@@ -79,7 +88,9 @@ class AdjustmentResult:
 
     kappa1: float
     kappa1_std: float
-    kappa2: float  # the r^4 term of the same correction model, 0 unless fitted
+    model: str
+    coefficients: tuple[float, ...]
+    chi2: float
     cameras: int
     tracks: int
     observations: int
@@ -89,6 +100,7 @@ class AdjustmentResult:
     phi_prior_rms: float
     height_prior_rms: float
     converged: bool
+    weight: np.ndarray  # per observation: 1 / sigma_px, 0 where trimmed
 
 
 @dataclass
@@ -201,18 +213,18 @@ class _Problem:
     """
     Unknowns and residuals of one window.
 
-    The layout of the parameter vector is ``[kappa1, kappa2?, per chain: (camera 1..n: rotvec,
+    The layout of the parameter vector is ``[model coefficients, per chain: (camera 1..n: rotvec,
     centre), (line a, c)]``. The tie points are not unknowns: every evaluation places them
     (:func:`_intersect_rays`).
     """
 
     def __init__(self, pairs: list[PairData], focal_px: float, phi_sigma_rad: float,
-                 use_pose_phi: bool, height_sigma_rel: float, with_kappa2: bool,
+                 use_pose_phi: bool, height_sigma_rel: float, model: str,
                  max_tracks: int):
         self.focal_px, self.phi_sigma, self.height_sigma = focal_px, phi_sigma_rad, \
             height_sigma_rel
         self.use_pose_phi = use_pose_phi
-        self.n_dist = 2 if with_kappa2 else 1
+        self.model_class, self.n_dist = MODELS[model]
         self.chains = _chains(pairs)
         self.cam_offset, self.line_offset = [], []   # per chain: first free camera parameter
         cams, tracks, obs = [], [], []
@@ -266,9 +278,9 @@ class _Problem:
         """
         Which parameter each residual depends on, in the order residuals() returns them.
 
-        An observation on kappa1 (and kappa2) and every camera that sees its track (they place its
-        point); a phi prior on its two cameras' rotations; a height prior on its camera's centre
-        and its chain's line; the scale gauge on the second camera's centre.
+        An observation on the model's coefficients and every camera that sees its track (they
+        place its point); a phi prior on its two cameras' rotations; a height prior on its
+        camera's centre and its chain's line; the scale gauge on the second camera's centre.
         """
         rows, cols = [], []
         n_obs = len(self.obs)
@@ -381,8 +393,7 @@ class _Problem:
     def residuals(self, x: np.ndarray) -> np.ndarray:
         rotations, centres = self.poses(x)
         r2 = np.sum(self.obs**2, axis=1)
-        kappa2 = x[1] if self.n_dist == 2 else 0.0
-        factor = 1.0 + x[0] * r2 + kappa2 * r2**2
+        factor, stretch = self.model_class(*x[:self.n_dist]).scale(r2)
         ideal = self.obs * factor[:, None]
         points = _intersect_rays(rotations, centres, self.cams, self.track, ideal,
                                  self.n_tracks)
@@ -397,7 +408,6 @@ class _Problem:
         radial_dir = self.obs / np.maximum(np.sqrt(r2), 1e-12)[:, None]
         radial = np.sum(error * radial_dir, axis=1)
         tangential = error - radial[:, None] * radial_dir
-        stretch = 1.0 + 3.0 * x[0] * r2 + 5.0 * kappa2 * r2**2
         error = radial[:, None] * radial_dir / stretch[:, None] + tangential / factor[:, None]
         reprojection = (error * (self.focal_px * self.weight)[:, None]).ravel()
         priors = []
@@ -437,8 +447,9 @@ def _column_groups(structure: csr_matrix) -> list[np.ndarray]:
 
 def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
                   phi_sigma_rad: float, use_pose_phi: bool, height_sigma_rel: float,
-                  robust_scale_px: float = 1.0, with_kappa2: bool = False,
-                  max_tracks: int = MAX_TRACKS) -> AdjustmentResult | None:
+                  robust_scale_px: float = 1.0, model: str = 'kappa1',
+                  max_tracks: int = MAX_TRACKS,
+                  weight: np.ndarray | None = None) -> AdjustmentResult | None:
     """
     Adjust the window's keyframes, tie points and kappa1 (see the module docstring).
 
@@ -451,14 +462,25 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
     weight the observations by it, trimming again once. The priors keep their stated
     sigmas; their RMS residuals are reported, and a prior the residuals contradict is the
     caller's to judge (:func:`radist_ros.core.window.refine_window`).
+
+    ``model`` is the correction fitted (:data:`MODELS`), started from ``kappa1_initial`` as
+    its first coefficient (the kappa models; the others' first terms are kappa1 or -kappa1 to
+    first order). ``weight`` (1 / sigma_px per observation, 0 = trimmed, as
+    :attr:`AdjustmentResult.weight` returns them) skips the robust solve and the trimming:
+    the final solve alone, on those observations, so that models compare on the same data.
     """
     problem = _Problem(pairs, focal_px, phi_sigma_rad, use_pose_phi, height_sigma_rel,
-                       with_kappa2, max_tracks)
+                       model, max_tracks)
     if problem.n_tracks < MIN_TRACKS:
         return None
-    x = problem.initial(kappa1_initial)
+    x = problem.initial(-kappa1_initial if problem.model_class is Division else kappa1_initial)
     n_obs = len(problem.obs)
-    for round_ in range(TRIM_ROUNDS + 1):
+    first_round = 0
+    if weight is not None:
+        problem.weight, first_round = np.asarray(weight, float), TRIM_ROUNDS
+        inlier = problem.weight > 0
+        sigma_px = float(1.0 / np.median(problem.weight[inlier]))
+    for round_ in range(first_round, TRIM_ROUNDS + 1):
         if round_ == 0:  # gross errors are still in: a robust loss
             result = least_squares(problem.residuals, x, jac=problem.jacobian, method='trf',
                                    tr_solver='exact',
@@ -493,9 +515,62 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
     chi2_red = 2.0 * result.cost / dof
     variance = float(np.linalg.pinv(result.jac.T @ result.jac)[0, 0]) * max(1.0, chi2_red)
     return AdjustmentResult(
-        kappa1=float(x[0]), kappa1_std=float(np.sqrt(max(variance, 0.0))),
-        kappa2=float(x[1]) if problem.n_dist == 2 else 0.0,
+        kappa1=float(x[0]), kappa1_std=float(np.sqrt(max(variance, 0.0))), model=model,
+        coefficients=tuple(float(v) for v in x[:problem.n_dist]),
+        chi2=2.0 * float(result.cost), weight=problem.weight.copy(),
         cameras=problem.n_cameras, tracks=problem.n_tracks, observations=used,
         rms_px=float(np.sqrt(np.mean(norm**2))), sigma_px=sigma_px, chi2_red=float(chi2_red),
         phi_prior_rms=prior_rms['phi'], height_prior_rms=prior_rms['height'],
         converged=bool(result.success))
+
+
+@dataclass(frozen=True)
+class ModelFit:
+    """
+    One correction model adjusted on a window: its coefficients and how well it fits.
+
+    ``rms_px`` is the reprojection RMS of the observations used, ``chi2`` the weighted sum of
+    squares (observations and priors, the same observations and sigmas for every model),
+    ``bic`` the Bayesian information criterion ``chi2 + k ln N`` (k coefficients, N the
+    observations' coordinates), ``corner_px`` the correction ``r_ideal - r_dist`` at the
+    image corner (px, + = barrel).
+    """
+
+    model: str
+    coefficients: tuple[float, ...]
+    rms_px: float
+    chi2: float
+    bic: float
+    corner_px: float
+
+
+def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float,
+                   phi_sigma_rad: float, use_pose_phi: bool, height_sigma_rel: float,
+                   corner_radius_norm: float, robust_scale_px: float = 1.0,
+                   models: tuple[str, ...] = tuple(MODELS)) -> tuple[list[ModelFit], str]:
+    """
+    Adjust the window with every model of ``models``; return the fits and the chosen one.
+
+    The paper's model is adjusted first, with its robust solve and trimming; every model is
+    then solved on its observations with its sigma (the ``weight`` of :func:`adjust_window`),
+    so their chi-squares compare. The choice is the smallest BIC: a model with more
+    coefficients wins only when it lowers chi-square by more than ln N per coefficient, not
+    whenever its residual is smaller (it always is, by a little). ``([], '')`` when the window
+    holds too few tracks.
+    """
+    common = dict(focal_px=focal_px, kappa1_initial=kappa1_initial,
+                  phi_sigma_rad=phi_sigma_rad, use_pose_phi=use_pose_phi,
+                  height_sigma_rel=height_sigma_rel, robust_scale_px=robust_scale_px)
+    base = adjust_window(pairs, **common)
+    if base is None:
+        return [], ''
+    fits = []
+    for name in models:
+        result = adjust_window(pairs, model=name, weight=base.weight, **common)
+        n_residuals = 2 * result.observations  # the priors add a few dozen: ln N the same
+        k = MODELS[name][1]
+        factor, _ = MODELS[name][0](*result.coefficients).scale(np.array(corner_radius_norm**2))
+        fits.append(ModelFit(name, result.coefficients, result.rms_px, result.chi2,
+                             result.chi2 + k * np.log(max(n_residuals, 2)),
+                             float((factor - 1.0) * corner_radius_norm * focal_px)))
+    return fits, min(fits, key=lambda f: f.bic).model

@@ -236,8 +236,12 @@ class Kappa(_Model):
     forward = False
 
     def _closed(self, dist):
-        r2 = _r2(dist)
-        return dist * (1 + self.kappa1 * r2 + self.kappa2 * r2**2)[:, None]
+        return dist * self.scale(_r2(dist))[0][:, None]
+
+    def scale(self, r2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``r_i / r_d`` and ``d r_i / d r_d`` at distorted squared radii ``r2``."""
+        return (1 + self.kappa1 * r2 + self.kappa2 * r2**2,
+                1 + 3 * self.kappa1 * r2 + 5 * self.kappa2 * r2**2)
 
     @staticmethod
     def _design(dist, ideal):
@@ -256,8 +260,12 @@ class Division(_Model):
     forward = False
 
     def _closed(self, dist):
-        r2 = _r2(dist)
-        return dist / (1 + self.l1 * r2 + self.l2 * r2**2)[:, None]
+        return dist * self.scale(_r2(dist))[0][:, None]
+
+    def scale(self, r2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``r_i / r_d`` and ``d r_i / d r_d`` at distorted squared radii ``r2``."""
+        denominator = 1 + self.l1 * r2 + self.l2 * r2**2
+        return 1 / denominator, (1 - self.l1 * r2 - 3 * self.l2 * r2**2) / denominator**2
 
     @staticmethod
     def _design(dist, ideal):
@@ -277,8 +285,12 @@ class Hyperbolic(_Model):
     forward = False
 
     def _closed(self, dist):
-        r2 = _r2(dist)
-        return dist * np.exp(self.k1 * r2 + self.k2 * r2**2)[:, None]
+        return dist * self.scale(_r2(dist))[0][:, None]
+
+    def scale(self, r2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``r_i / r_d`` and ``d r_i / d r_d`` at distorted squared radii ``r2``."""
+        factor = np.exp(self.k1 * r2 + self.k2 * r2**2)
+        return factor, factor * (1 + 2 * self.k1 * r2 + 4 * self.k2 * r2**2)
 
     @staticmethod
     def _design(dist, ideal):

@@ -89,6 +89,9 @@ SPECS: dict[str, ParamSpec] = {
                                         'height above ground, 1 sigma.', 1e-5, 1.0),
     'refine_adjustment': ParamSpec(True, 'After a replay, adjust the whole flight (poses, tie '
                                    'points, kappa1) as a cross-check of the linear trends.'),
+    'compare_models': ParamSpec(False, 'After a replay, adjust the longest strip (up to 9 '
+                                'keyframes) with every correction model (kappa1, kappa1+kappa2, '
+                                'hyperbolic, division) and choose one by BIC; seconds per bag.'),
     'attitude_check_factor': ParamSpec(3.0, 'Drop the attitude when image and pose rotations '
                                        'differ by more than this many stated sigmas.', 1.0, 100.0),
     'model_error_rel': ParamSpec(0.01, 'Type-B uncertainty added to kappa1_std, as a fraction '

@@ -11,8 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .adjustment import adjust_window
-from .conventions import corner_distortion_px, kappa1_from_corner_px, opencv_k1_from_kappa1
+from .adjustment import ModelFit, adjust_window, compare_models
+from .conventions import (
+    corner_distortion_px,
+    corner_radius_norm,
+    kappa1_from_corner_px,
+    opencv_k1_from_kappa1,
+)
 from .estimation import AttitudeDecision, decide_attitude_reference, detection_test, fit_trends
 from .params import Params
 from .records import Camera, Estimate, PairData
@@ -21,6 +26,7 @@ from .refinement import refine
 # the adjustment's unknowns grow with the keyframes and its finite-difference Jacobian with
 # their square: a flight is adjusted over its longest strips up to this many keyframes
 MAX_ADJUSTED_KEYFRAMES = 40
+COMPARED_KEYFRAMES = 9  # the model comparison's window: the longest strip, at most this long
 # a prior whose RMS residual exceeds this many of its sigmas is contradicted by the images
 PRIOR_RMS_LIMIT = 3.0
 # the refined and linear estimates disagree beyond this many combined sigmas
@@ -145,6 +151,31 @@ def adjustment_pairs(pairs: list[PairData], max_keyframes: int = MAX_ADJUSTED_KE
     return [p for p in pairs if p.strip_id in chosen]
 
 
+def _prior_sigmas(params: Params, attitude: AttitudeDecision) -> tuple[float, float]:
+    """Return the phi reference's sigma per pair (rad) and the level flight's (of height)."""
+    phi_sigma = np.radians(np.sqrt(2.0) * params.attitude_accuracy_deg if attitude.used
+                           else params.straight_flight_sigma_deg)
+    return float(phi_sigma), params.level_flight_sigma_rel
+
+
+def compare_window(pairs: list[PairData], camera: Camera, params: Params, linear: Estimate,
+                   attitude: AttitudeDecision) -> tuple[list[ModelFit], str]:
+    """
+    Compare the correction models on the longest strip of ``pairs`` (BIC).
+
+    At most :data:`COMPARED_KEYFRAMES` keyframes, with the priors of :func:`refine_window`;
+    see :func:`~radist_ros.core.adjustment.compare_models`.
+    """
+    phi_sigma, height_sigma = _prior_sigmas(params, attitude)
+    window = adjustment_pairs(pairs, COMPARED_KEYFRAMES)
+    longest = max({p.strip_id for p in window},
+                  key=lambda s: sum(p.strip_id == s for p in window))
+    return compare_models([p for p in window if p.strip_id == longest], camera.K[0, 0],
+                          linear.kappa1, phi_sigma, attitude.used, height_sigma,
+                          corner_radius_norm(camera.width, camera.height, camera.K),
+                          params.robust_scale_px)
+
+
 def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear: Estimate,
                   attitude: AttitudeDecision) -> RefinedEstimate | None:
     """
@@ -161,9 +192,7 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
     tie points determine it (fixed-wing strips) and the larger of the two sigmas is kept.
     """
     p, cam = params, camera
-    phi_sigma = np.radians(np.sqrt(2.0) * p.attitude_accuracy_deg if attitude.used
-                           else p.straight_flight_sigma_deg)
-    height_sigma = p.level_flight_sigma_rel
+    phi_sigma, height_sigma = _prior_sigmas(params, attitude)
     started = time.perf_counter()
 
     def adjust(phi_sigma_rad, height_sigma_rel):

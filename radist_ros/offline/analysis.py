@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..core.adjustment import ModelFit
 from ..core.chaining import chain, scale_transfer
 from ..core.conventions import (
     corner_distortion_px,
@@ -33,7 +34,13 @@ from ..core.records import (
     Rejection,
 )
 from ..core.refinement import orient_pair
-from ..core.window import RefinedEstimate, adjustment_pairs, estimate_window, refine_window
+from ..core.window import (
+    RefinedEstimate,
+    adjustment_pairs,
+    compare_window,
+    estimate_window,
+    refine_window,
+)
 
 SKIPPED = 'skipped'  # status of a frame neither used nor rejected (overlap, or a lone strip start)
 KEYFRAME = 'keyframe'
@@ -175,6 +182,8 @@ class FlightAnalysis:
         self.pose_east_north: list[tuple[float, float]] = []
         self.lens_changes: list[LensChangeRecord] = []
         self._pairs: list[PairData] = []
+        self.model_fits: list[ModelFit] = []  # with compare_models, after combined_estimates
+        self.model_chosen = ''
 
     # -- fed during the run -------------------------------------------------------------------
     def keep_pair(self, pair: PairData) -> None:
@@ -252,6 +261,9 @@ class FlightAnalysis:
         if self.params.refine_adjustment:
             refined = refine_window(adjustment_pairs(pairs_now), camera, self.params,
                                     estimate, flight.attitude)
+        if self.params.compare_models:
+            self.model_fits, self.model_chosen = compare_window(pairs_now, camera, self.params,
+                                                                estimate, flight.attitude)
         return per_strip, estimate, refined
 
     def report_data(self, title: str, summary: dict, truth_kappa1: float | None,

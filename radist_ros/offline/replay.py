@@ -18,6 +18,7 @@ import os
 import shutil
 import tempfile
 import time
+from dataclasses import asdict
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -204,6 +205,9 @@ class Replay:
             'strip_estimates': self.strip_estimates,
             'flight_estimate': self.flight_estimate.as_dict() if self.flight_estimate else None,
             'refined_estimate': self.refined.as_dict() if self.refined else None,
+            'model_comparison': {'chosen': self.analysis.model_chosen,
+                                 'fits': [asdict(f) for f in self.analysis.model_fits]}
+            if self.analysis.model_fits else None,
             'lens_changes': [self._change_dict(c) for c in self.analysis.lens_changes],
             'rejected_frames': self._rejected_frames(),
             'conventions': CONVENTIONS,

@@ -281,6 +281,34 @@ def _table(summary: dict) -> str:
     return f'<table>{rows}</table>'
 
 
+def _model_table(summary: dict) -> str:
+    """
+    Render the model comparison as the hyperbolic paper's Table 1 has it, '' without one.
+
+    Per model: its coefficients, the reprojection RMS, BIC and its difference to the best,
+    and the correction at the corner (the profile's end); the chosen row in bold.
+    """
+    comparison = summary.get('model_comparison')
+    if not comparison:
+        return ''
+    best = min(f['bic'] for f in comparison['fits'])
+    rows = ''
+    for fit in comparison['fits']:
+        chosen = fit['model'] == comparison['chosen']
+        cells = [fit['model'], ', '.join(f'{c:.5g}' for c in fit['coefficients']),
+                 f'{fit["rms_px"]:.4f}', f'{fit["bic"]:.1f}', f'{fit["bic"] - best:+.1f}',
+                 f'{fit["corner_px"]:.2f}']
+        tag = 'th' if chosen else 'td'
+        rows += '<tr>' + ''.join(f'<{tag}>{html.escape(c)}</{tag}>' for c in cells) + '</tr>'
+    return ('<h2>Correction models</h2><p>The longest strip (at most 9 keyframes) adjusted '
+            'with each model on the same observations; the smallest BIC (chi-square + ln N '
+            'per coefficient) is chosen, in bold: '
+            f'<b>{html.escape(comparison["chosen"])}</b>. A difference below about 2 does not '
+            'tell two models apart.</p><table><tr><th>model</th><th>coefficients</th>'
+            '<th>RMS (px)</th><th>BIC</th><th>ΔBIC</th><th>corner (px, + = barrel)</th></tr>'
+            f'{rows}</table>')
+
+
 def _verdict(summary: dict) -> str:
     """
     Say the answer first: detected or not, kappa1 and the corner distortion, and why.
@@ -363,6 +391,7 @@ figure{{display:inline-block;margin:0.5em}}img{{max-width:100%}}.warn{{color:#b0
 {_verdict(data.summary)}
 <h2>Numbers</h2>
 {_table(data.summary)}
+{_model_table(data.summary)}
 <h2>Plots</h2>
 {figures}
 <h2>Conventions</h2><ul>{conventions}</ul>

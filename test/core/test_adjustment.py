@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from conftest import TOL
 
-from radist_ros.core.adjustment import _Problem, adjust_window
+from radist_ros.core.adjustment import _Problem, adjust_window, compare_models
 from radist_ros.core.chaining import scale_transfer
 from radist_ros.core.conventions import distort_points, rotation_from_phi_omega_kappa
+from radist_ros.core.lens_models import Kappa
 from radist_ros.core.records import PairData
 from radist_ros.core.refinement import orient_pair
 from radist_ros.core.window import adjustment_pairs
@@ -20,12 +21,13 @@ FOCAL_PX = 1000.0
 KAPPA1 = 0.03  # about 15 px at the corner of a 1280x960 image at f = 1000 px
 
 
-def strip_pairs(pitch_rad=0.0, noise_px=0.0, cameras=6, base=0.35, seed=0):
+def strip_pairs(pitch_rad=0.0, noise_px=0.0, cameras=6, base=0.35, seed=0, lens=None):
     """
     Orient the pairs of a straight, level strip seen through a kappa1 lens.
 
     Oriented pairs of a straight, level strip at height 1 over gently rough ground, seen
-    through a kappa1 lens (paper convention); every camera pitched by ``pitch_rad``.
+    through a kappa1 lens (paper convention), or ``lens`` (a
+    :mod:`~radist_ros.core.lens_models` model); every camera pitched by ``pitch_rad``.
     """
     rng = np.random.default_rng(seed)
     n = 6000
@@ -37,7 +39,7 @@ def strip_pairs(pitch_rad=0.0, noise_px=0.0, cameras=6, base=0.35, seed=0):
         local = (ground - [j * base, 0.0, 0.0]) @ rotation  # R^T (X - C)
         ideal = local[:, :2] / -local[:, 2:3]
         seen = (np.abs(ideal[:, 0]) < 0.58) & (np.abs(ideal[:, 1]) < 0.44)
-        distorted = distort_points(ideal[seen], KAPPA1)
+        distorted = lens.distort(ideal[seen]) if lens else distort_points(ideal[seen], KAPPA1)
         distorted += rng.normal(0.0, noise_px / FOCAL_PX, distorted.shape)
         frames.append(dict(zip(np.flatnonzero(seen), distorted)))
     pairs = []
@@ -94,8 +96,8 @@ def test_the_priors_carry_part_of_kappa1_on_a_nadir_strip():
 
 def test_track_selection_keeps_the_three_fold_points_first():
     pairs = strip_pairs()
-    full = _Problem(pairs, FOCAL_PX, 1e-3, False, 0.01, False, max_tracks=10**6)
-    capped = _Problem(pairs, FOCAL_PX, 1e-3, False, 0.01, False, max_tracks=2000)
+    full = _Problem(pairs, FOCAL_PX, 1e-3, False, 0.01, 'kappa1', max_tracks=10**6)
+    capped = _Problem(pairs, FOCAL_PX, 1e-3, False, 0.01, 'kappa1', max_tracks=2000)
     long_full = np.sum(np.bincount(full.track) > 2)
     assert capped.n_tracks == 2000 and long_full < 2000 < full.n_tracks
     assert np.sum(np.bincount(capped.track) > 2) == long_full
@@ -134,10 +136,41 @@ def test_the_grouped_jacobian_is_the_dense_forward_difference():
     from scipy.optimize._numdiff import approx_derivative
 
     problem = _Problem(strip_pairs(noise_px=0.3, cameras=10), FOCAL_PX, 1e-3, False, 1e-3,
-                       False, 1500)
+                       'kappa1', 1500)
     x = problem.initial(KAPPA1) + 1e-4 * np.random.default_rng(1).standard_normal(
         problem.n_params)
     dense = approx_derivative(problem.residuals, x, method='2-point')
     grouped = problem.jacobian(x)
     assert len(problem._groups) < 0.7 * problem.n_params
     assert np.abs(grouped - dense).max() <= TOL['grouped_jacobian_rel'] * np.abs(dense).max()
+
+
+CORNER_NORM = float(np.hypot(0.58, 0.44))  # the strip's image corner
+
+
+def _profile_px(fit):
+    """Return the fitted correction ``r_ideal - r_dist`` (px) from the centre to the corner."""
+    from radist_ros.core.adjustment import MODELS
+
+    r = np.linspace(0.0, CORNER_NORM, 50)
+    return (MODELS[fit.model][0](*fit.coefficients).scale(r**2)[0] - 1.0) * r * FOCAL_PX
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('lens,chosen', [
+    (Kappa(KAPPA1), {'kappa1'}),  # the extra terms do not pay their ln N
+    (Kappa(0.06, -0.06), {'kappa1+kappa2', 'hyperbolic', 'division'}),  # moustache
+])
+def test_the_model_comparison_frees_a_second_term_only_when_the_lens_needs_it(lens, chosen):
+    pairs = strip_pairs(noise_px=0.3, cameras=8, lens=lens)
+    fits, best = compare_models(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01,
+                                CORNER_NORM)
+    assert [f.model for f in fits] == ['kappa1', 'kappa1+kappa2', 'hyperbolic', 'division']
+    assert best in chosen
+    by_name = {f.model: f for f in fits}
+    r = np.linspace(0.0, CORNER_NORM, 50)
+    truth = (lens.scale(r**2)[0] - 1.0) * r * FOCAL_PX
+    assert np.max(np.abs(_profile_px(by_name[best]) - truth)) < 0.3  # px over the image
+    assert by_name['kappa1+kappa2'].chi2 <= by_name['kappa1'].chi2 + 1e-6  # nested: no worse
+    if best != 'kappa1':
+        assert by_name['kappa1'].bic - by_name[best].bic > 100  # the one-term model fails

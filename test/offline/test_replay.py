@@ -86,6 +86,32 @@ def test_distortion_free_strip_is_not_detected(tmp_path):
     assert not flight['test_passed'] and abs(flight['corner_distortion_px']) < 1.0
 
 
+def test_the_model_comparison_is_in_the_summary_and_the_report(tmp_path, small_flight):
+    """
+    Compare the correction models after the flight when ``compare_models`` is set.
+
+    The small strip's lens is the paper's kappa1 alone: the comparison keeps it (BIC), and
+    the report shows the table.
+    """
+    write_flight_bag(small_flight, tmp_path / 'bag')
+    params = tmp_path / 'models.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    compare_models: true\n')
+    assert main(['replay', str(tmp_path / 'bag'), '--params', str(params), '--out',
+                 str(tmp_path / 'out'), '--quiet']) == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    comparison = summary['model_comparison']
+    assert [f['model'] for f in comparison['fits']] == ['kappa1', 'kappa1+kappa2',
+                                                        'hyperbolic', 'division']
+    assert comparison['chosen'] == 'kappa1'
+    corner = {f['model']: f['corner_px'] for f in comparison['fits']}
+    assert corner['kappa1'] == pytest.approx(8.0, abs=0.5)  # the strip's 8 px lens
+    html = (tmp_path / 'out' / 'report.html').read_text()
+    assert '<h2>Correction models</h2>' in html and '<th>kappa1</th>' in html
+    plain = tmp_path / 'plain'
+    assert main(['replay', str(tmp_path / 'bag'), '--out', str(plain), '--quiet']) == 0
+    assert json.loads((plain / 'summary.json').read_text())['model_comparison'] is None
+
+
 def test_bad_attitude_is_dropped_with_reason(tmp_path, small_flight):
     spec = FlightSpec(corner_px=8.0, seed=6, attitude_error_deg=3.0, attitude_noise_deg=0.05,
                       width=640, height=480, focal_px=550.0, frames=13)
