@@ -65,6 +65,7 @@ bench: $(STAMP)
 	$(BIN)/python scripts/bench_real.py
 	$(BIN)/python scripts/bench_change.py
 	$(BIN)/python scripts/bench_vs_colmap.py
+	$(BIN)/python scripts/bench_models.py
 
 clean:
 	rm -rf build out $(VENV)

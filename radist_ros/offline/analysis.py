@@ -10,6 +10,7 @@ after correction (Duan Fig. 8 and 9) and draws the radial profiles. It keeps eve
 :mod:`radist_ros.offline.report` renders the :class:`ReportData` it assembles.
 """
 
+import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -184,6 +185,7 @@ class FlightAnalysis:
         self._pairs: list[PairData] = []
         self.model_fits: list[ModelFit] = []  # with compare_models, after combined_estimates
         self.model_chosen = ''
+        self.model_seconds = 0.0
 
     # -- fed during the run -------------------------------------------------------------------
     def keep_pair(self, pair: PairData) -> None:
@@ -262,8 +264,10 @@ class FlightAnalysis:
             refined = refine_window(adjustment_pairs(pairs_now), camera, self.params,
                                     estimate, flight.attitude)
         if self.params.compare_models:
+            started = time.perf_counter()
             self.model_fits, self.model_chosen = compare_window(pairs_now, camera, self.params,
                                                                 estimate, flight.attitude)
+            self.model_seconds = time.perf_counter() - started
         return per_strip, estimate, refined
 
     def report_data(self, title: str, summary: dict, truth_kappa1: float | None,

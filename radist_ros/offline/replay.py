@@ -206,7 +206,8 @@ class Replay:
             'flight_estimate': self.flight_estimate.as_dict() if self.flight_estimate else None,
             'refined_estimate': self.refined.as_dict() if self.refined else None,
             'model_comparison': {'chosen': self.analysis.model_chosen,
-                                 'fits': [asdict(f) for f in self.analysis.model_fits]}
+                                 'fits': [asdict(f) for f in self.analysis.model_fits],
+                                 'seconds': self.analysis.model_seconds}
             if self.analysis.model_fits else None,
             'lens_changes': [self._change_dict(c) for c in self.analysis.lens_changes],
             'rejected_frames': self._rejected_frames(),
