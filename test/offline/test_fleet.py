@@ -10,6 +10,7 @@ same. A job that kills its own worker is retried once and then reported, on both
 import json
 import os
 import signal
+import time
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -65,7 +66,10 @@ def test_a_dask_cluster_with_a_worker_killed_mid_run_gives_the_local_pools_resul
         def kill_a_busy_worker(entry):
             if killed:
                 return
-            busy = [w for w, keys in client.processing().items() if keys]
+            deadline = time.monotonic() + 10.0  # the next task reaches a worker within ms
+            while not (busy := [w for w, keys in client.processing().items() if keys]):
+                assert time.monotonic() < deadline, 'no worker took the next bag'
+                time.sleep(0.01)
             pids = client.run(os.getpid)
             os.kill(pids[busy[0]], signal.SIGKILL)
             killed.append(pids[busy[0]])
