@@ -228,15 +228,24 @@ class Rational(_Model):
 
 
 @dataclass(frozen=True)
-class Kappa(_Model):
-    """The paper's correction model, Duan eq. (2) (inverse, r of the distorted point)."""
+class _InverseRadial(_Model):
+    """An inverse radial model: ``x_i = x_d s(r_d)``, ``s`` and its derivative by :meth:`scale`."""
 
-    kappa1: float = 0.0
-    kappa2: float = 0.0
     forward = False
 
     def _closed(self, dist):
         return dist * self.scale(_r2(dist))[0][:, None]
+
+    def scale(self, r2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Kappa(_InverseRadial):
+    """The paper's correction model, Duan eq. (2) (inverse, r of the distorted point)."""
+
+    kappa1: float = 0.0
+    kappa2: float = 0.0
 
     def scale(self, r2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return ``r_i / r_d`` and ``d r_i / d r_d`` at distorted squared radii ``r2``."""
@@ -252,15 +261,11 @@ class Kappa(_Model):
 
 
 @dataclass(frozen=True)
-class Division(_Model):
+class Division(_InverseRadial):
     """Fitzgibbon's division model (``l2 = 0``), Wang et al.'s with two (inverse, r distorted)."""
 
     l1: float = 0.0
     l2: float = 0.0
-    forward = False
-
-    def _closed(self, dist):
-        return dist * self.scale(_r2(dist))[0][:, None]
 
     def scale(self, r2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return ``r_i / r_d`` and ``d r_i / d r_d`` at distorted squared radii ``r2``."""
@@ -277,15 +282,11 @@ class Division(_Model):
 
 
 @dataclass(frozen=True)
-class Hyperbolic(_Model):
+class Hyperbolic(_InverseRadial):
     """Ikokou & Smit's hyperbolic model, ``r_i = r_d exp(k1 r^2 + k2 r^4)`` (r distorted)."""
 
     k1: float = 0.0
     k2: float = 0.0
-    forward = False
-
-    def _closed(self, dist):
-        return dist * self.scale(_r2(dist))[0][:, None]
 
     def scale(self, r2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return ``r_i / r_d`` and ``d r_i / d r_d`` at distorted squared radii ``r2``."""
