@@ -80,7 +80,10 @@ NODE_SPECS: dict[str, ParamSpec] = {
                                   'for images; MAVROS publishes best effort).', choices=MODES),
     'camera_info_reliability': ParamSpec('auto', 'QoS reliability of the camera_info '
                                          'subscription (auto as for images).', choices=MODES),
-    'camera_info_wait_s': ParamSpec(2.0, 'Frames that arrive before the first CameraInfo wait '
+    # 10 s: on a loaded companion computer the camera_info subscription (it follows its
+    # publisher's QoS) matched more than 2 s after the image one, and the first frame was lost
+    # (test/ros/test_live.py); the held frames are bounded (HELD_FRAMES), not the wait
+    'camera_info_wait_s': ParamSpec(10.0, 'Frames that arrive before the first CameraInfo wait '
                                     'this long for it, then are rejected as no_camera_info (s).',
                                     0.0, 60.0),
     'queue_size': ParamSpec(2, 'Images waiting for the worker; the oldest is dropped when full.',
