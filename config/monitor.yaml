@@ -12,7 +12,7 @@
     max_pending_frames: 8
     feature_method: 'klt'
     max_features: 800
-    max_features_photo: 3000
+    max_features_photo: 16000
     contrast_clip: 3.0
     feature_scale: 0.0
     ratio_test: 0.8
@@ -27,6 +27,8 @@
     straight_flight_sigma_deg: 0.2
     level_flight_sigma_rel: 0.01
     refine_adjustment: true
+    refine_model: auto
+    focal_sigma_rel: 0.0
     compare_models: false
     attitude_check_factor: 3.0
     model_error_rel: 0.01

@@ -183,9 +183,10 @@ def _print_summary(summary: dict, out: Path) -> None:
               f'{flight["kappa1_std"]:.2g} over {flight["pairs_in_window"]} pairs')
     refined = summary.get('refined_estimate')
     if refined:
-        print(f'cross-check, {refined["method"]}: kappa1 = {refined["kappa1"]:.6g} +- '
-              f'{refined["kappa1_std"]:.2g}, corner {refined["corner_distortion_px"]:.2f} px over '
-              f'{refined["tracks"]} tie points; {refined["reason"]}, '
+        coefficients = ', '.join(f'{c:.6g}' for c in refined['coefficients'])
+        print(f'cross-check, {refined["method"]}: ({coefficients}), corner '
+              f'{refined["corner_distortion_px"]:.2f} +- {refined["corner_distortion_std_px"]:.2f}'
+              f' px over {refined["tracks"]} tie points; {refined["reason"]}, '
               f'{"agrees with" if refined["agrees"] else "disagrees with"} the trends')
     truth = summary.get('truth_kappa1')
     if truth is not None:

@@ -29,8 +29,7 @@ from radist_ros.offline.replay import replay_bag  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 WIDTH_PX = 1600
-CONFIGS = {'defaults (config/monitor.yaml)': ROOT / 'config' / 'monitor.yaml',
-           'config/survey_photos.yaml': ROOT / 'config' / 'survey_photos.yaml'}
+CONFIGS = {'defaults (config/monitor.yaml)': ROOT / 'config' / 'monitor.yaml'}
 
 
 def reference_profile(info: dict, radii_px: np.ndarray) -> np.ndarray:

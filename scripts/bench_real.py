@@ -37,7 +37,7 @@ from bench_accuracy import update_benchmarks_md  # noqa: E402
 from bench_common import machine  # noqa: E402
 
 from radist_ros.bags.io import BagError  # noqa: E402
-from radist_ros.core.adjustment import adjust_window  # noqa: E402
+from radist_ros.core.adjustment import MODELS, adjust_window  # noqa: E402
 from radist_ros.core.chaining import scale_transfer  # noqa: E402
 from radist_ros.core.conventions import (  # noqa: E402
     camera_matrix,
@@ -83,6 +83,19 @@ def reference_px(data: Path, radii_px: np.ndarray) -> np.ndarray:
     return polynomial_profile_px(k, radii_px, f)
 
 
+def judge(profile_px: np.ndarray, reference: np.ndarray, sigma_px: float
+          ) -> tuple[float, bool, bool]:
+    """
+    Compare an estimated profile with the reference (both px, centre to corner).
+
+    Return the profile RMS difference (px), whether the reference corner lies within 2 sigma,
+    and whether it lies within max(3 px, 15 %) (the real-flights issue's targets).
+    """
+    gap = abs(profile_px[-1] - reference[-1])
+    return (float(np.sqrt(np.mean((profile_px - reference)**2))), bool(gap <= 2 * sigma_px),
+            bool(gap <= max(3.0, 0.15 * abs(reference[-1]))))
+
+
 def run_strip(photos: list[Path], work: Path) -> tuple[dict, dict, float]:
     folder = work / 'photos'
     folder.mkdir()
@@ -117,9 +130,9 @@ def colmap_tie_points(result: dict, focal_px: float, linked: bool) -> tuple[floa
     """
     Adjust COLMAP's tie points of consecutive registered images: corner px and sigma.
 
-    The adjustment (straight-flight phi prior 10 deg, level flight 20 %: the images carry
-    kappa1) on COLMAP's tie points of consecutive registered images: corner px and sigma.
-    With ``linked`` false each pair's observations get keypoint ids of their own, so no
+    The adjustment (kappa1+kappa2; straight-flight phi prior 10 deg, level flight 20 %: the
+    images carry the lens) on COLMAP's tie points of consecutive registered images: corner px
+    and sigma. With ``linked`` false each pair's observations get keypoint ids of their own, so no
     track spans three images.
     """
     cx, cy = WIDTH_PX / 2, result['height_px'] / 2  # COLMAP: pixel corners at integers
@@ -140,10 +153,10 @@ def colmap_tie_points(result: dict, focal_px: float, linked: bool) -> tuple[floa
         if pairs and pairs[-1].stamp_right_ns == k:
             pair.scale = pairs[-1].scale * (scale_transfer(pairs[-1], pair) or 1.0)
         pairs.append(pair)
-    fit = adjust_window(pairs, focal_px, 0.0, np.radians(10.0), False, 0.2)
+    fit = adjust_window(pairs, focal_px, 0.0, np.radians(10.0), False, 0.2,
+                        model='kappa1+kappa2')
     K = camera_matrix(focal_px, focal_px, cx, cy)
-    r3f = corner_radius_norm(WIDTH_PX, result['height_px'], K)**3 * focal_px
-    return fit.kappa1 * r3f, fit.kappa1_std * r3f
+    return fit.corner_px(corner_radius_norm(WIDTH_PX, result['height_px'], K), focal_px)
 
 
 def main():
@@ -157,9 +170,10 @@ def main():
             '*.[jJ][pP][gG]')))
     lines = ['| strip | photos | published corner, px (+-1 sigma) | method | reference '
              'corner, px | profile RMS, px | within 2 sigma | within max(3 px, 15 %) | detected '
-             '| linear trends, px | adjustment, px | pycolmap single strip, px | keyframes / '
-             'pairs / strips | rejected | replay, s |',
-             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+             '| linear trends, px | adjustment, px (model; priors) | adjustment profile RMS, px | '
+             'adjustment within 2 sigma | adjustment within max(3 px, 15 %) | pycolmap single '
+             'strip, px | keyframes / pairs / strips | rejected | replay, s |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     ties = []
     for name, (data, photos) in panel.items():
         with tempfile.TemporaryDirectory() as tmp:
@@ -171,21 +185,26 @@ def main():
         est = s['flight_estimate'] or s['last_estimate']
         linear, refined = s['last_estimate'], s.get('refined_estimate')
         if est:
-            ours = radial_profile_px(est['kappa1'], radii, f)
+            rms, within, close = judge(radial_profile_px(est['kappa1'], radii, f), ref,
+                                       abs(est['corner_distortion_std_px']))
             sigma = abs(est['corner_distortion_std_px'])
-            rms = float(np.sqrt(np.mean((ours - ref)**2)))
             got = f'{est["corner_distortion_px"]:.1f} +- {sigma:.1f}'
-            gap = abs(est['corner_distortion_px'] - ref[-1])
-            within, close = gap <= 2 * sigma, gap <= max(3.0, 0.15 * abs(ref[-1]))
             detected, method = est['test_passed'], est['method']
         else:
             got, rms, within, close, detected, method = 'none', float('nan'), False, False, \
                 False, 'none'
         trends = (f'{linear["corner_distortion_px"]:.1f} +- '
                   f'{abs(linear["corner_distortion_std_px"]):.1f}' if linear else 'none')
-        adjusted = (f'{refined["corner_distortion_px"]:.1f} +- '
-                    f'{refined["corner_distortion_std_px"]:.1f} ({refined["reason"]})'
-                    if refined else 'too few tie points')
+        if refined:
+            correction = MODELS[refined['model']][0](*refined['coefficients'])
+            r_norm = radii / f
+            a_rms, a_within, a_close = judge((correction.scale(r_norm**2)[0] - 1.0) * radii,
+                                             ref, refined['corner_distortion_std_px'])
+            adjusted = (f'{refined["corner_distortion_px"]:.1f} +- '
+                        f'{refined["corner_distortion_std_px"]:.1f} ({refined["model"]}; '
+                        f'{refined["reason"]}) | {a_rms:.1f} | {a_within} | {a_close}')
+        else:
+            adjusted = 'too few tie points | | |'
         colmap, result = colmap_column(photos, f, ref[-1])
         if result.get('registered', 0) >= 3 and name.startswith('Seneca'):
             ties.append((name, result, f))
@@ -213,13 +232,16 @@ def main():
         'Target (real-flights issue): within max(3 px, 15 %) of the reference, the reference '
         'within 2 sigma, detected. `linear trends`: the running estimate at the last keyframe '
         '(Duan\'s phi and b_z trends); `adjustment`: the self-calibrating adjustment of all '
-        'pairs, with why it is or is not trusted; pycolmap: the same photos alone, RADIAL, '
-        'focal free from the EXIF value, principal point fixed (the tool a user would reach '
-        'for).',
+        'pairs (`refined_estimate`: the model `refine_model: auto` chose by BIC, the priors '
+        'as reweighted, and whether the corner rests on the phi prior), its profile compared '
+        'with the reference\'s from the centre to the corner; pycolmap: the same photos '
+        'alone, RADIAL, focal free from the EXIF value, principal point fixed (the tool a '
+        'user would reach for).',
         f'Machine: {machine()}.', '', *lines, '',
         'Tie points apart from the estimator: the adjustment run on COLMAP\'s tie points of '
         'the strip (from the pycolmap run above, consecutive registered images, our EXIF '
-        'focal; phi prior 10 deg, level flight 20 %: the images carry kappa1), with its '
+        'focal, kappa1+kappa2; phi prior 10 deg, level flight 20 %: the images carry the '
+        'lens), with its '
         'multi-view tracks and with the same observations split into two-view tracks.', '',
         *tie_lines, ''])
     update_benchmarks_md(section + '\n', 'real_panel')

@@ -20,6 +20,7 @@ import itertools
 import json
 import os
 import sys
+from collections import Counter
 from multiprocessing import Pool
 from pathlib import Path
 
@@ -73,6 +74,8 @@ def run_strip(case):
            'frames_rejected': dict(pipe.frames_rejected), 'keyframes': pipe.keyframes,
            'refined': refined.as_dict() if refined else None,
            'flight': {'kappa1': published.kappa1, 'kappa1_std': published.kappa1_std,
+                      'corner_distortion_px': published.corner_distortion_px,
+                      'corner_distortion_std_px': published.corner_distortion_std_px,
                       'method': published.method, 'detected': published.test_passed}
            if published else None}
     if est is None:
@@ -124,15 +127,18 @@ def refined_lines(results) -> list[str]:
     rows = [r for r in results if r['refined']]
     trusted = [r for r in rows if r['refined']['trusted']]
     seconds = np.median([r['refined']['seconds'] for r in rows])
+    models = Counter(r['refined']['model'] for r in rows)
     lines = [f'- Self-calibrating adjustment after the flight: {len(rows)} strips adjusted, '
-             f'{len(trusted)} trusted; median {seconds:.1f} s.']
+             f'{len(trusted)} trusted, models chosen {dict(models)}; median {seconds:.1f} s.']
     for name, pick in (('adjustment', lambda r: r['refined']),
                        ('published', lambda r: r['flight'])):
+        # corners, not kappa1: the adjustment may choose kappa1+kappa2 (refine_model auto)
         chosen = [(r, pick(r)) for r in results if pick(r) and r['corner_px'] >= 10]
-        err = [abs(e['kappa1'] - r['truth']) / r['truth'] for r, e in chosen]
-        z = [abs(pick(r)['kappa1'] - r['truth']) / pick(r)['kappa1_std'] for r in results
-             if pick(r)]
-        lines.append(f'  - {name}: >= 10 px median |error| {100 * np.median(err):.1f} %, '
+        err = [abs(e['corner_distortion_px'] - r['corner_px']) / r['corner_px']
+               for r, e in chosen]
+        z = [abs(pick(r)['corner_distortion_px'] - r['corner_px'])
+             / abs(pick(r)['corner_distortion_std_px']) for r in results if pick(r)]
+        lines.append(f'  - {name}: >= 10 px median |corner error| {100 * np.median(err):.1f} %, '
                      f'worst {100 * np.max(err):.1f} %; within 2 sigma {sum(v < 2 for v in z)} '
                      f'of {len(z)}')
     published = [r for r in results if r['flight']]

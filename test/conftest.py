@@ -33,6 +33,7 @@ TOL = {
     'mount_rel': 1e-6,          # body pose + mount == camera pose (kappa1)
     'geometry': 1e-9,           # closed forms and round trips in normalized units
     'orientation_exact': 1e-6,  # relative orientation of exact, distortion-free points
+    'orientation_noisy': 5e-4,  # the same with 0.2 px of noise on 800 points (scatter 1e-4)
     'eq9_rel': 0.05,            # phi' = -2 b kappa1, b_z = -b^2 kappa1 to first order
     'table2_rel': 5e-4,         # Duan Table II to four significant digits
     'bz_wander_rel': 0.01,      # the b_z fit over exact geometry with 1 deg of wander

@@ -125,13 +125,14 @@ def camera_info_msg(stamp_ns: int, width: int, height: int, K: np.ndarray,
 
 
 def pose_msg(stamp_ns: int, position_m: np.ndarray, map_from_optical: np.ndarray,
-             frame_id: str = 'map', attitude_known: bool | None = None):
+             frame_id: str = 'map', attitude_known: bool | None = None,
+             attitude_sigma_deg: float | None = None):
     """
     geometry_msgs/PoseStamped of the camera optical frame in ``frame_id``.
 
     With ``attitude_known`` given, a PoseWithCovarianceStamped whose rotation variances are -1 when
-    it is false (orientation not measured, :func:`~radist_ros.bags.messages.attitude_unknown`) and
-    whose covariance is otherwise zero (not stated).
+    it is false (orientation not measured, :func:`~radist_ros.bags.messages.attitude_unknown`),
+    else ``attitude_sigma_deg`` squared (rad^2) when given, else zero (not stated).
     """
     t = TYPESTORE.types
     q = quaternion_xyzw_from_matrix(map_from_optical)
@@ -145,6 +146,8 @@ def pose_msg(stamp_ns: int, position_m: np.ndarray, map_from_optical: np.ndarray
     covariance = np.zeros((6, 6))
     if not attitude_known:
         covariance[3:, 3:] = -np.eye(3)
+    elif attitude_sigma_deg is not None:
+        covariance[3:, 3:] = np.radians(attitude_sigma_deg)**2 * np.eye(3)
     return t[POSE_TYPES[1]](header=header_msg(stamp_ns, frame_id),
                             pose=t['geometry_msgs/msg/PoseWithCovariance'](
                                 pose=pose, covariance=covariance.reshape(-1)))

@@ -7,6 +7,7 @@ only (no ROS library is imported here); the one ROS 1 difference that matters (C
 grayscale (what the features use).
 """
 
+import math
 import re
 
 import cv2
@@ -173,22 +174,37 @@ def attitude_unknown(covariance) -> bool:
     return rotation_variance < 0 or rotation_variance >= UNKNOWN_ROTATION_VARIANCE
 
 
-def pose_from_msg(msg, msgtype: str) -> tuple[int, np.ndarray, np.ndarray, bool]:
+def attitude_sigma_deg(covariance) -> float | None:
     """
-    Read a pose message as (stamp_ns, position_m, quaternion_xyzw, attitude_known) in ENU.
+    Return the rotation sigma a 6x6 pose covariance states (deg), the largest of the three.
 
-    (stamp_ns, position_m, quaternion_xyzw, attitude_known) of PoseStamped,
-    PoseWithCovarianceStamped or Odometry (the pose of ``child_frame_id`` in
-    ``header.frame_id``), in ENU; ``attitude_known`` is false when the covariance says so
-    (:func:`attitude_unknown`). A pose in a NED frame (:func:`is_ned_frame`) is turned into
-    ENU (the body frame is left as it is: the mount parameters relate the camera to it).
+    None when it states none (zero rotation variances, as many drivers leave them).
     """
-    known = True
+    variances = np.diag(np.asarray(covariance, float).reshape(6, 6))[3:]
+    largest = float(np.max(variances))
+    return float(np.degrees(np.sqrt(largest))) if largest > 0 else None
+
+
+def pose_from_msg(msg, msgtype: str
+                  ) -> tuple[int, np.ndarray, np.ndarray, bool, float | None]:
+    """
+    Read a pose message in ENU.
+
+    (stamp_ns, position_m, quaternion_xyzw, attitude_known, attitude_sigma_deg) of
+    PoseStamped, PoseWithCovarianceStamped or Odometry (the pose of ``child_frame_id`` in
+    ``header.frame_id``), in ENU; ``attitude_known`` is false when the covariance says so
+    (:func:`attitude_unknown`), and ``attitude_sigma_deg`` is the rotation sigma it states
+    (:func:`attitude_sigma_deg`; None without one). A pose in a NED frame
+    (:func:`is_ned_frame`) is turned into ENU (the body frame is left as it is: the mount
+    parameters relate the camera to it).
+    """
+    known, sigma_deg = True, None
     if msgtype == POSE_TYPES[0]:
         pose = msg.pose
     elif msgtype in POSE_TYPES[1:]:
         pose = msg.pose.pose
         known = not attitude_unknown(msg.pose.covariance)
+        sigma_deg = attitude_sigma_deg(msg.pose.covariance) if known else None
     else:
         raise ValueError(f'not a pose type: {msgtype}')
     p, q = pose.position, pose.orientation
@@ -199,7 +215,7 @@ def pose_from_msg(msg, msgtype: str) -> tuple[int, np.ndarray, np.ndarray, bool]
         if np.all(np.isfinite(quaternion)) and np.linalg.norm(quaternion) > 0:
             quaternion = quaternion_xyzw_from_matrix(
                 ENU_FROM_NED @ matrix_from_quaternion_xyzw(quaternion))
-    return stamp_ns(msg.header), position, quaternion, known
+    return stamp_ns(msg.header), position, quaternion, known, sigma_deg
 
 
 def set_stamp(time_msg, stamp_ns_: int) -> None:
@@ -219,6 +235,34 @@ def fill_estimate_msg(msg, est) -> None:
     msg.frames_in_window, msg.pairs_in_window = est.frames_in_window, est.pairs_in_window
     msg.phi_slope, msg.p_value = est.phi_slope, est.p_value
     msg.trend_r2, msg.bz_agrees, msg.detected = est.trend_r2, est.bz_agrees, est.detected
+
+
+def fill_refined_msg(msg, refined, stamp_ns_: int, prior_kappa1: float,
+                     detected: bool) -> None:
+    """
+    radist_msgs/DistortionEstimate from a :class:`~radist_ros.core.window.RefinedEstimate`.
+
+    ``method`` is ``refined/<model>/<phi reference>``, ``attitude_reason`` says why it is or is
+    not trusted; ``kappa1`` is the model's first coefficient (with kappa2 beside it, read
+    ``corner_distortion_px``); the trends' fields are NaN; ``p_value`` tests the corner
+    against zero and ``detected`` is the caller's verdict on it.
+    """
+    nan = float('nan')
+    set_stamp(msg.header.stamp, stamp_ns_)
+    msg.kappa1, msg.kappa1_std = refined.kappa1, refined.kappa1_std
+    msg.kappa1_phi = msg.kappa1_phi_std = msg.kappa1_bz = msg.kappa1_bz_std = nan
+    msg.kappa1_total, msg.k1_opencv = prior_kappa1 + refined.kappa1, nan
+    msg.corner_distortion_px = refined.corner_distortion_px
+    msg.method, msg.attitude_reason = refined.method, refined.reason
+    msg.phi_slope = msg.trend_r2 = nan
+    msg.p_value = refined_p_value(refined)
+    msg.bz_agrees, msg.detected = True, detected
+
+
+def refined_p_value(refined) -> float:
+    """Two-sided p-value of the refined corner correction against zero (normal)."""
+    z = abs(refined.corner_distortion_px) / max(refined.corner_distortion_std_px, 1e-12)
+    return float(math.erfc(z / math.sqrt(2.0)))
 
 
 def fill_relative_orientation_msg(msg, rec) -> None:

@@ -101,6 +101,37 @@ class AdjustmentResult:
     height_prior_rms: float
     converged: bool
     weight: np.ndarray  # per observation: 1 / sigma_px, 0 where trimmed
+    # of the coefficients and, when it was adjusted, ln(focal), scaled as kappa1_std is
+    covariance: np.ndarray
+    focal_px: float  # as adjusted (the given one when fixed)
+
+    @property
+    def bic(self) -> float:
+        """Bayesian information criterion, ``chi2 + k ln N`` (N observation coordinates)."""
+        return self.chi2 + len(self.coefficients) * float(np.log(max(2 * self.observations, 2)))
+
+    def corner_px(self, radius_norm: float, focal_px: float) -> tuple[float, float]:
+        """
+        Return the correction at ``radius_norm`` and its sigma (px).
+
+        The correction ``r_ideal - r_dist`` (px, + = barrel) at the distorted radius
+        ``radius_norm`` and its standard deviation from the coefficients' covariance (the
+        coefficients of a two-term model correlate strongly: their corner is far better
+        determined than either).
+        """
+        model, n = MODELS[self.model][0], len(self.coefficients)
+        radius_px = radius_norm * focal_px  # the corner in pixels, whatever the focal
+
+        def corner(values):
+            focal = self.focal_px * (np.exp(values[n]) if len(values) > n else 1.0)
+            factor, _ = model(*values[:n]).scale(np.array((radius_px / focal)**2))
+            return float((factor - 1.0) * radius_px)
+
+        values = np.concatenate([self.coefficients, np.zeros(len(self.covariance) - n)])
+        value = corner(values)
+        gradient = np.array([(corner(values + step) - value) / step[i]
+                             for i, step in enumerate(np.eye(len(values)) * 1e-7)])
+        return value, float(np.sqrt(max(gradient @ self.covariance @ gradient, 0.0)))
 
 
 @dataclass
@@ -213,25 +244,28 @@ class _Problem:
     """
     Unknowns and residuals of one window.
 
-    The layout of the parameter vector is ``[model coefficients, per chain: (camera 1..n: rotvec,
-    centre), (line a, c)]``. The tie points are not unknowns: every evaluation places them
+    The layout of the parameter vector is ``[model coefficients, (focal: ln(f / focal_px)),
+    per chain: (camera 1..n: rotvec, centre), (line a, c)]``; the focal is an unknown only with
+    a ``focal_sigma_rel`` prior. The tie points are not unknowns: every evaluation places them
     (:func:`_intersect_rays`).
     """
 
     def __init__(self, pairs: list[PairData], focal_px: float, phi_sigma_rad: float,
                  use_pose_phi: bool, height_sigma_rel: float, model: str,
-                 max_tracks: int):
+                 max_tracks: int, focal_sigma_rel: float = 0.0):
         self.focal_px, self.phi_sigma, self.height_sigma = focal_px, phi_sigma_rad, \
             height_sigma_rel
         self.use_pose_phi = use_pose_phi
         self.model_class, self.n_dist = MODELS[model]
+        self.focal_sigma = focal_sigma_rel
+        self.n_intrinsic = self.n_dist + (1 if focal_sigma_rel > 0 else 0)
         self.chains = _chains(pairs)
         self.cam_offset, self.line_offset = [], []   # per chain: first free camera parameter
         cams, tracks, obs = [], [], []
         self.R0, self.C0 = [], []
         n_cam = 0
         n_track = 0
-        index = self.n_dist
+        index = self.n_intrinsic
         for chain, run in self.chains:
             c, t, xy = _tracks(run, n_cam)
             cams.append(c)
@@ -256,7 +290,7 @@ class _Problem:
         # which prior each prior residual belongs to, in the order residuals() appends them
         self.prior_group = np.concatenate([
             ['phi'] * (len(ch.stamps) - 1) + ['height'] * len(ch.stamps) + ['gauge']
-            for ch, _ in self.chains])
+            for ch, _ in self.chains] + [['focal'] * (self.n_intrinsic - self.n_dist)])
         self.first_cam = np.cumsum([0] + [len(ch.stamps) for ch, _ in self.chains])[:-1]
         structure = self._jacobian_structure()
         self._groups = _column_groups(structure)
@@ -288,7 +322,7 @@ class _Problem:
         for cam, track in zip(self.cams, self.track):
             track_cams[track].append(cam)
         cam_cols = [self._camera_columns(c) for c in range(self.n_cameras)]
-        track_cols = [np.concatenate([np.arange(self.n_dist)] + [cam_cols[c] for c in cams])
+        track_cols = [np.concatenate([np.arange(self.n_intrinsic)] + [cam_cols[c] for c in cams])
                       for cams in track_cams]
         for i, track in enumerate(self.track):
             for row in (2 * i, 2 * i + 1):
@@ -309,6 +343,10 @@ class _Problem:
                 row += 1
             rows.append(np.full(len(cam_cols[first + 1][3:4]), row))
             cols.append(cam_cols[first + 1][3:4])
+            row += 1
+        if self.n_intrinsic > self.n_dist:  # the focal's prior
+            rows.append(np.array([row]))
+            cols.append(np.array([self.n_dist]))
             row += 1
         rows, cols = np.concatenate(rows), np.concatenate(cols).astype(int)
         return csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(row, self.n_params))
@@ -392,9 +430,11 @@ class _Problem:
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         rotations, centres = self.poses(x)
-        r2 = np.sum(self.obs**2, axis=1)
+        focal_log = x[self.n_dist] if self.n_intrinsic > self.n_dist else 0.0
+        obs = self.obs * np.exp(-focal_log)  # normalized by the adjusted focal
+        r2 = np.sum(obs**2, axis=1)
         factor, stretch = self.model_class(*x[:self.n_dist]).scale(r2)
-        ideal = self.obs * factor[:, None]
+        ideal = obs * factor[:, None]
         points = _intersect_rays(rotations, centres, self.cams, self.track, ideal,
                                  self.n_tracks)
         local = np.einsum('nji,nj->ni', rotations[self.cams],
@@ -405,11 +445,12 @@ class _Problem:
         # frame, the residuals would shrink with kappa1 and pull it towards zero (-20 % on a
         # simulated strip with 0.3 px of noise)
         error = ideal - predicted
-        radial_dir = self.obs / np.maximum(np.sqrt(r2), 1e-12)[:, None]
+        radial_dir = obs / np.maximum(np.sqrt(r2), 1e-12)[:, None]
         radial = np.sum(error * radial_dir, axis=1)
         tangential = error - radial[:, None] * radial_dir
         error = radial[:, None] * radial_dir / stretch[:, None] + tangential / factor[:, None]
-        reprojection = (error * (self.focal_px * self.weight)[:, None]).ravel()
+        reprojection = (error * (self.focal_px * np.exp(focal_log) * self.weight)[:, None]
+                        ).ravel()
         priors = []
         for (chain, _), line_offset, first in zip(self.chains, self.line_offset,
                                                   self.first_cam):
@@ -425,6 +466,8 @@ class _Problem:
             along = centres[first:first + n, 0]
             priors.extend((heights - a - c * along) / self.height_sigma)
             priors.append((centres[first + 1, 0] - chain.centres[1][0]) / SCALE_GAUGE_SIGMA)
+        if self.n_intrinsic > self.n_dist:
+            priors.append(focal_log / self.focal_sigma)
         out = np.concatenate([reprojection, priors])
         self._last = (x.copy(), self.weight, out)
         return out
@@ -448,8 +491,8 @@ def _column_groups(structure: csr_matrix) -> list[np.ndarray]:
 def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
                   phi_sigma_rad: float, use_pose_phi: bool, height_sigma_rel: float,
                   robust_scale_px: float = 1.0, model: str = 'kappa1',
-                  max_tracks: int = MAX_TRACKS,
-                  weight: np.ndarray | None = None) -> AdjustmentResult | None:
+                  max_tracks: int = MAX_TRACKS, weight: np.ndarray | None = None,
+                  focal_sigma_rel: float = 0.0) -> AdjustmentResult | None:
     """
     Adjust the window's keyframes, tie points and kappa1 (see the module docstring).
 
@@ -468,9 +511,12 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
     first order). ``weight`` (1 / sigma_px per observation, 0 = trimmed, as
     :attr:`AdjustmentResult.weight` returns them) skips the robust solve and the trimming:
     the final solve alone, on those observations, so that models compare on the same data.
+    ``focal_sigma_rel`` > 0 adjusts the focal too, with a prior of that relative sigma about
+    ``focal_px`` (a focal from EXIF is good to a few per cent; on a tilted strip a 2 % error
+    moves the corner by 1-2 px, docs/benchmarks.md); 0 keeps it fixed.
     """
     problem = _Problem(pairs, focal_px, phi_sigma_rad, use_pose_phi, height_sigma_rel,
-                       model, max_tracks)
+                       model, max_tracks, focal_sigma_rel)
     if problem.n_tracks < MIN_TRACKS:
         return None
     x = problem.initial(-kappa1_initial if problem.model_class is Division else kappa1_initial)
@@ -513,7 +559,9 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
     dof = max(2 * used + len(result.fun) - 2 * n_obs - problem.n_params - 3 * problem.n_tracks,
               1)
     chi2_red = 2.0 * result.cost / dof
-    variance = float(np.linalg.pinv(result.jac.T @ result.jac)[0, 0]) * max(1.0, chi2_red)
+    n = problem.n_intrinsic
+    covariance = np.linalg.pinv(result.jac.T @ result.jac)[:n, :n] * max(1.0, chi2_red)
+    variance = float(covariance[0, 0])
     return AdjustmentResult(
         kappa1=float(x[0]), kappa1_std=float(np.sqrt(max(variance, 0.0))), model=model,
         coefficients=tuple(float(v) for v in x[:problem.n_dist]),
@@ -521,7 +569,9 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
         cameras=problem.n_cameras, tracks=problem.n_tracks, observations=used,
         rms_px=float(np.sqrt(np.mean(norm**2))), sigma_px=sigma_px, chi2_red=float(chi2_red),
         phi_prior_rms=prior_rms['phi'], height_prior_rms=prior_rms['height'],
-        converged=bool(result.success))
+        converged=bool(result.success), covariance=covariance,
+        focal_px=float(focal_px * np.exp(x[problem.n_dist]) if n > problem.n_dist
+                       else focal_px))
 
 
 @dataclass(frozen=True)
@@ -567,10 +617,6 @@ def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float
     fits = []
     for name in models:
         result = adjust_window(pairs, model=name, weight=base.weight, **common)
-        n_residuals = 2 * result.observations  # the priors add a few dozen: ln N the same
-        k = MODELS[name][1]
-        factor, _ = MODELS[name][0](*result.coefficients).scale(np.array(corner_radius_norm**2))
         fits.append(ModelFit(name, result.coefficients, result.rms_px, result.chi2,
-                             result.chi2 + k * np.log(max(n_residuals, 2)),
-                             float((factor - 1.0) * corner_radius_norm * focal_px)))
+                             result.bic, result.corner_px(corner_radius_norm, focal_px)[0]))
     return fits, min(fits, key=lambda f: f.bic).model

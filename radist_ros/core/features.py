@@ -17,6 +17,15 @@ import cv2
 import numpy as np
 
 RNG_SEED = 12345
+# photos seconds apart are detected at full resolution up to this width (px): at 0.35 of a
+# 1600 px NIR survey photo, SIFT kept 70-180 epipolar inliers per pair; at full resolution
+# with 16000 keypoints, 1200-1700 (scripts/bench_real.py, docs/benchmarks.md)
+PHOTO_DETECTION_WIDTH_PX = 1600
+# ... when they are this far apart (s): full-resolution SIFT takes about 0.9 s per 1600 px
+# photo on one core, too long for frames a second apart on a companion computer, which keep
+# the detection scale with this budget
+FULL_RESOLUTION_INTERVAL_S = 2.0
+FAST_PHOTO_FEATURES = 3000
 # an image giving fewer keypoints than this fraction of the budget is faint: CLAHE, again
 FAINT_FRACTION = 0.5
 
@@ -83,15 +92,22 @@ class FeatureMatcher:
             self._detector = cv2.AKAZE_create(threshold=1e-4)
             self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
 
-    def use_photo_regime(self, max_features: int) -> None:
+    def use_photo_regime(self, max_features: int, width_px: int, interval_s: float) -> None:
         """
         Describe photos taken seconds apart.
 
-        ``max_features`` keypoints per image, and every image contrast-normalised (survey fields
-        are faint in places), not only faint ones.
+        Photos ``interval_s`` apart or more (:data:`FULL_RESOLUTION_INTERVAL_S`) get
+        ``max_features`` keypoints, detected at full resolution (images ``width_px`` wide;
+        wider ones at :data:`PHOTO_DETECTION_WIDTH_PX`); closer ones keep the detection scale
+        with :data:`FAST_PHOTO_FEATURES`. Every image is contrast-normalised (survey fields are
+        faint in places), not only faint ones.
         """
-        self.max_features = max_features
         self.normalise_always = True
+        if interval_s >= FULL_RESOLUTION_INTERVAL_S:
+            self.max_features = max_features
+            self.scale = min(1.0, PHOTO_DETECTION_WIDTH_PX / width_px)
+        else:
+            self.max_features = FAST_PHOTO_FEATURES
         if self.method == 'sift':
             self._detector.setNFeatures(max_features)
         elif self.method == 'orb':

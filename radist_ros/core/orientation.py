@@ -8,13 +8,21 @@ rotated about the principal point so that the baseline runs along +x. The left c
 solved.
 """
 
+import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
-from .conventions import rotation_about_z, rotation_from_phi_omega_kappa
+from .conventions import (
+    phi_omega_kappa_from_rotation,
+    rotation_about_z,
+    rotation_from_phi_omega_kappa,
+)
 from .records import RelativeOrientation
 
 GROSS_ERROR_SIGMAS = 5.0
+# photogrammetric (x right, y up, looking along -z) <-> OpenCV (x right, y down, along +z)
+PHOTO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
+ESSENTIAL_THRESHOLD_PX = 2.0  # RANSAC bound of the essential-matrix start
 
 
 def mad_sigma(values: np.ndarray) -> float:
@@ -118,6 +126,51 @@ def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
                                inliers=int(inliers.sum()), residual_rms_px=rms,
                                phi_std_rad=float(stds[2]), bz_std=float(stds[1]),
                                converged=bool(result.success))
+
+
+def essential_geometry(left: np.ndarray, right: np.ndarray, focal_px: float
+                       ) -> tuple[np.ndarray, np.ndarray] | None:
+    """
+    Return the right camera's rotation and unit base from the essential matrix.
+
+    ``(R, b)`` in the left camera's photogrammetric frame (R maps the right camera's rays into
+    it, b points from the left camera to the right one), from OpenCV's five-point RANSAC and
+    ``recoverPose`` on photogrammetric points; None when it cannot be found. Unlike the
+    median parallax it does not mistake a rotation for a base.
+    """
+    _check_pairs(left, right)
+    if left.shape[0] < 5:
+        return None
+    flip = PHOTO_TO_OPENCV[:2, :2]
+    left_cv, right_cv = left @ flip, right @ flip
+    essential, mask = cv2.findEssentialMat(left_cv, right_cv, np.eye(3), cv2.RANSAC, 0.999,
+                                           ESSENTIAL_THRESHOLD_PX / focal_px)
+    if essential is None or essential.shape != (3, 3):
+        return None
+    _, rotation_cv, t_cv, _ = cv2.recoverPose(essential, left_cv, right_cv, np.eye(3),
+                                              mask=mask)
+    # x_right = R_cv x_left + t in OpenCV frames; here R = P R_cv^T P and B = -R P t
+    rotation = PHOTO_TO_OPENCV @ rotation_cv.T @ PHOTO_TO_OPENCV
+    return rotation, -rotation @ PHOTO_TO_OPENCV @ t_cv.ravel()
+
+
+def essential_start(left: np.ndarray, right: np.ndarray, bx: float, focal_px: float
+                    ) -> np.ndarray | None:
+    """
+    Return a start (by, bz, phi, omega, kappa) for a pair whose rotation is large.
+
+    The start is read off the essential matrix (:func:`essential_geometry`), the base scaled
+    to ``bx``; None when it cannot be found. The zero start (vertical photography) reaches the
+    right solution from a few degrees, but a fixed wing's photos differ by 10-20 deg (Seneca
+    strip B: from zero, one pair converged to a false minimum with b_z = 8.8 b_x and 4.3 px
+    RMS; from this start, 0.43 px).
+    """
+    geometry = essential_geometry(left, right, focal_px)
+    if geometry is None or abs(geometry[1][0]) < 1e-9:
+        return None
+    rotation, base = geometry
+    base = base * bx / base[0]
+    return np.array([base[1], base[2], *phi_omega_kappa_from_rotation(rotation)])
 
 
 def triangulate_depths(left: np.ndarray, right: np.ndarray, ro: RelativeOrientation

@@ -51,10 +51,13 @@ SPECS: dict[str, ParamSpec] = {
                                 'descriptors (sift, orb, akaze). At photo rate klt uses sift.',
                                 choices=('klt', 'sift', 'orb', 'akaze')),
     'max_features': ParamSpec(800, 'Keypoints per keyframe.', 100, 20000),
-    'max_features_photo': ParamSpec(3000, 'Keypoints per keyframe once frames come at photo '
+    'max_features_photo': ParamSpec(16000, 'Keypoints per keyframe once frames come at photo '
                                     'rate (two frames in a row both keyframes: 60-70 % '
-                                    'overlap, seconds apart), where fewer fall in the shared '
-                                    'area and there is time for more.', 100, 20000),
+                                    'overlap) 2 s apart or more, detected at full resolution '
+                                    'up to 1600 px wide: fewer fall in the shared area, the '
+                                    'corners carry kappa1, and there is time for more '
+                                    '(frames closer in time: 3000 at feature_scale).', 100,
+                                    20000),
     'contrast_clip': ParamSpec(3.0, 'CLAHE clip limit (0 = off) for a faint image, one giving '
                                'under half its keypoint budget: detected again after '
                                'contrast normalisation (low-texture fields).', 0.0, 40.0),
@@ -88,7 +91,16 @@ SPECS: dict[str, ParamSpec] = {
                                         'allowed in the adjustment, as a fraction of the '
                                         'height above ground, 1 sigma.', 1e-5, 1.0),
     'refine_adjustment': ParamSpec(True, 'After a replay, adjust the whole flight (poses, tie '
-                                   'points, kappa1) as a cross-check of the linear trends.'),
+                                   'points, the correction of refine_model) as a cross-check '
+                                   'of the linear trends.'),
+    'refine_model': ParamSpec('auto', 'The correction the adjustment fits: auto (kappa1 or '
+                              'kappa1+kappa2, by BIC on the same observations), or one of '
+                              'kappa1, kappa1+kappa2, hyperbolic, division.',
+                              choices=('auto', 'kappa1', 'kappa1+kappa2', 'hyperbolic',
+                                       'division')),
+    'focal_sigma_rel': ParamSpec(0.0, 'The adjustment also adjusts the focal length, with a '
+                                 'prior of this relative sigma about CameraInfo\'s (0 = fixed '
+                                 'at it).', 0.0, 1.0),
     'compare_models': ParamSpec(False, 'After a replay, adjust the longest strip (up to 9 '
                                 'keyframes) with every correction model (kappa1, kappa1+kappa2, '
                                 'hyperbolic, division) and choose one by BIC; seconds per bag.'),

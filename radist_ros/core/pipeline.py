@@ -26,9 +26,15 @@ from .conventions import (
     tilt_from_nadir_rad,
 )
 from .estimation import Hysteresis, decide_attitude_reference
-from .features import FeatureMatcher, Features, Matches
+from .features import FULL_RESOLUTION_INTERVAL_S, FeatureMatcher, Features, Matches
 from .keyframes import KeyframeSelector, chord_norm
-from .orientation import align_points, baseline_angle_rad
+from .orientation import (
+    align_points,
+    baseline_angle_rad,
+    essential_geometry,
+    essential_start,
+    solve_relative_orientation,
+)
 from .params import Params
 from .poses import CameraPose, PoseBuffer
 from .records import Camera, Estimate, LensChangeRecord, PairData, PairRecord, Rejection
@@ -108,6 +114,7 @@ class Pipeline:
                                       params.ratio_test, params.ransac_threshold_px,
                                       params.min_matches, params.contrast_clip)
         self.photo_rate = False  # two frames in a row were keyframes: max_features_photo
+        self.photo_seconds_apart = False  # ... and seconds apart: time for full resolution
         self.poses = PoseBuffer(POSE_SPAN_S, params.max_pose_gap_s, params.mount_xyzw,
                                 params.mount_xyz_m)
         self.camera: Camera | None = None
@@ -127,6 +134,7 @@ class Pipeline:
         self._pending: deque[tuple[int, np.ndarray]] = deque()
         self._last_image_ns: int | None = None
         self._previous: _Keyframe | None = None
+        self._previous_gray: np.ndarray | None = None  # its image, for the photo regime's switch
         self._candidate: _Candidate | None = None
         self._last_frame_ns: int | None = None  # the frame _process saw before this one
         self._strip: _Strip | None = None
@@ -154,14 +162,17 @@ class Pipeline:
             if p.change_detection else None
 
     def add_pose(self, stamp_ns: int, position_m, quaternion_xyzw,
-                 attitude_known: bool = True) -> list:
+                 attitude_known: bool = True, attitude_sigma_deg: float | None = None) -> list:
         """
         Buffer a pose of the pose frame (mount applied here); process frames it unblocks.
 
         A pose whose ``attitude_known`` is false gives the position only: the tilt and yaw tests
-        and the phi reference then rest on the images.
+        and the phi reference then rest on the images. ``attitude_sigma_deg`` is the rotation
+        sigma its covariance states (None: ``attitude_accuracy_deg``); the plausibility of a
+        pair's relative tilt allows for it.
         """
-        reason = self.poses.add(stamp_ns, position_m, quaternion_xyzw, attitude_known)
+        reason = self.poses.add(stamp_ns, position_m, quaternion_xyzw, attitude_known,
+                                attitude_sigma_deg)
         if reason:
             self.poses_rejected[reason] += 1
         return self._drain(final=False)
@@ -289,9 +300,12 @@ class Pipeline:
             # contrast normalisation of every photo (survey fields are faint in places). The
             # frame before must have been taken: a video strip's last keyframe before a turn,
             # then the refused frames of the turn, then the next strip's first one, is not it
-            self._describe(self._previous)
             self.photo_rate = True
-            self.matcher.use_photo_regime(p.max_features_photo)
+            interval_s = (stamp_ns - self._previous.stamp_ns) / 1e9
+            self.matcher.use_photo_regime(p.max_features_photo, self.camera.width, interval_s)
+            self.photo_seconds_apart = interval_s >= FULL_RESOLUTION_INTERVAL_S
+            if self._previous_gray is not None:  # the first photo, as the rest are detected
+                self._previous.features = self.matcher.extract(self._previous_gray)
         # a gap or a yaw turn predicted from the pose attitude is checked on the images: the
         # strip ends only if this frame does not pair with the last keyframe as a straight,
         # overlapping continuation
@@ -317,11 +331,15 @@ class Pipeline:
         keyframe = _Keyframe(frame.stamp_ns, features, frame.pose)
         if new_strip or self._previous is None or self._strip is None:
             self._start_strip(keyframe)
-            return []
-        if measure_overlap:
-            return self._add_pair(keyframe, skip_above=self.params.target_overlap,
-                                  gray=frame.gray)
-        return self._add_pair(keyframe, verify_strip=verify_strip)
+            events = []
+        elif measure_overlap:
+            events = self._add_pair(keyframe, skip_above=self.params.target_overlap,
+                                    gray=frame.gray)
+        else:
+            events = self._add_pair(keyframe, verify_strip=verify_strip)
+        if self._previous is keyframe:
+            self._previous_gray = frame.gray
+        return events
 
     @property
     def _tracking(self) -> bool:
@@ -339,10 +357,7 @@ class Pipeline:
         """
         Descriptors for a keyframe that was tracked, from the image it keeps.
 
-        The photo rate's first keyframe is described before the photo budget is set, as it was when
-        every keyframe had descriptors: described like the rest (3000, every photo normalised),
-        Seneca strip C lost its first pair and its adjustment went from +22.6 to -29.6 px
-        (reference +19.4), so the photo path stays as it was.
+        A keyframe tracked at video rate and matched after the switch to the photo regime.
         """
         if keyframe.features.descriptors is None and keyframe.features.gray is not None:
             keyframe.features = self.matcher.extract(keyframe.features.gray)
@@ -389,7 +404,8 @@ class Pipeline:
                         else 'few_matches')
         left = self._photo(prev.features.points_px[matches.idx_left])
         right = self._photo(keyframe.features.points_px[matches.idx_right])
-        measured = baseline_angle_rad(left, right)
+        measured = self._baseline_angle(left, right,
+                                        bool(verify_strip) or self.photo_seconds_apart)
         angle = measured if strip.angle_rad is None else strip.angle_rad
         turn_rad = np.radians(p.max_heading_change_deg)
         # the travel direction in the strip's frame: the baseline as this left image sees it,
@@ -420,11 +436,13 @@ class Pipeline:
                         matches.idx_left, matches.idx_right, pose_angles,
                         index_in_strip=strip.state.pairs + 1)
         kappa1_applied = self.latest_estimate.kappa1 if self.latest_estimate else 0.0
-        orient_pair(pair, kappa1_applied, self.camera.K[0, 0], p.robust_scale_px)
-        if not pair.ro.converged or pair.ro.inliers < p.min_matches // 2:
-            return fail('orientation_failed')
-        if not self._plausible(pair.ro, prev.pose, keyframe.pose):
-            return fail('implausible_orientation')
+        failure = self._orient(pair, kappa1_applied, prev, keyframe)
+        if failure:  # a false minimum, or none found: start again from the essential matrix
+            start = essential_start(pair.left, pair.right, pair.ro.bx, self.camera.K[0, 0])
+            if start is not None:
+                failure = self._orient(pair, kappa1_applied, prev, keyframe, start)
+        if failure:
+            return fail(failure)
         strip.angle_rad = angle
         if self.photo_rate and strip.before_last is not None:
             self._match_skip(pair, strip.before_last, keyframe, angle)
@@ -472,20 +490,66 @@ class Pipeline:
         pair.skip_right = align_points(
             self._photo(keyframe.features.points_px[matches.idx_right]), angle_rad)
 
+    def _baseline_angle(self, left: np.ndarray, right: np.ndarray, solve: bool) -> float:
+        """
+        Direction of the pair's base in the left image (rad, photogrammetric points).
+
+        From the median parallax; with ``solve``, the median parallax and the essential
+        matrix's base each give a frame, the pair is oriented in both, and the better fit's
+        base decides: a fixed wing's photos turn by 10-25 deg, which shifts every point as a
+        base would (Seneca strip B: the median parallax read 78-120 deg and once -106 deg
+        where the essential matrix read 92-103 deg, and broke the strip three times).
+        """
+        angle = baseline_angle_rad(left, right)
+        if not solve:
+            return angle
+        f = self.camera.K[0, 0]
+        candidates = [angle]
+        geometry = essential_geometry(left, right, f)
+        if geometry is not None:
+            candidates.append(float(np.arctan2(geometry[1][1], geometry[1][0])))
+        fits = []
+        for candidate in candidates:
+            aligned_left, aligned_right = align_points(left, candidate), \
+                align_points(right, candidate)
+            bx = image_scale_baseline(aligned_left, aligned_right)
+            if bx < 1e-3:
+                continue
+            for start in (None, essential_start(aligned_left, aligned_right, bx, f)):
+                ro = solve_relative_orientation(aligned_left, aligned_right, bx, f,
+                                                self.params.robust_scale_px, initial=start)
+                if ro.converged and max(abs(ro.by), abs(ro.bz)) <= MAX_BASE_RATIO * ro.bx:
+                    fits.append((ro.residual_rms_px,
+                                 candidate + float(np.arctan2(ro.by, ro.bx))))
+        return min(fits)[1] if fits else angle
+
+    def _orient(self, pair: PairData, kappa1_applied: float, prev: _Keyframe,
+                keyframe: _Keyframe, initial: np.ndarray | None = None) -> str:
+        """Orient ``pair`` (from ``initial``, if given); return why it failed, or ''."""
+        p = self.params
+        orient_pair(pair, kappa1_applied, self.camera.K[0, 0], p.robust_scale_px, initial)
+        if not pair.ro.converged or pair.ro.inliers < p.min_matches // 2:
+            return 'orientation_failed'
+        if not self._plausible(pair.ro, prev.pose, keyframe.pose):
+            return 'implausible_orientation'
+        return ''
+
     def _plausible(self, ro, left: CameraPose, right: CameraPose) -> bool:
         """
         Tell whether the pair's relative tilt and crab are plausible for its cameras.
 
         The pair's relative tilt ``arccos(cos phi cos omega)`` is within the two cameras'
         tilts from nadir (the tilt gate for an unknown attitude) plus three attitude sigmas
-        each - or within
+        each (the poses' own, else ``attitude_accuracy_deg``) - or within
         :data:`MIN_RELATIVE_TILT_BOUND_DEG`, whichever is larger, so that a gimbal publishing
         its commanded angle (tilt ~0) cannot starve the
         strip - and ``|b_y|, |b_z| <= 0.5 b_x``.
         """
         p = self.params
-        slack_rad = 2.0 * np.radians(ATTITUDE_SLACK_SIGMAS * p.attitude_accuracy_deg
-                                     + self.tilt_margin_deg)
+        sigmas_deg = [p.attitude_accuracy_deg if pose.attitude_sigma_deg is None
+                      else pose.attitude_sigma_deg for pose in (left, right)]
+        slack_rad = np.radians(ATTITUDE_SLACK_SIGMAS * sum(sigmas_deg)
+                               + 2.0 * self.tilt_margin_deg)
         bound_rad = max(self._tilt_bound_rad(left) + self._tilt_bound_rad(right) + slack_rad,
                         np.radians(MIN_RELATIVE_TILT_BOUND_DEG + self.tilt_margin_deg))
         relative_tilt = np.arccos(np.clip(np.cos(ro.phi_rad) * np.cos(ro.omega_rad), -1, 1))

@@ -28,6 +28,7 @@ class CameraPose:
     position_m: np.ndarray
     map_from_optical: np.ndarray
     attitude_known: bool = True
+    attitude_sigma_deg: float | None = None  # stated by the pose topic (None: not stated)
 
 
 class PoseBuffer:
@@ -43,12 +44,13 @@ class PoseBuffer:
         self._positions: deque[np.ndarray] = deque()
         self._rotations: deque[np.ndarray] = deque()
         self._known: deque[bool] = deque()
+        self._sigma_deg: deque[float | None] = deque()
 
     def __len__(self) -> int:
         return len(self._stamps)
 
-    def add(self, stamp_ns: int, position_m, quaternion_xyzw, attitude_known: bool = True
-            ) -> str:
+    def add(self, stamp_ns: int, position_m, quaternion_xyzw, attitude_known: bool = True,
+            attitude_sigma_deg: float | None = None) -> str:
         """Insert one pose; return '' or the reason it was refused ('bad_pose', 'old_pose')."""
         position = np.asarray(position_m, float)
         if position.shape != (3,) or not np.all(np.isfinite(position)):
@@ -63,11 +65,13 @@ class PoseBuffer:
         self._positions.append(position + map_from_pose @ self.mount_xyz_m)
         self._rotations.append(map_from_pose @ self.pose_from_optical)
         self._known.append(bool(attitude_known))
+        self._sigma_deg.append(attitude_sigma_deg)
         while self._stamps and self._stamps[-1] - self._stamps[0] > self.span_ns:
             self._stamps.popleft()
             self._positions.popleft()
             self._rotations.popleft()
             self._known.popleft()
+            self._sigma_deg.popleft()
         return ''
 
     def covers(self, stamp_ns: int) -> bool:
@@ -81,13 +85,14 @@ class PoseBuffer:
         stamps = self._stamps
         i = bisect_left(stamps, stamp_ns)
         if i < len(stamps) and stamps[i] == stamp_ns:
-            return CameraPose(self._positions[i], self._rotations[i], self._known[i])
+            return CameraPose(self._positions[i], self._rotations[i], self._known[i],
+                              self._sigma_deg[i])
         if i == 0 or i == len(stamps):
             nearest = 0 if i == 0 else len(stamps) - 1
             if abs(stamps[nearest] - stamp_ns) > self.max_gap_ns:
                 return 'stale_pose'
             return CameraPose(self._positions[nearest], self._rotations[nearest],
-                              self._known[nearest])
+                              self._known[nearest], self._sigma_deg[nearest])
         t0, t1 = stamps[i - 1], stamps[i]
         if t1 - t0 > self.max_gap_ns:
             return 'stale_pose'
@@ -96,4 +101,6 @@ class PoseBuffer:
         r0 = self._rotations[i - 1]
         delta = Rotation.from_matrix(r0.T @ self._rotations[i]).as_rotvec()
         rot = r0 @ Rotation.from_rotvec(alpha * delta).as_matrix()
-        return CameraPose(p, rot, self._known[i - 1] and self._known[i])
+        stated = [s for s in (self._sigma_deg[i - 1], self._sigma_deg[i]) if s is not None]
+        return CameraPose(p, rot, self._known[i - 1] and self._known[i],
+                          max(stated) if stated else None)

@@ -22,17 +22,19 @@ def image_scale_baseline(left: np.ndarray, right: np.ndarray) -> float:
 
 
 def orient_pair(pair: PairData, kappa1_applied: float, focal_px: float,
-                robust_scale_px: float) -> None:
+                robust_scale_px: float, initial: np.ndarray | None = None) -> None:
     """
     Correct the pair's points with ``kappa1_applied`` and solve its orientation in place.
 
     Correct the pair's points with ``kappa1_applied`` (paper convention) and solve its
-    relative orientation in place.
+    relative orientation in place, from ``initial`` (by, bz, phi, omega, kappa), else from
+    its orientation so far, else from vertical photography.
     """
     left = correct_points(pair.left, kappa1_applied)
     right = correct_points(pair.right, kappa1_applied)
     bx = image_scale_baseline(left, right)
-    initial = pair.ro.params if pair.ro is not None else None
+    if initial is None and pair.ro is not None:
+        initial = pair.ro.params
     pair.ro = solve_relative_orientation(left, right, bx, focal_px=focal_px,
                                          robust_scale_px=robust_scale_px, initial=initial)
     pair.kappa1_applied = kappa1_applied

@@ -29,6 +29,9 @@ MAX_ADJUSTED_KEYFRAMES = 40
 COMPARED_KEYFRAMES = 9  # the model comparison's window: the longest strip, at most this long
 # a prior whose RMS residual exceeds this many of its sigmas is contradicted by the images
 PRIOR_RMS_LIMIT = 3.0
+REWEIGHT_ROUNDS = 3  # a contradicted prior's sigma is rescaled by its RMS at most this often
+# the phi prior widened this much tells a corner the images hold from one resting on the prior
+PHI_TEST_FACTOR = 10.0
 # the refined and linear estimates disagree beyond this many combined sigmas
 AGREEMENT_SIGMAS = 3.0
 
@@ -104,14 +107,19 @@ class RefinedEstimate:
 
     The adjustment is :func:`~radist_ros.core.adjustment.adjust_window`.
 
-    ``trusted``: converged, and kappa1 does not rest on a prior its residuals contradict
-    (:func:`refine_window`); ``reason`` says why or why not. ``agrees``: within
-    :data:`AGREEMENT_SIGMAS` combined sigmas of the linear estimate. Corner values in px,
-    ``r_ideal - r_dist`` at the image corner (+ = barrel), kappa1 in the paper's convention.
+    ``model`` is the correction fitted (:data:`~radist_ros.core.adjustment.MODELS`) and
+    ``coefficients`` its own; ``kappa1`` is the first of them and ``kappa1_std`` its sigma
+    alone (with kappa2 beside it, the corner is the number to read). ``trusted``: converged,
+    and the corner does not rest on a prior its residuals contradict (:func:`refine_window`);
+    ``reason`` says why or why not. ``agrees``: within :data:`AGREEMENT_SIGMAS` combined
+    sigmas of the linear estimate at the corner. Corner values in px, ``r_ideal - r_dist`` at
+    the image corner (+ = barrel), kappa1 in the paper's convention.
     """
 
     kappa1: float
     kappa1_std: float
+    model: str
+    coefficients: tuple[float, ...]
     corner_distortion_px: float
     corner_distortion_std_px: float
     method: str
@@ -120,6 +128,9 @@ class RefinedEstimate:
     rms_px: float
     phi_prior_rms: float
     height_prior_rms: float
+    phi_sigma_deg: float  # the priors' sigmas as finally weighted
+    height_sigma_rel: float
+    focal_px: float  # as adjusted (focal_sigma_rel > 0), else CameraInfo's
     trusted: bool
     reason: str
     agrees: bool
@@ -184,49 +195,91 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
     Adjust ``pairs`` from the ``linear`` estimate with the same phi reference it used
     (``attitude``) and level flight; None when the window has too few tie points.
 
-    A prior whose RMS residual exceeds :data:`PRIOR_RMS_LIMIT` of its sigmas is contradicted
-    (a fixed wing's attitude changes degrees between photos; the straight-flight sigma is
-    0.2 deg). The window is then adjusted again with that prior widened to what its residuals
-    show: when kappa1 moves by more than a sigma it rests on the contradicted prior (a nadir
-    strip, the critical configuration) and is not trusted; when it stays, the tilts and the
-    tie points determine it (fixed-wing strips) and the larger of the two sigmas is kept.
+    The correction is ``refine_model``; ``auto`` adjusts kappa1, then kappa1+kappa2 on the
+    same observations and sigmas, and keeps the smaller BIC (a real lens with k2, Seneca's,
+    moves the corner of a kappa1-only fit by 4 px, docs/benchmarks.md).
+
+    A prior whose RMS residual exceeds :data:`PRIOR_RMS_LIMIT` of its sigmas is contradicted by
+    the images (a fixed wing's attitude changes degrees between photos; the straight-flight
+    sigma is 0.2 deg): its sigma is scaled by that RMS and the window adjusted again, up to
+    :data:`REWEIGHT_ROUNDS` times (a variance-component estimate of the prior). Kept at the
+    stated sigma, a contradicted prior pulls the corner: on Seneca strip C by 5 px, from 16.7 to
+    11.7 px (reference 19.4, docs/benchmarks.md). The sigmas come from the covariance with the
+    priors as reweighted: a nadir strip, whose kappa1 rests on the phi prior (the critical
+    configuration), gets the wide sigma of a widened prior. Trusted: converged, every prior
+    holds at its final sigma, and the corner moves by less than its sigma with the phi prior
+    :data:`PHI_TEST_FACTOR` times wider (on parallel nadir strips the prior carries it: on
+    Brighton Beach the corner, -10.1 px, moved 7.1 px; the reference is -17.7).
     """
     p, cam = params, camera
-    phi_sigma, height_sigma = _prior_sigmas(params, attitude)
+    sigmas = _prior_sigmas(params, attitude)
+    radius = corner_radius_norm(cam.width, cam.height, cam.K)
+    f = cam.K[0, 0]
     started = time.perf_counter()
+    model = 'kappa1' if p.refine_model == 'auto' else p.refine_model
 
-    def adjust(phi_sigma_rad, height_sigma_rel):
-        return adjust_window(pairs, cam.K[0, 0], linear.kappa1, phi_sigma_rad, attitude.used,
-                             height_sigma_rel, p.robust_scale_px)
+    def adjust(sigmas, name=model, weight=None):
+        return adjust_window(pairs, f, linear.kappa1, sigmas[0], attitude.used, sigmas[1],
+                             p.robust_scale_px, model=name, weight=weight,
+                             focal_sigma_rel=p.focal_sigma_rel)
 
-    result = adjust(phi_sigma, height_sigma)
+    result = adjust(sigmas)
     if result is None:
         return None
-    contradicted = [name for name, rms in (('phi reference', result.phi_prior_rms),
-                                           ('level flight', result.height_prior_rms))
-                    if rms > PRIOR_RMS_LIMIT]
-    std, trusted = result.kappa1_std, result.converged
-    reason = 'priors hold' if result.converged else 'did not converge'
-    if contradicted and result.converged:
-        widened = adjust(phi_sigma * max(result.phi_prior_rms, 1.0),
-                         height_sigma * max(result.height_prior_rms, 1.0))
-        moved = abs(widened.kappa1 - result.kappa1)
-        std = max(std, widened.kappa1_std)
-        trusted = widened.converged and moved <= std
-        corner_moved = abs(corner_distortion_px(moved, cam.width, cam.height, cam.K))
-        reason = (f'{" and ".join(contradicted)} contradicted (RMS '
-                  f'{result.phi_prior_rms:.1f} / {result.height_prior_rms:.1f} sigma); '
-                  f'widened, the corner moves {corner_moved:.1f} px: '
-                  + ('kappa1 does not rest on it' if trusted else 'kappa1 rests on it'))
-    gap = abs(result.kappa1 - linear.kappa1)
-    agrees = bool(gap <= AGREEMENT_SIGMAS * np.hypot(std, linear.kappa1_std))
+    if p.refine_model == 'auto':
+        two = adjust(sigmas, 'kappa1+kappa2', result.weight)
+        result = min((result, two), key=lambda r: r.bic)
+    widened = []
+    for _ in range(REWEIGHT_ROUNDS):
+        rms = (result.phi_prior_rms, result.height_prior_rms)
+        if not result.converged or max(rms) <= PRIOR_RMS_LIMIT:
+            break
+        sigmas = tuple(s * r if r > PRIOR_RMS_LIMIT else s for s, r in zip(sigmas, rms))
+        widened = [name for name, r in zip(('phi reference', 'level flight'), rms)
+                   if r > PRIOR_RMS_LIMIT or name in widened]
+        result = adjust(sigmas, result.model)
+    corner, std = result.corner_px(radius, f)
+    holds = max(result.phi_prior_rms, result.height_prior_rms) <= PRIOR_RMS_LIMIT
+    reason = 'did not converge' if not result.converged else \
+        'priors hold' if not widened else \
+        (f'{" and ".join(widened)} widened to what the images show (phi '
+         f'{np.degrees(sigmas[0]):.2g} deg, height {sigmas[1]:.2g})'
+         + ('' if holds else f', still contradicted (RMS {result.phi_prior_rms:.1f} / '
+                             f'{result.height_prior_rms:.1f} sigma)'))
+    rests = False
+    if result.converged:  # the critical configuration: does the corner rest on the phi prior?
+        loose = adjust((sigmas[0] * PHI_TEST_FACTOR, sigmas[1]), result.model)
+        moved = abs(loose.corner_px(radius, f)[0] - corner)
+        rests = not loose.converged or moved > std
+        reason += (f'; with the phi prior {PHI_TEST_FACTOR:g} x wider the corner moves '
+                   f'{moved:.1f} px: ' + ('it rests on the prior' if rests
+                                          else 'the images hold it'))
+    trusted = result.converged and holds and not rests
+    kappa1_std = float(np.sqrt(result.covariance[0, 0]))
+    linear_std = abs(corner_distortion_px(linear.kappa1_std, cam.width, cam.height, cam.K))
+    agrees = bool(abs(corner - linear.corner_distortion_px) <= AGREEMENT_SIGMAS
+                  * np.hypot(std, linear_std))
     return RefinedEstimate(
-        kappa1=result.kappa1, kappa1_std=std,
-        corner_distortion_px=corner_distortion_px(result.kappa1, cam.width, cam.height, cam.K),
-        corner_distortion_std_px=abs(corner_distortion_px(std, cam.width, cam.height, cam.K)),
-        method='refined/kappa1/' + ('attitude_reference' if attitude.used
-                                    else 'straight_flight'),
+        kappa1=result.kappa1, kappa1_std=kappa1_std, model=result.model,
+        coefficients=result.coefficients, corner_distortion_px=corner,
+        corner_distortion_std_px=std,
+        method=f'refined/{result.model}/' + ('attitude_reference' if attitude.used
+                                             else 'straight_flight'),
         tracks=result.tracks, observations=result.observations, rms_px=result.rms_px,
         phi_prior_rms=result.phi_prior_rms, height_prior_rms=result.height_prior_rms,
+        phi_sigma_deg=float(np.degrees(sigmas[0])), height_sigma_rel=float(sigmas[1]),
+        focal_px=result.focal_px,
         trusted=bool(trusted), reason=reason, agrees=agrees,
         seconds=time.perf_counter() - started)
+
+
+def refine_live_window(pairs: list[PairData], camera: Camera, params: Params,
+                       stamp_ns: int) -> RefinedEstimate | None:
+    """
+    Refine a copy of the live window: its linear estimate again, then :func:`refine_window`.
+
+    The live node runs it in a process of its own on a snapshot of its window (the pairs are
+    re-oriented in place), so the per-keyframe path never waits for it.
+    """
+    linear = estimate_window(pairs, camera, params, stamp_ns)
+    return refine_window(pairs, camera, params, linear.estimate, linear.attitude)

@@ -252,6 +252,11 @@ def camera_map_from_optical(tags: PhotoTags) -> np.ndarray:
 
 
 IMAGE_SUFFIXES = ('.jpg', '.jpeg')
+# the attitude sigma written into the poses, by the attitude's source: a fixed wing's airframe
+# attitude (no gimbal; the autopilot's estimate at the shutter) is degrees off what its photos
+# show (Seneca B: a relative tilt of 13.5 deg between photos whose tags differ by 7). Gimbal
+# attitudes state none: the monitor's attitude_accuracy_deg holds for them
+ATTITUDE_SIGMA_DEG = {'sensefly_airframe': 3.0}
 # the orientation written for a photo without attitude tags (marked unknown in its pose)
 NADIR_PLACEHOLDER = np.diag([1.0, -1.0, -1.0])  # map_from_optical: x east, y south, z down
 TOPICS = {'image': '/camera/image_raw/compressed', 'camera_info': '/camera/camera_info',
@@ -291,8 +296,10 @@ def import_images(folder: Path, out: Path, width_px: int | None = None,
     origin = (first.lat_deg, first.lon_deg, ground_alt_m)
     f_full, focal_source = focal_px(first, sensor_width_mm)
     # photos without attitude tags (compact cameras with GPS) keep their positions; their
-    # poses say the orientation is unknown and carry a nadir, north-up placeholder
-    some_unknown = any(tags.attitude_deg is None for tags in photos)
+    # poses say the orientation is unknown and carry a nadir, north-up placeholder. Poses
+    # with a covariance also state the sigma of an airframe's attitude
+    with_covariance = any(tags.attitude_deg is None or
+                          tags.attitude_source in ATTITUDE_SIGMA_DEG for tags in photos)
     last_ns, imported = None, []
     with bagio.BagWriter(out, storage) as writer:
         writer.set_custom_data('radist.enu_origin_lat_lon_alt',
@@ -314,9 +321,11 @@ def import_images(folder: Path, out: Path, width_px: int | None = None,
             rotation = camera_map_from_optical(tags) if known else NADIR_PLACEHOLDER
             writer.write(TOPICS['camera_info'], CAMERA_INFO_TYPE, stamp,
                          bagio.camera_info_msg(stamp, w, h, K))
-            writer.write(TOPICS['pose'], POSE_TYPES[1] if some_unknown else POSE_TYPES[0],
-                         stamp, bagio.pose_msg(stamp, position, rotation,
-                                               attitude_known=known if some_unknown else None))
+            writer.write(TOPICS['pose'], POSE_TYPES[1] if with_covariance else POSE_TYPES[0],
+                         stamp, bagio.pose_msg(
+                             stamp, position, rotation,
+                             attitude_known=known if with_covariance else None,
+                             attitude_sigma_deg=ATTITUDE_SIGMA_DEG.get(tags.attitude_source)))
             writer.write(TOPICS['image'], COMPRESSED_TYPE, stamp,
                          bagio.encoded_image_msg(stamp, bytes(data)))
             imported.append({'file': tags.path.name, 'stamp_ns': stamp,

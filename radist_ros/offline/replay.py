@@ -148,9 +148,9 @@ class Replay:
                 pipe.set_camera(camera)
             return
         if topic == topics.pose:
-            stamp, position, quaternion, attitude_known = pose_from_msg(msg, msgtype)
+            stamp, position, quaternion, known, sigma_deg = pose_from_msg(msg, msgtype)
             analysis.add_pose_position(stamp, position)
-            analysis.collect(pipe.add_pose(stamp, position, quaternion, attitude_known))
+            analysis.collect(pipe.add_pose(stamp, position, quaternion, known, sigma_deg))
             return
         stamp = stamp_ns(msg.header)
         analysis.saw_frame(stamp)

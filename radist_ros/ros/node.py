@@ -14,14 +14,22 @@ CameraInfo wait for it up to ``camera_info_wait_s``.
 Topics (relative to the node, remappable): subscribes ``image`` (sensor_msgs/Image) or
 ``image/compressed`` (``image_transport: compressed``), ``camera_info``, ``pose``
 (``pose_type``: pose | pose_with_covariance | odometry); publishes ``~/estimate``,
-``~/relative_orientation``, ``~/detected`` (transient local), ``~/camera_info`` and
-``/diagnostics``; serves ``~/reset`` (std_srvs/Trigger).
+``~/relative_orientation``, ``~/detected`` (transient local), ``~/camera_info``,
+``~/refined_estimate`` and ``/diagnostics``; serves ``~/reset`` (std_srvs/Trigger).
+
+With ``refine_live`` the self-calibrating adjustment of the window runs in a process of its own
+(a copy of the window, whenever it is full and the last adjustment has finished: the newest
+window wins), so the per-keyframe estimates never wait for it; its results go to
+``~/refined_estimate``.
 """
 
+import copy
+import multiprocessing
 import sys
 import threading
 import time
 from collections import Counter, deque
+from concurrent.futures import Future, ProcessPoolExecutor
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -49,16 +57,19 @@ from ..bags.messages import (
     compressed_to_gray,
     corrected_distortion,
     fill_estimate_msg,
+    fill_refined_msg,
     fill_relative_orientation_msg,
     image_to_gray,
     pose_frame_convention,
     pose_from_msg,
+    refined_p_value,
     stamp_ns,
 )
 from ..core.frame_gaps import FrameGaps
 from ..core.params import SPECS, ParamsError, ParamSpec, check_value, make_params
 from ..core.pipeline import Pipeline
 from ..core.records import Estimate, LensChangeRecord, PairRecord, Rejection
+from ..core.window import RefinedEstimate, refine_live_window
 from .qos import MODES, FollowingSubscription
 
 POSE_CLASSES = {
@@ -94,6 +105,10 @@ NODE_SPECS: dict[str, ParamSpec] = {
                                   100000),
     'diagnostics_period_s': ParamSpec(1.0, 'Period of /diagnostics and of ~/detected (s).',
                                       0.05, 60.0),
+    'refine_live': ParamSpec(True, 'Adjust the window (self-calibrating, refine_model) in a '
+                             'process of its own whenever it is full and the last adjustment '
+                             'has finished; results on ~/refined_estimate. The per-keyframe '
+                             'estimates never wait for it.'),
     'stale_input_s': ParamSpec(5.0, 'No image, pose or camera_info for this long is an ERROR '
                                'on /diagnostics (s).', 0.1, 3600.0),
 }
@@ -159,6 +174,14 @@ class MonitorNode(Node):
         self._estimate: Estimate | None = None
         self._published_detected: bool | None = None
         self._running = True
+        # the refiner: one spawned process (not forked: rclpy's threads and DDS must not be
+        # copied), the window adjustment in flight, and the last result
+        self._refiner = ProcessPoolExecutor(
+            1, mp_context=multiprocessing.get_context('spawn')) \
+            if node_values['refine_live'] else None
+        self._refining: Future | None = None
+        self._refined: RefinedEstimate | None = None
+        self._refinements = 0
 
         compressed = node_values['image_transport'] == 'compressed'
         self._compressed = compressed
@@ -182,6 +205,7 @@ class MonitorNode(Node):
         self._pub_pair = self.create_publisher(RelativeOrientation, '~/relative_orientation', 10)
         self._pub_detected = self.create_publisher(Bool, '~/detected', latched)
         self._pub_info = self.create_publisher(CameraInfo, '~/camera_info', 10)
+        self._pub_refined = self.create_publisher(DistortionEstimate, '~/refined_estimate', 10)
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_timer(node_values['diagnostics_period_s'], self._on_timer)
@@ -282,9 +306,50 @@ class MonitorNode(Node):
                         events += [self._pipeline.reject_frame(stamp, self._camera_problem)] \
                             if self._camera_problem else self._process_frame(stamp, gray, t0)
                     stats = self._pipeline_stats()
+                    if any(isinstance(e, Estimate) for e in events):
+                        self._maybe_refine()
                 self._publish(events, stats)
             except Exception as err:  # keep monitoring whatever one frame did
                 self.get_logger().error(f'frame skipped after an internal error: {err!r}')
+
+    def _maybe_refine(self) -> None:
+        """
+        Hand a copy of a full window to the refiner, unless it is still busy (under ``_lock``).
+
+        The copy is taken here: the pipeline re-orients its pairs in place.
+        """
+        pipe = self._pipeline
+        if self._refiner is None or len(pipe.window) < pipe.window.maxlen or \
+                (self._refining is not None and not self._refining.done()):
+            return
+        pairs = copy.deepcopy(list(pipe.window))
+        stamp = pairs[-1].stamp_right_ns
+        self._refining = self._refiner.submit(refine_live_window, pairs, pipe.camera,
+                                              pipe.params, stamp)
+        self._refining.add_done_callback(
+            lambda future: self._on_refined(future, stamp, pipe.camera.prior_kappa1(),
+                                            pipe.params))
+
+    def _on_refined(self, future: Future, stamp: int, prior_kappa1: float, params) -> None:
+        """Publish a finished refinement (in the refiner's callback thread)."""
+        try:
+            refined = future.result()
+        except Exception as err:  # noqa: BLE001 - one window's failure, not the node's
+            if self._running:
+                self.get_logger().error(f'window refinement failed: {err!r}')
+            return
+        if refined is None or not self._running:
+            return
+        detected = refined.trusted and \
+            abs(refined.corner_distortion_px) >= params.detect_min_corner_px and \
+            refined_p_value(refined) < params.detect_p_value
+        msg = DistortionEstimate()
+        fill_refined_msg(msg, refined, stamp, prior_kappa1, detected)
+        msg.header.frame_id = self._camera_info.header.frame_id if self._camera_info else ''
+        with self._stats_lock:
+            self._refined = refined
+            self._refinements += 1
+        self._pub_refined.publish(msg)
 
     def _decode(self, msg) -> list:
         """
@@ -425,6 +490,7 @@ class MonitorNode(Node):
             last_rejection = self._last_rejection
             latency_s = sorted(self._latency_s)
             change, changes = self._last_change, self._lens_changes
+            refined, refinements = self._refined, self._refinements
             recent_change = change is not None and \
                 now - self._last_change_wall_ns < LENS_CHANGE_HOLD_S * 1e9
             lost, period_s, steady = self._gaps.lost, self._gaps.period_s, self._gaps.steady
@@ -472,6 +538,11 @@ class MonitorNode(Node):
             'stale_inputs': ','.join(stale),
             'pose_frame': f'{self._pose_frame} ({pose_frame_convention(self._pose_frame)})'
                           if self._pose_frame else 'none yet',
+            'refinements': refinements,
+            'refined': (f'{refined.method}: corner {refined.corner_distortion_px:.2f} +- '
+                        f'{refined.corner_distortion_std_px:.2f} px, '
+                        f'{"trusted" if refined.trusted else "not trusted"}, '
+                        f'{refined.seconds:.1f} s' if refined else 'none'),
             'lens_changes': changes,
             'last_lens_change': (f'corner {change.corner_before_px:.2f} -> '
                                  f'{change.corner_after_px:.2f} px between stamps '
@@ -500,6 +571,8 @@ class MonitorNode(Node):
         with self._wake:
             self._wake.notify()
         self._worker.join(timeout=5.0)
+        if self._refiner is not None:
+            self._refiner.shutdown(wait=False, cancel_futures=True)
         return super().destroy_node()
 
 

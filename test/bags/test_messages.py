@@ -140,11 +140,26 @@ def test_every_pose_type_gives_stamp_position_quaternion(pose_type):
            messages.POSE_TYPES[2]: lambda: t[pose_type](
                header=stamped.header, child_frame_id='base_link', pose=with_cov, twist=twist),
            }[pose_type]()
-    stamp, position, q, known = messages.pose_from_msg(through_cdr(msg, pose_type), pose_type)
+    stamp, position, q, known, sigma_deg = messages.pose_from_msg(through_cdr(msg, pose_type),
+                                                                  pose_type)
     assert stamp == 7 and np.array_equal(position, [1.0, 2.0, 3.0]) and known
+    assert sigma_deg is None  # PoseStamped states none, a zero covariance neither
     assert np.allclose(np.abs(q), np.abs(quaternion_xyzw_from_matrix(rot)), atol=TOL['geometry'])
     with pytest.raises(ValueError, match='not a pose type'):
         messages.pose_from_msg(msg, 'std_msgs/msg/Header')
+
+
+def test_a_pose_covariance_states_the_attitude_sigma():
+    """The largest rotation variance of a PoseWithCovarianceStamped, as a sigma in degrees."""
+    rot = np.diag([1.0, -1.0, -1.0])
+    msg = bagio.pose_msg(7, np.zeros(3), rot, attitude_known=True, attitude_sigma_deg=3.0)
+    msg = through_cdr(msg, messages.POSE_TYPES[1])
+    assert messages.pose_from_msg(msg, messages.POSE_TYPES[1])[3:] == (True, pytest.approx(3.0))
+    covariance = np.zeros((6, 6))
+    covariance[3:, 3:] = np.diag(np.radians([1.0, 2.0, 0.5])**2)
+    assert messages.attitude_sigma_deg(covariance.ravel()) == pytest.approx(2.0)
+    unknown = bagio.pose_msg(7, np.zeros(3), rot, attitude_known=False, attitude_sigma_deg=3.0)
+    assert messages.pose_from_msg(unknown, messages.POSE_TYPES[1])[3:] == (False, None)
 
 
 def test_results_messages_carry_every_field():
@@ -220,7 +235,7 @@ def test_a_ned_pose_is_read_as_enu(frame_id):
     ned_from_enu = messages.ENU_FROM_NED.T
     msg = bagio.pose_msg(5, ned_from_enu @ position_enu, ned_from_enu @ enu_from_optical,
                          frame_id=frame_id)
-    _, position, quaternion, _ = messages.pose_from_msg(
+    _, position, quaternion, _, _ = messages.pose_from_msg(
         through_cdr(msg, messages.POSE_TYPES[0]), messages.POSE_TYPES[0])
     assert np.allclose(position, position_enu, atol=TOL['geometry'])
     assert np.allclose(Rotation.from_quat(quaternion).as_matrix(), enu_from_optical,

@@ -9,33 +9,41 @@ import numpy as np
 import pytest
 from conftest import TOL
 
-from radist_ros.core.adjustment import _Problem, adjust_window, compare_models
+from radist_ros.core.adjustment import MODELS, _Problem, adjust_window, compare_models
 from radist_ros.core.chaining import scale_transfer
-from radist_ros.core.conventions import distort_points, rotation_from_phi_omega_kappa
+from radist_ros.core.conventions import (
+    camera_matrix,
+    distort_points,
+    rotation_from_phi_omega_kappa,
+)
 from radist_ros.core.lens_models import Kappa
-from radist_ros.core.records import PairData
+from radist_ros.core.params import make_params
+from radist_ros.core.records import Camera, PairData
 from radist_ros.core.refinement import orient_pair
-from radist_ros.core.window import adjustment_pairs
+from radist_ros.core.window import adjustment_pairs, estimate_window, refine_window
 
 FOCAL_PX = 1000.0
 KAPPA1 = 0.03  # about 15 px at the corner of a 1280x960 image at f = 1000 px
 
 
-def strip_pairs(pitch_rad=0.0, noise_px=0.0, cameras=6, base=0.35, seed=0, lens=None):
+def strip_pairs(pitch_rad=0.0, noise_px=0.0, cameras=6, base=0.35, seed=0, lens=None,
+                pitch_wander_rad=0.0):
     """
     Orient the pairs of a straight, level strip seen through a kappa1 lens.
 
     Oriented pairs of a straight, level strip at height 1 over gently rough ground, seen
     through a kappa1 lens (paper convention), or ``lens`` (a
-    :mod:`~radist_ros.core.lens_models` model); every camera pitched by ``pitch_rad``.
+    :mod:`~radist_ros.core.lens_models` model); every camera pitched by ``pitch_rad``, plus a
+    random pitch of ``pitch_wander_rad`` (1 sigma) of its own (a fixed wing's attitude).
     """
     rng = np.random.default_rng(seed)
     n = 6000
     ground = np.column_stack([rng.uniform(-0.8, base * (cameras - 1) + 0.8, n),
                               rng.uniform(-0.7, 0.7, n), rng.uniform(-1.05, -0.95, n)])
-    rotation = rotation_from_phi_omega_kappa(pitch_rad, 0.0, 0.0)
+    pitches = pitch_rad + pitch_wander_rad * rng.standard_normal(cameras)
     frames = []
     for j in range(cameras):
+        rotation = rotation_from_phi_omega_kappa(pitches[j], 0.0, 0.0)
         local = (ground - [j * base, 0.0, 0.0]) @ rotation  # R^T (X - C)
         ideal = local[:, :2] / -local[:, 2:3]
         seen = (np.abs(ideal[:, 0]) < 0.58) & (np.abs(ideal[:, 1]) < 0.44)
@@ -150,8 +158,6 @@ CORNER_NORM = float(np.hypot(0.58, 0.44))  # the strip's image corner
 
 def _profile_px(fit):
     """Return the fitted correction ``r_ideal - r_dist`` (px) from the centre to the corner."""
-    from radist_ros.core.adjustment import MODELS
-
     r = np.linspace(0.0, CORNER_NORM, 50)
     return (MODELS[fit.model][0](*fit.coefficients).scale(r**2)[0] - 1.0) * r * FOCAL_PX
 
@@ -174,3 +180,47 @@ def test_the_model_comparison_frees_a_second_term_only_when_the_lens_needs_it(le
     assert by_name['kappa1+kappa2'].chi2 <= by_name['kappa1'].chi2 + 1e-6  # nested: no worse
     if best != 'kappa1':
         assert by_name['kappa1'].bic - by_name[best].bic > 100  # the one-term model fails
+
+
+def _refine(pairs):
+    """Return the replay's refinement of ``pairs`` with the default parameters."""
+    camera = Camera(1161, 881, camera_matrix(FOCAL_PX, FOCAL_PX, 580.0, 440.0))
+    params = make_params()
+    linear = estimate_window(pairs, camera, params, 0)
+    return refine_window(pairs, camera, params, linear.estimate, linear.attitude)
+
+
+@pytest.mark.slow
+def test_a_contradicted_straight_flight_prior_is_widened_to_what_the_images_show():
+    """
+    A fixed wing whose pitch wanders 3 deg from photo to photo (0.3 px of noise).
+
+    The straight-flight prior (0.2 deg) is contradicted: its sigma is rescaled by its RMS, the
+    corner comes out within 2 sigma of the truth and the reason says what was widened. Kept at
+    0.2 deg, the prior pulls the corner off by more than that.
+    """
+    pairs = strip_pairs(np.radians(8.0), noise_px=0.3, cameras=8, seed=4,
+                        pitch_wander_rad=np.radians(3.0))
+    refined = _refine(pairs)
+    truth = KAPPA1 * CORNER_NORM**3 * FOCAL_PX
+    assert refined.trusted and refined.reason.startswith('phi reference widened')
+    assert refined.phi_sigma_deg > 1.0
+    assert abs(refined.corner_distortion_px - truth) < TOL['sigma_cover'] * \
+        refined.corner_distortion_std_px
+    stated = adjust_window(pairs, FOCAL_PX, KAPPA1, np.radians(0.2), False, 0.01)
+    assert stated.phi_prior_rms > 3.0
+    assert abs(stated.corner_px(CORNER_NORM, FOCAL_PX)[0] - truth) > \
+        TOL['sigma_cover'] * refined.corner_distortion_std_px
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('lens,model', [(Kappa(KAPPA1), 'kappa1'),
+                                        (Kappa(0.06, -0.06), 'kappa1+kappa2')])
+def test_the_refinement_frees_kappa2_only_when_the_lens_needs_it(lens, model):
+    """``refine_model: auto``: kappa1, or kappa1+kappa2 by BIC; the corner from that model."""
+    refined = _refine(strip_pairs(noise_px=0.3, cameras=8, lens=lens))
+    truth = (lens.scale(np.array(CORNER_NORM**2))[0] - 1.0) * CORNER_NORM * FOCAL_PX
+    assert refined.model == model and refined.method.startswith(f'refined/{model}/')
+    assert len(refined.coefficients) == MODELS[model][1]
+    assert abs(refined.corner_distortion_px - truth) < TOL['sigma_cover'] * \
+        refined.corner_distortion_std_px

@@ -48,3 +48,24 @@ def test_contrast_normalisation_finds_keypoints_in_faint_fields():
     plain = FeatureMatcher('sift', 800, contrast_clip=0.0).extract(gray)
     normalised = FeatureMatcher('sift', 800, contrast_clip=3.0).extract(gray)
     assert len(normalised.points_px) > 2 * len(plain.points_px)
+
+
+def test_photos_are_detected_at_full_resolution_up_to_1600_px(small_flight):
+    """
+    The photo regime detects at full resolution (at most 1600 px wide) with its own budget.
+
+    Photos seconds apart leave time for it, and the tie points at the corners carry kappa1;
+    frames a second apart keep the detection scale with 3000 keypoints.
+    """
+    fast = FeatureMatcher('sift', 800)
+    fast.use_photo_regime(16000, 640, interval_s=1.0)
+    assert fast.scale == FeatureMatcher.DEFAULT_SCALE['sift'] and fast.max_features == 3000
+    matcher = FeatureMatcher('sift', 800)
+    matcher.use_photo_regime(16000, 640, interval_s=4.0)
+    assert matcher.scale == 1.0 and matcher.max_features == 16000
+    gray = next(iter(small_flight.images()))[1]
+    video = FeatureMatcher('sift', 800).extract(gray)
+    photo = matcher.extract(gray)
+    assert len(photo.points_px) > 2 * len(video.points_px)
+    matcher.use_photo_regime(16000, 4000, interval_s=4.0)
+    assert matcher.scale == 0.4

@@ -5,6 +5,7 @@ import pytest
 from conftest import TOL, project_pair, random_ground
 
 from radist_ros.core.conventions import (
+    camera_matrix,
     correct_points,
     distort_points,
     rotation_from_phi_omega_kappa,
@@ -12,10 +13,14 @@ from radist_ros.core.conventions import (
 from radist_ros.core.orientation import (
     align_points,
     baseline_angle_rad,
+    essential_start,
     six_point_orientation,
     solve_relative_orientation,
     triangulate_depths,
 )
+from radist_ros.core.params import make_params
+from radist_ros.core.pipeline import Pipeline
+from radist_ros.core.records import Camera
 
 
 def test_recovers_parameters_exactly_without_distortion():
@@ -113,3 +118,50 @@ def test_baseline_alignment():
 def test_too_few_points_is_an_error():
     with pytest.raises(ValueError, match='at least 6'):
         solve_relative_orientation(np.zeros((5, 2)), np.zeros((5, 2)), 0.3)
+
+
+def _rotated_pair(seed=3, noise_px=0.2, focal_px=1100.0):
+    """Return a fixed wing's pair: 15 deg of phi, -8 of omega, 10 of kappa, a crabbed base."""
+    rng = np.random.default_rng(seed)
+    bx = 0.35
+    truth = np.array([0.06, 0.04, np.radians(15.0), np.radians(-8.0), np.radians(10.0)])
+    left, right = project_pair(random_ground(rng, 800, bx), bx, truth)
+    left = left + rng.normal(0.0, noise_px / focal_px, left.shape)
+    right = right + rng.normal(0.0, noise_px / focal_px, right.shape)
+    return left, right, bx, truth
+
+
+def test_the_essential_start_reads_a_strongly_rotated_pair():
+    """
+    Start a 15 deg pair from the essential matrix; the orientation from it is exact.
+
+    The start is within a degree and a hundredth of the base; the orientation from it reaches
+    the truth to the noise.
+    """
+    left, right, bx, truth = _rotated_pair()
+    start = essential_start(left, right, bx, 1100.0)
+    assert np.allclose(start[:2], truth[:2], atol=0.01)
+    assert np.allclose(start[2:], truth[2:], atol=np.radians(1.0))
+    ro = solve_relative_orientation(left, right, bx, 1100.0, initial=start)
+    assert np.allclose(ro.params, truth, atol=TOL['orientation_noisy'])
+    assert ro.residual_rms_px < 0.35  # the noise of two images: 0.2 px x sqrt(2)
+
+
+def test_a_rotated_pair_gets_its_base_direction_from_its_orientation():
+    """
+    The median parallax mistakes a 15 deg rotation for a base; the pipeline does not.
+
+    The pair's base lies at 100 deg in the image. The median parallax reads it tens of degrees
+    off (Seneca strip B: 78-120 deg and once -106 deg where the essential matrix read 92-103);
+    the pipeline's direction, corrected by the pair's solved base, is within half a degree.
+    """
+    left, right, bx, truth = _rotated_pair()
+    angle = np.radians(100.0)
+    left, right = align_points(left, -angle), align_points(right, -angle)  # base at 100 deg
+    crab = np.arctan2(truth[0], bx)
+    median_error = abs(baseline_angle_rad(left, right) - (angle + crab))
+    camera = Camera(1280, 960, camera_matrix(1100.0, 1100.0, 639.5, 479.5))
+    pipeline = Pipeline(make_params(), camera)
+    assert median_error > np.radians(5.0)
+    assert abs(pipeline._baseline_angle(left, right, solve=True) - (angle + crab)) < \
+        np.radians(0.5)

@@ -11,7 +11,7 @@ import zlib
 import numpy as np
 import pytest
 import yaml
-from conftest import DATA, ROOT, TOL
+from conftest import DATA, TOL
 from PIL import Image
 from rosbags.highlevel import AnyReader
 
@@ -36,8 +36,15 @@ XMP = ('<x:xmpmeta xmlns:x="adobe:ns:meta/"><rdf:RDF '
        'drone-dji:GimbalPitchDegree="-90.00"/></rdf:RDF></x:xmpmeta>')
 
 
+SENSEFLY_XMP = ('<x:xmpmeta xmlns:x="adobe:ns:meta/"><rdf:RDF '
+                'xmlns:rdf="http://www.w3.org/1999/02/22-rdf-syntax-ns#"><rdf:Description '
+                'xmlns:sensefly="http://ns.sensefly.com/sensefly/1.0/" '
+                'sensefly:RollAngle="-4.5" sensefly:PitchAngle="7.0" '
+                'sensefly:Heading="{yaw}"/></rdf:RDF></x:xmpmeta>')
+
+
 def write_photo(path, lat, lon, alt, when, yaw=45.0, rel=40.0, gps=True, model='FC300S',
-                xmp=True):
+                xmp=True, xmp_template=XMP):
     rng = np.random.default_rng(zlib.crc32(path.name.encode()))
     img = Image.fromarray((rng.random((90, 160, 3)) * 255).astype(np.uint8))
     exif = Image.Exif()
@@ -51,7 +58,8 @@ def write_photo(path, lat, lon, alt, when, yaw=45.0, rel=40.0, gps=True, model='
             deg, rest = divmod(value * 3600, 3600)
             g[key] = (deg, *divmod(rest, 60))
         g[5], g[6] = 0, alt  # altitude reference 0 = above sea level
-    img.save(path, exif=exif, **({'xmp': XMP.format(rel=rel, yaw=yaw).encode()} if xmp else {}))
+    img.save(path, exif=exif,
+             **({'xmp': xmp_template.format(rel=rel, yaw=yaw).encode()} if xmp else {}))
     return path
 
 
@@ -174,6 +182,20 @@ def test_focal_plane_resolution_follows_a_resize(tmp_path):
     assert f == pytest.approx(3.61 * tags.focal_plane_px_per_mm) and 'FocalPlane' in source
 
 
+def _import_three_photos(tmp_path, **photo):
+    """Import three photos 10 m apart (``photo``: :func:`write_photo` options); their poses."""
+    folder = tmp_path / 'photos'
+    folder.mkdir()
+    for i in range(3):
+        write_photo(folder / f'IMG_{i}.JPG', 46.8426 + i * 10 / 111_180, -91.9945, 198.0,
+                    f'2016:06:23 16:32:{10 + 7 * i:02d}', **photo)
+    imported = import_images(folder, tmp_path / 'bag', ground_alt_m=120.0)
+    with AnyReader([tmp_path / 'bag']) as reader:
+        poses = [(c.msgtype, reader.deserialize(raw, c.msgtype))
+                 for c, _, raw in reader.messages() if c.topic == '/camera/pose']
+    return imported, poses
+
+
 def test_photos_without_attitude_tags_import_with_the_attitude_unknown(tmp_path):
     """
     A compact camera with GPS writes no attitude.
@@ -181,22 +203,28 @@ def test_photos_without_attitude_tags_import_with_the_attitude_unknown(tmp_path)
     The photos keep their positions and their poses say the orientation is not measured (rotation
     variance -1).
     """
-    folder = tmp_path / 'photos'
-    folder.mkdir()
-    for i in range(3):
-        write_photo(folder / f'IMG_{i}.JPG', 46.8426 + i * 10 / 111_180, -91.9945, 198.0,
-                    f'2016:06:23 16:32:{10 + 7 * i:02d}', xmp=False)
-    imported = import_images(folder, tmp_path / 'bag', ground_alt_m=120.0)
+    imported, poses = _import_three_photos(tmp_path, xmp=False)
     assert imported['images'] == 3 and not imported['skipped']
     assert [p['attitude_source'] for p in imported['photos']] == ['unknown'] * 3
-    with AnyReader([tmp_path / 'bag']) as reader:
-        poses = [(c.msgtype, reader.deserialize(raw, c.msgtype))
-                 for c, _, raw in reader.messages() if c.topic == '/camera/pose']
     assert {msgtype for msgtype, _ in poses} == {POSE_TYPES[1]}
     for msgtype, msg in poses:
         assert attitude_unknown(msg.pose.covariance)
         assert pose_from_msg(msg, msgtype)[3] is False
         assert msg.pose.pose.position.z == pytest.approx(78.0, abs=TOL['enu_mm'])
+
+
+def test_an_airframe_attitude_imports_with_its_sigma(tmp_path):
+    """
+    A fixed wing's senseFly airframe attitude: known, with a sigma of 3 deg in the covariance.
+
+    The camera has no gimbal and the autopilot's attitude is degrees off what the photos show;
+    the monitor allows for that sigma (not its gimbal-grade attitude_accuracy_deg).
+    """
+    imported, poses = _import_three_photos(tmp_path, xmp_template=SENSEFLY_XMP)
+    assert [p['attitude_source'] for p in imported['photos']] == ['sensefly_airframe'] * 3
+    assert len(poses) == 3 and {msgtype for msgtype, _ in poses} == {POSE_TYPES[1]}
+    for msgtype, msg in poses:
+        assert pose_from_msg(msg, msgtype)[3:] == (True, pytest.approx(3.0))
 
 
 @pytest.mark.slow
@@ -214,9 +242,7 @@ def test_brighton_beach_survey(tmp_path):
     bag = tmp_path / 'brighton'
     assert main(['import-images', str(BRIGHTON / 'images'), '--out', str(bag),
                  '--width', '1600']) == 0
-    params = ROOT / 'config' / 'survey_photos.yaml'
-    assert main(['replay', str(bag), '--params', str(params), '--out', str(tmp_path / 'out'),
-                 '--quiet']) == 0
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out'), '--quiet']) == 0
     summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
     # the three flight lines, each a strip of several pairs (a pair across a turn may form a
     # strip of its own: the images showed it straight)

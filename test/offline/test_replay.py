@@ -45,7 +45,9 @@ def test_default_strip_within_5_percent(tmp_path, capsys, storage, encoding, def
     # after the flight: the self-calibrating adjustment, trusted and within its sigma, a
     # cross-check beside the published trends (less precise than them on a simulation)
     refined, flight = summary['refined_estimate'], summary['flight_estimate']
-    assert refined['trusted'] and refined['agrees'] and refined['reason'] == 'priors hold'
+    assert refined['trusted'] and refined['agrees']
+    assert refined['reason'].startswith('priors hold') and 'the images hold it' in \
+        refined['reason']
     assert abs(refined['kappa1'] - default_truth) < TOL['sigma_cover'] * refined['kappa1_std']
     assert refined['kappa1_std'] > flight['kappa1_std']
     assert flight['method'].startswith('phi_trend') and flight['test_passed']

@@ -495,3 +495,32 @@ def test_an_out_of_range_parameter_at_start_is_one_line():
                            'max_tilt_deg:=1.0e3'], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1 and 'Traceback' not in proc.stderr
     assert 'max_tilt_deg out of range' in proc.stderr.strip().splitlines()[-1]
+
+
+def test_a_full_window_is_refined_while_the_estimates_go_on(bags):
+    """
+    The window's adjustment runs in a process of its own, beside the per-keyframe path.
+
+    With a window of 6 pairs it starts once the window is full. While it runs, estimates of
+    keyframes after the window it took keep arriving (the per-keyframe path does not wait);
+    its result on ~/refined_estimate names the model and is within 5 % of the truth.
+    """
+    path, truth = bags['raw15']
+    refined, arrivals = [], []
+    with monitor_graph(window_pairs=6) as (node, probe):
+        probe.node.create_subscription(
+            DistortionEstimate, '/monitor/refined_estimate',
+            lambda m: refined.append((time.monotonic(), m)), 10)
+        probe.node.create_subscription(
+            DistortionEstimate, '/monitor/estimate',
+            lambda m: arrivals.append((time.monotonic(), stamp_ns(m.header))), 100)
+        play_and_settle(node, probe, path)
+        assert wait_until(lambda: refined, 60), 'no refinement published'
+        first_at, first = refined[0]
+        assert first.method.startswith('refined/kappa1') and first.detected
+        assert first.kappa1 == pytest.approx(truth, rel=TOL['strip_rel'])
+        # keyframes newer than the window it adjusted were estimated before it finished
+        assert any(stamp > stamp_ns(first.header) and at < first_at for at, stamp in arrivals)
+        assert wait_until(lambda: probe.diagnostics and
+                          int(probe.last_diag_values()['refinements']) >= 1)
+        assert probe.last_diag_values()['refined'].startswith('refined/kappa1')
