@@ -323,12 +323,11 @@ class MonitorNode(Node):
                 (self._refining is not None and not self._refining.done()):
             return
         pairs = copy.deepcopy(list(pipe.window))
-        stamp = pairs[-1].stamp_right_ns
-        self._refining = self._refiner.submit(refine_live_window, pairs, pipe.camera,
-                                              pipe.params, stamp)
+        stamp, camera, params = pairs[-1].stamp_right_ns, pipe.camera, pipe.params
+        prior_kappa1 = camera.prior_kappa1()  # read here, under the lock, not in the callback
+        self._refining = self._refiner.submit(refine_live_window, pairs, camera, params, stamp)
         self._refining.add_done_callback(
-            lambda future: self._on_refined(future, stamp, pipe.camera.prior_kappa1(),
-                                            pipe.params))
+            lambda future: self._on_refined(future, stamp, prior_kappa1, params))
 
     def _on_refined(self, future: Future, stamp: int, prior_kappa1: float, params) -> None:
         """Publish a finished refinement (in the refiner's callback thread)."""
