@@ -25,6 +25,8 @@
     use_attitude: true
     attitude_accuracy_deg: 0.1
     straight_flight_sigma_deg: 0.2
+    use_altitude: true
+    altitude_accuracy_m: 1.0
     level_flight_sigma_rel: 0.01
     refine_adjustment: true
     refine_model: auto

@@ -37,7 +37,9 @@ def _simulate(args) -> int:
                       seed=args.seed, strips=args.strips, turn_bank_deg=args.turn_bank_deg,
                       pitch_deg=args.pitch_deg, roll_amplitude_deg=args.roll_deg,
                       gps_noise_m=args.gps_noise_m, gps_alt_drift_m=args.gps_alt_drift_m,
-                      pose_origin=args.pose_origin, frame_overlap=args.frame_overlap,
+                      altitude_wander_m=args.altitude_wander_m, roads=args.roads,
+                      pose_origin=args.pose_origin,
+                      frame_overlap=args.frame_overlap,
                       frame_period_s=args.frame_period_s,
                       texture_contrast=args.texture_contrast,
                       line_delay_us=args.line_delay_us, change_at_frame=args.change_at_frame,
@@ -163,6 +165,13 @@ def _import_images(args) -> int:
     return 0
 
 
+def _correction(estimate: dict) -> str:
+    """Return a correction's coefficients and its corner +- sigma (px), for one line."""
+    coefficients = ', '.join(f'{c:.6g}' for c in estimate['coefficients'])
+    return (f'({coefficients}), corner {estimate["corner_distortion_px"]:.2f} +- '
+            f'{estimate["corner_distortion_std_px"]:.2f} px')
+
+
 def _print_summary(summary: dict, out: Path) -> None:
     rejected = ', '.join(f'{k} {v}' for k, v in sorted(summary['frames_rejected'].items()))
     print(f'kappa1 = {summary["kappa1"]:.6g} +- {summary["kappa1_std"]:.2g} (paper convention; '
@@ -183,11 +192,14 @@ def _print_summary(summary: dict, out: Path) -> None:
               f'{flight["kappa1_std"]:.2g} over {flight["pairs_in_window"]} pairs')
     refined = summary.get('refined_estimate')
     if refined:
-        coefficients = ', '.join(f'{c:.6g}' for c in refined['coefficients'])
-        print(f'cross-check, {refined["method"]}: ({coefficients}), corner '
-              f'{refined["corner_distortion_px"]:.2f} +- {refined["corner_distortion_std_px"]:.2f}'
-              f' px over {refined["tracks"]} tie points; {refined["reason"]}, '
+        print(f'adjustment, {refined["method"]}: {_correction(refined)} over '
+              f'{refined["tracks"]} tie points; {refined["reason"]}, '
               f'{"agrees with" if refined["agrees"] else "disagrees with"} the trends')
+    published = summary.get('published')
+    if published:
+        print(f'published: the {published["source"]}, {published["model"]} '
+              f'{_correction(published)}, detected: {published["detected"]} '
+              f'({published["reason"]}); the calibration files hold it')
     truth = summary.get('truth_kappa1')
     if truth is not None:
         error = summary['kappa1'] - truth
@@ -356,6 +368,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--gps-alt-drift-m', type=_within(-500, 500),
                      default=0.0, help='published altitude '
                      'drifting by this much over the flight, m (default 0)')
+    sim.add_argument('--altitude-wander-m', type=_within(0, 100), default=0.0,
+                     help='amplitude of a true altitude swing (20 s period, in the images and '
+                     'the poses alike), m (default 0)')
+    sim.add_argument('--roads', type=_within(0, 100, int), default=0, help='straight roads (2 m '
+                     'dark bands) across the ground, for the line-based estimator (default 0)')
     sim.add_argument('--pose-origin', choices=('ground', 'first_camera'), default='ground',
                      help='pose frame origin: on the ground below the first camera, or at it '
                      '(as VIO odometry starts)')

@@ -114,7 +114,7 @@ def report(results, quick):
     lines.append(f'- All strips: |error| / published std median {np.median(z_all):.2f}, '
                  f'90th percentile {np.percentile(z_all, 90):.2f}, max {np.max(z_all):.2f}; '
                  f'within 2 std: {int(np.sum(z_all < 2))} of {len(z_all)}.')
-    used = sum(r['method'].endswith('attitude_reference') for r in results)
+    used = sum('/attitude_reference' in r['method'] for r in results)
     lines.append(f'- Attitude reference used in {used} of {len(results)} strips (dropped where '
                  'the published attitude disagreed with the image rotations).')
     for r in zero:

@@ -7,10 +7,11 @@ COLMAP block reference as pixel profiles.
 Strips: Seneca A, B, C (senseFly Swinglet, NIR, fixed wing; `strips` of its info.json) each on
 its own, and the Brighton Beach survey (DJI Phantom 3, three strips) as one flight. Each is
 imported with `radist import-images --width 1600` and replayed with the default parameters.
-Per strip: the published corner correction +- sigma (the linear trends over all pairs,
-`flight_estimate`) against the reference's, the RMS of the profile difference
-over the image (centre to corner), the detection, the linear trends and the adjustment on
-their own, frames used and rejected by reason, run time; and beside it pycolmap's
+Per strip: the published corner correction +- sigma (`published`: the self-calibrating
+adjustment when it is trusted and more precise, else the linear trends over all pairs) against
+the reference's, the RMS of the profile difference over the image (centre to corner), the
+detection, the linear trends and the adjustment on their own, frames used and rejected by
+reason, run time; and beside it pycolmap's
 self-calibration of the same single strip (benchmark-only: `pip install -r
 requirements-bench.txt`; the column says so when it is absent).
 
@@ -43,7 +44,6 @@ from radist_ros.core.conventions import (  # noqa: E402
     camera_matrix,
     corner_radius_norm,
     polynomial_profile_px,
-    radial_profile_px,
 )
 from radist_ros.core.orientation import align_points, baseline_angle_rad  # noqa: E402
 from radist_ros.core.params import make_params  # noqa: E402
@@ -83,7 +83,7 @@ def reference_px(data: Path, radii_px: np.ndarray) -> np.ndarray:
     return polynomial_profile_px(k, radii_px, f)
 
 
-def judge(profile_px: np.ndarray, reference: np.ndarray, sigma_px: float
+def judge(got_px: np.ndarray, reference: np.ndarray, sigma_px: float
           ) -> tuple[float, bool, bool]:
     """
     Compare an estimated profile with the reference (both px, centre to corner).
@@ -91,8 +91,8 @@ def judge(profile_px: np.ndarray, reference: np.ndarray, sigma_px: float
     Return the profile RMS difference (px), whether the reference corner lies within 2 sigma,
     and whether it lies within max(3 px, 15 %) (the real-flights issue's targets).
     """
-    gap = abs(profile_px[-1] - reference[-1])
-    return (float(np.sqrt(np.mean((profile_px - reference)**2))), bool(gap <= 2 * sigma_px),
+    gap = abs(got_px[-1] - reference[-1])
+    return (float(np.sqrt(np.mean((got_px - reference)**2))), bool(gap <= 2 * sigma_px),
             bool(gap <= max(3.0, 0.15 * abs(reference[-1]))))
 
 
@@ -159,6 +159,12 @@ def colmap_tie_points(result: dict, focal_px: float, linked: bool) -> tuple[floa
     return fit.corner_px(corner_radius_norm(WIDTH_PX, result['height_px'], K), focal_px)
 
 
+def profile_px(estimate: dict, radii_px: np.ndarray, focal_px: float) -> np.ndarray:
+    """Return the correction of ``estimate`` (its model and coefficients) at ``radii_px``, px."""
+    correction = MODELS[estimate['model']][0](*estimate['coefficients'])
+    return (correction.scale((radii_px / focal_px)**2)[0] - 1.0) * radii_px
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--data', type=Path, default=ROOT.parent / 'shared' / 'data')
@@ -182,24 +188,22 @@ def main():
         corner = float(np.hypot(imported['width_px'] - 1, imported['height_px'] - 1) / 2)
         radii = np.linspace(0.0, corner, 200)
         ref = reference_px(data, radii)
-        est = s['flight_estimate'] or s['last_estimate']
-        linear, refined = s['last_estimate'], s.get('refined_estimate')
-        if est:
-            rms, within, close = judge(radial_profile_px(est['kappa1'], radii, f), ref,
-                                       abs(est['corner_distortion_std_px']))
-            sigma = abs(est['corner_distortion_std_px'])
-            got = f'{est["corner_distortion_px"]:.1f} +- {sigma:.1f}'
-            detected, method = est['test_passed'], est['method']
+        published, refined = s.get('published'), s.get('refined_estimate')
+        linear = s['flight_estimate'] or s['last_estimate']
+        if published:
+            sigma = published['corner_distortion_std_px']
+            rms, within, close = judge(profile_px(published, radii, f), ref, sigma)
+            got = f'{published["corner_distortion_px"]:.1f} +- {sigma:.1f}'
+            detected = published['detected']
+            method = f'{published["source"]}: {published["method"]}'
         else:
             got, rms, within, close, detected, method = 'none', float('nan'), False, False, \
                 False, 'none'
         trends = (f'{linear["corner_distortion_px"]:.1f} +- '
                   f'{abs(linear["corner_distortion_std_px"]):.1f}' if linear else 'none')
         if refined:
-            correction = MODELS[refined['model']][0](*refined['coefficients'])
-            r_norm = radii / f
-            a_rms, a_within, a_close = judge((correction.scale(r_norm**2)[0] - 1.0) * radii,
-                                             ref, refined['corner_distortion_std_px'])
+            a_rms, a_within, a_close = judge(profile_px(refined, radii, f), ref,
+                                             refined['corner_distortion_std_px'])
             adjusted = (f'{refined["corner_distortion_px"]:.1f} +- '
                         f'{refined["corner_distortion_std_px"]:.1f} ({refined["model"]}; '
                         f'{refined["reason"]}) | {a_rms:.1f} | {a_within} | {a_close}')
@@ -225,13 +229,14 @@ def main():
     section = '\n'.join([
         '## Real panel (default parameters)', '',
         'Command: `python scripts/bench_real.py`. Each strip imported at 1600 px width and '
-        'replayed with `config/monitor.yaml`; the estimate over all its oriented pairs '
-        '(`flight_estimate`, its own detection test). Corner values are `r_ideal - r_dist` at '
+        'replayed with the defaults; the published estimate (`published`: the adjustment '
+        'when it is trusted and more precise at the corner, else the linear trends over all '
+        'pairs, `flight_estimate`; `method` says which). Corner values are `r_ideal - r_dist` at '
         'the image corner in px, + = barrel (the paper\'s sign); the reference is the COLMAP '
         'self-calibration of the whole block (`info.json`), evaluated at its own focal length. '
         'Target (real-flights issue): within max(3 px, 15 %) of the reference, the reference '
-        'within 2 sigma, detected. `linear trends`: the running estimate at the last keyframe '
-        '(Duan\'s phi and b_z trends); `adjustment`: the self-calibrating adjustment of all '
+        'within 2 sigma, detected. `linear trends`: Duan\'s phi and b_z trends over all pairs; '
+        '`adjustment`: the self-calibrating adjustment of all '
         'pairs (`refined_estimate`: the model `refine_model: auto` chose by BIC, the priors '
         'as reweighted, and whether the corner rests on the phi prior), its profile compared '
         'with the reference\'s from the centre to the corner; pycolmap: the same photos '

@@ -7,12 +7,15 @@ of 0-30 m over the strip, a pose origin at the first camera for every other seed
 capture (62-72 % forward overlap, 2 s apart, 14 photos), a terrain contrast of 0.4-1, 0.3 deg
 of attitude wander published 1 deg off, and a heading of 0-180 deg. Each strip runs the default
 Pipeline fed in memory, like the accuracy benchmark; its pairs are then estimated as a replay
-does after the flight (`FlightAnalysis`): the linear trends over all of them and the
-self-calibrating adjustment (`refined`, a cross-check beside the published trends).
+does after the flight (`FlightAnalysis`): the linear trends over all of them, the
+self-calibrating adjustment (`refined`), and the one a replay publishes (`published`: the
+adjustment when it is trusted and more precise, `radist_ros/core/publish.py`).
 
-    python scripts/bench_realistic.py [--jobs 2]
+    python scripts/bench_realistic.py [--jobs 2] [--first-seed 600 --seeds 3]
 
-Writes docs/benchmark_realistic.json and the realistic section of docs/benchmarks.md.
+Writes docs/benchmark_realistic.json and the realistic section of docs/benchmarks.md; with
+another ``--first-seed``, a check block out of sample: docs/benchmark_realistic_seedN.json
+and the section printed only.
 """
 
 import argparse
@@ -32,6 +35,7 @@ from bench_common import feed_flight, machine  # noqa: E402
 
 from radist_ros.core.params import make_params  # noqa: E402
 from radist_ros.core.pipeline import Pipeline  # noqa: E402
+from radist_ros.core.publish import choose_published  # noqa: E402
 from radist_ros.core.records import Camera  # noqa: E402
 from radist_ros.offline.analysis import FlightAnalysis  # noqa: E402
 from radist_ros.offline.simulate import Flight, FlightSpec  # noqa: E402
@@ -77,6 +81,8 @@ def run_strip(case):
                       'corner_distortion_px': published.corner_distortion_px,
                       'corner_distortion_std_px': published.corner_distortion_std_px,
                       'method': published.method, 'detected': published.test_passed}
+           if published else None,
+           'published': choose_published(published, refined, params).as_dict()
            if published else None}
     if est is None:
         return {**row, 'kappa1': float('nan'), 'kappa1_std': float('nan'), 'detected': False,
@@ -119,10 +125,10 @@ def report(results) -> str:
 
 def refined_lines(results) -> list[str]:
     """
-    Report each strip's self-calibrating adjustment and the published estimate.
+    Report each strip's self-calibrating adjustment, its trends and the published estimate.
 
-    The self-calibrating adjustment of each strip's pairs and the estimate a replay
-    publishes after the flight (the linear trends over all pairs).
+    The self-calibrating adjustment of each strip's pairs, the linear trends over all pairs,
+    and the one of the two a replay publishes after the flight.
     """
     rows = [r for r in results if r['refined']]
     trusted = [r for r in rows if r['refined']['trusted']]
@@ -131,7 +137,8 @@ def refined_lines(results) -> list[str]:
     lines = [f'- Self-calibrating adjustment after the flight: {len(rows)} strips adjusted, '
              f'{len(trusted)} trusted, models chosen {dict(models)}; median {seconds:.1f} s.']
     for name, pick in (('adjustment', lambda r: r['refined']),
-                       ('published', lambda r: r['flight'])):
+                       ('trends', lambda r: r['flight']),
+                       ('published', lambda r: r.get('published'))):
         # corners, not kappa1: the adjustment may choose kappa1+kappa2 (refine_model auto)
         chosen = [(r, pick(r)) for r in results if pick(r) and r['corner_px'] >= 10]
         err = [abs(e['corner_distortion_px'] - r['corner_px']) / r['corner_px']
@@ -141,27 +148,35 @@ def refined_lines(results) -> list[str]:
         lines.append(f'  - {name}: >= 10 px median |corner error| {100 * np.median(err):.1f} %, '
                      f'worst {100 * np.max(err):.1f} %; within 2 sigma {sum(v < 2 for v in z)} '
                      f'of {len(z)}')
-    published = [r for r in results if r['flight']]
-    lines.append(f'  - published after the flight: 0 px without detection '
-                 f'{sum(not r["flight"]["detected"] for r in published if r["corner_px"] == 0)}'
+    published = [r for r in results if r.get('published')]
+    sources = Counter(r['published']['source'] for r in published)
+    lines.append(f'  - published after the flight: {dict(sources)}; 0 px without detection '
+                 f'{sum(not r["published"]["detected"] for r in published if r["corner_px"] == 0)}'
                  f' of {sum(r["corner_px"] == 0 for r in published)}, >= 5 px detected '
-                 f'{sum(r["flight"]["detected"] for r in published if r["corner_px"] >= 5)} of '
-                 f'{sum(r["corner_px"] >= 5 for r in published)}')
+                 f'{sum(r["published"]["detected"] for r in published if r["corner_px"] >= 5)} '
+                 f'of {sum(r["corner_px"] >= 5 for r in published)}')
     return lines
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
+    parser.add_argument('--first-seed', type=int, default=SEEDS[0])
+    parser.add_argument('--seeds', type=int, default=len(SEEDS), help='seeds from the first')
     args = parser.parse_args()
-    cases = list(itertools.product(SEEDS, CORNERS))
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    cases = list(itertools.product(seeds, CORNERS))
     with Pool(args.jobs) as pool:
         results = sorted(pool.imap_unordered(run_strip, cases),
                          key=lambda r: (r['seed'], r['corner_px']))
-    (ROOT / 'docs' / 'benchmark_realistic.json').write_text(
-        json.dumps(results, indent=1, default=float))
     section = report(results)
-    update_benchmarks_md(section, 'realistic')
+    if seeds == SEEDS:
+        (ROOT / 'docs' / 'benchmark_realistic.json').write_text(
+            json.dumps(results, indent=1, default=float))
+        update_benchmarks_md(section, 'realistic')
+    else:
+        (ROOT / 'docs' / f'benchmark_realistic_seed{args.first_seed}.json').write_text(
+            json.dumps(results, indent=1, default=float))
     print(section)
 
 

@@ -18,10 +18,11 @@ float64 kappa1_bz_std
 float64 kappa1_total                # prior calibration + residual, paper convention
 float64 k1_opencv
 float64 corner_distortion_px        # kappa1 r^3 f at the farthest image corner, px
-string method                       # trends used / phi reference, e.g.
-                                    #   phi_trend+bz_trend/attitude_reference,
-                                    #   phi_trend+bz_trend/straight_flight
+string method                       # trends used / phi reference / b_z reference, e.g.
+                                    #   phi_trend+bz_trend/attitude_reference/level_flight,
+                                    #   phi_trend+bz_trend/straight_flight/altitude_reference
 string attitude_reason              # why the attitude reference was or was not used
+string altitude_reason              # why the pose altitude was or was not the b_z reference
 uint32 frames_in_window
 uint32 pairs_in_window
 float64 phi_slope                   # d(phi)_n / dB_n, rad per normalized baseline (= -2 kappa1_phi)
@@ -30,3 +31,5 @@ float64 trend_r2                    # share of the per-pair variation the trends
 bool bz_agrees                      # b_z curvature does not contradict the phi trend: same
                                     #   sign, or one of them within 2 sigma of zero
 bool detected                       # debounced verdict (hysteresis)
+string[] test_failed                # this window's test: what did not hold, and last what it
+                                    #   rested on (empty when it passed)

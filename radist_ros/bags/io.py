@@ -27,6 +27,7 @@ from .messages import (
     IMAGE_TYPE,
     POSE_TYPES,
     fill_estimate_msg,
+    fill_refined_msg,
     fill_relative_orientation_msg,
     sec_nanosec,
 )
@@ -334,6 +335,7 @@ RESULT_TOPICS = {
     'relative_orientation': ('/radist/relative_orientation',
                              'radist_msgs/msg/RelativeOrientation'),
     'detected': ('/radist/detected', 'std_msgs/msg/Bool'),
+    'refined_estimate': ('/radist/refined_estimate', 'radist_msgs/msg/DistortionEstimate'),
 }
 
 
@@ -368,13 +370,16 @@ def results_typestore():
     return store
 
 
-def write_results_bag(path: Path, pairs, estimates, storage: str = 'mcap') -> None:
+def write_results_bag(path: Path, pairs, estimates, refined=None, storage: str = 'mcap'
+                      ) -> None:
     """
     Write the replay's results as a bag.
 
     ``/radist/estimate`` (DistortionEstimate), ``/radist/relative_orientation``
     (RelativeOrientation) and ``/radist/detected`` (std_msgs/Bool, on every change), each stamped
-    with its keyframe's image stamp.
+    with its keyframe's image stamp; with ``refined``, a tuple (RefinedEstimate, stamp_ns,
+    prior_kappa1, detected), the flight's adjustment on ``/radist/refined_estimate`` as the
+    node publishes it (:func:`~radist_ros.bags.messages.fill_refined_msg`).
     """
     store = results_typestore()
     messages = []
@@ -391,6 +396,10 @@ def write_results_bag(path: Path, pairs, estimates, storage: str = 'mcap') -> No
             detected = est.detected
             messages.append((est.stamp_ns, 2, 'detected',
                              store.types['std_msgs/msg/Bool'](data=bool(detected))))
+    if refined is not None:
+        msg = default_message(store, RESULT_TOPICS['refined_estimate'][1])
+        fill_refined_msg(msg, *refined)
+        messages.append((refined[1], 3, 'refined_estimate', msg))
     with BagWriter(path, storage, typestore=store) as writer:
         for stamp, _, key, msg in sorted(messages, key=lambda m: (m[0], m[1])):
             topic, msgtype = RESULT_TOPICS[key]

@@ -7,7 +7,6 @@ only (no ROS library is imported here); the one ROS 1 difference that matters (C
 grayscale (what the features use).
 """
 
-import math
 import re
 
 import cv2
@@ -17,7 +16,8 @@ from ..core.conventions import (
     matrix_from_quaternion_xyzw,
     quaternion_xyzw_from_matrix,
 )
-from ..core.lens_models import Kappa, Then, from_camera_info, to_camera_info
+from ..core.lens_models import Then, from_camera_info, to_camera_info
+from ..core.publish import refined_p_value
 from ..core.records import Camera
 
 NS_PER_S = 1_000_000_000
@@ -235,6 +235,7 @@ def fill_estimate_msg(msg, est) -> None:
     msg.frames_in_window, msg.pairs_in_window = est.frames_in_window, est.pairs_in_window
     msg.phi_slope, msg.p_value = est.phi_slope, est.p_value
     msg.trend_r2, msg.bz_agrees, msg.detected = est.trend_r2, est.bz_agrees, est.detected
+    msg.altitude_reason, msg.test_failed = est.altitude_reason, list(est.test_failed)
 
 
 def fill_refined_msg(msg, refined, stamp_ns_: int, prior_kappa1: float,
@@ -259,12 +260,6 @@ def fill_refined_msg(msg, refined, stamp_ns_: int, prior_kappa1: float,
     msg.bz_agrees, msg.detected = True, detected
 
 
-def refined_p_value(refined) -> float:
-    """Two-sided p-value of the refined corner correction against zero (normal)."""
-    z = abs(refined.corner_distortion_px) / max(refined.corner_distortion_std_px, 1e-12)
-    return float(math.erfc(z / math.sqrt(2.0)))
-
-
 def fill_relative_orientation_msg(msg, rec) -> None:
     """radist_msgs/RelativeOrientation from a :class:`~radist_ros.core.records.PairRecord`."""
     set_stamp(msg.header.stamp, rec.stamp_right_ns)
@@ -277,21 +272,20 @@ def fill_relative_orientation_msg(msg, rec) -> None:
     msg.kappa1_applied = rec.kappa1_applied
 
 
-def corrected_distortion(camera: Camera, estimate) -> list[float]:
+def corrected_distortion(camera: Camera, correction) -> list[float]:
     """
     Return CameraInfo's ``d`` of the corrected calibration (5 plumb_bob or 8 rational values).
 
     The corrected lens is CameraInfo's calibration (plumb_bob or rational_polynomial, as
-    ``camera.D`` holds it) followed by the estimate's kappa1, which was estimated on the
-    points that calibration had corrected (without one: the estimate alone).
+    ``camera.D`` holds it) followed by ``correction``, the residual a published estimate
+    found on the points that calibration had corrected (a :mod:`~radist_ros.core.lens_models`
+    model: :meth:`~radist_ros.core.publish.Published.correction`; without a prior: it alone).
     :func:`~radist_ros.core.lens_models.to_camera_info` fits it over the image: ``plumb_bob``
     when its five coefficients stay within 0.05 px of it, else ``rational_polynomial``.
     """
     if camera.has_prior:
         prior = from_camera_info('rational_polynomial' if len(camera.D) == 8 else 'plumb_bob',
                                  camera.D)
-        model = Then(prior, Kappa(float(estimate.kappa1)))
-    else:
-        model = Kappa(float(estimate.kappa1_total))
-    _, d, _ = to_camera_info(model, camera.width, camera.height, camera.K)
+        correction = Then(prior, correction)
+    _, d, _ = to_camera_info(correction, camera.width, camera.height, camera.K)
     return [float(v) for v in d]

@@ -17,7 +17,9 @@ exactly like distortion, so a reference attitude ``phi_ref`` (from the pose topi
 when it is trusted, and otherwise straight, vertical flight is assumed (``phi_ref = 0``) and the
 wander is noise. In the chained b_z the real rotations cancel (the baseline of each pair is
 carried through the same rotations the images measured), leaving one tilt per strip; its noise
-is the orientation noise and departures from level flight. The best estimate is the
+is the orientation noise and departures from level flight. Those departures are subtracted with
+the pose altitude when it is accurate enough and agrees with the image scale (its reference),
+and otherwise level flight (or a steady climb) is assumed. The best estimate is the
 inverse-variance mean of the two, and the detection test is applied to it.
 """
 
@@ -53,6 +55,15 @@ class AttitudeDecision:
     used: bool
     reason: str
     rms_deg: float = float('nan')
+
+
+@dataclass
+class AltitudeDecision:
+    """Which b_z reference the estimate used (the pose altitude or level flight), and why."""
+
+    used: bool
+    reason: str
+    rms_m: float = float('nan')
 
 
 @dataclass
@@ -95,7 +106,14 @@ def fit_kappa1_phi(pairs: list[PairObservation], reference_sigma_rad: float,
     return TrendFit(kappa1, std, chi2_red, r2, dof)
 
 
-def fit_kappa1_bz(pairs: list[PairObservation]) -> TrendFit:
+def pose_height_gain(p: PairObservation) -> float:
+    """Height gain of the pair's right camera by the pose (z up), in its model units (b = b_x)."""
+    z_left, z_right = p.pose_heights_m
+    return (z_right - z_left) * p.b / p.pose_base_m
+
+
+def fit_kappa1_bz(pairs: list[PairObservation], altitude_sigma_m: float | None = None
+                  ) -> TrendFit:
     """
     Fit the parabola of the relative flight height, free of the real attitude changes.
 
@@ -111,6 +129,11 @@ def fit_kappa1_bz(pairs: list[PairObservation]) -> TrendFit:
     left the fit is not made (NaN). The standard error is inflated by the Birge ratio. Unlike
     the phi trend, this needs no attitude reference: the attitude wander of a strip does not
     reach it, only departures from level flight do (a steady climb looks like the tilt).
+
+    With ``altitude_sigma_m`` (the pose altitude is the reference, see
+    :func:`decide_altitude_reference`) those departures are subtracted: each pair's pose height
+    gain in model units, ``(z_right - z_left) b_j / |B_j|`` (the pose base ``|B_j|`` in m), with
+    the variance of two such heights, ``2 (sigma_z b_j / |B_j|)^2``, added to the pair's.
     """
     rows: list[tuple[int, float, float, float, float]] = []  # strip, a, b, y, variance
     strip, counts = None, {}
@@ -121,7 +144,11 @@ def fit_kappa1_bz(pairs: list[PairObservation]) -> TrendFit:
         e = float((rotation @ np.array([p.b, p.by, p.bz]))[2])
         a = p.b**2 + 2.0 * p.b * b_cum
         c = p.kappa1_applied * p.b**2 + 2.0 * p.b * bkc_cum
-        rows.append((p.strip_id, a, p.b, c - e, p.bz_std**2 + p.b**2 * phi_var_cum))
+        variance = p.bz_std**2 + p.b**2 * phi_var_cum
+        if altitude_sigma_m is not None:
+            e -= pose_height_gain(p)
+            variance += 2.0 * (altitude_sigma_m * p.b / p.pose_base_m)**2
+        rows.append((p.strip_id, a, p.b, c - e, variance))
         counts[p.strip_id] = counts.get(p.strip_id, 0) + 1
         rotation = rotation @ rotation_from_phi_omega_kappa(p.phi_rad, p.omega_rad, p.kappa_rad)
         phi_var_cum += p.phi_std_rad**2
@@ -194,10 +221,11 @@ class TrendFits:
 
 
 def fit_trends(pairs: list[PairObservation], reference_sigma_rad: float, use_reference: bool,
-               model_error_rel: float = 0.0, model_error_kappa1: float = 0.0) -> TrendFits:
+               model_error_rel: float = 0.0, model_error_kappa1: float = 0.0,
+               altitude_sigma_m: float | None = None) -> TrendFits:
     """Both trend fits of ``pairs`` and their combination (see :func:`combine_trends`)."""
     phi_fit = fit_kappa1_phi(pairs, reference_sigma_rad, use_reference)
-    bz_fit = fit_kappa1_bz(pairs)
+    bz_fit = fit_kappa1_bz(pairs, altitude_sigma_m)
     return TrendFits(phi_fit, bz_fit, combine_trends(phi_fit, bz_fit, model_error_rel,
                                                      model_error_kappa1))
 
@@ -245,6 +273,66 @@ def decide_attitude_reference(pairs: list[PairObservation], attitude_accuracy_de
                                   f'{rms_deg:.3f} deg)', rms_deg)
 
 
+def image_heights_m(pairs: list[PairObservation]) -> np.ndarray:
+    """Height above the ground each pair sees, from the image scale: ``|B_j| / b_j`` (m)."""
+    return np.array([p.pose_base_m / p.b for p in pairs])
+
+
+def decide_altitude_reference(pairs: list[PairObservation], altitude_accuracy_m: float,
+                              check_factor: float, enabled: bool = True) -> AltitudeDecision:
+    """
+    Use the pose altitude as the b_z reference only if it agrees with the images and is needed.
+
+    The image scale gives each pair's height above the ground it sees, ``H_j = |B_j| / b_j``
+    (:func:`image_heights_m`), independently of kappa1 and of where the pose frame's origin is.
+    Along a strip ``H_j`` minus the pose height of the pair must then stay constant (the ground
+    height in the pose frame). The RMS of that difference about each strip's mean must stay
+    within ``check_factor`` times its expected scatter ``sqrt(sigma_H^2 + sigma_z^2 / 2)``:
+    ``sigma_H`` is the image heights' own noise, from the scatter of their steps from pair to
+    pair (so a real climb, which moves both, is not counted), ``sigma_z`` the stated accuracy.
+    A consumer GPS whose altitude climbs 30 m while the images see the same height fails.
+
+    It is needed when the pose heights depart from a straight line along each strip (level
+    flight or a steady climb, which the b_z fit's tilt absorbs) by more than ``check_factor``
+    times ``sigma_z``: an altitude hold that hunts. Otherwise level flight is kept, as it is the
+    more precise reference (no pose noise enters the fit).
+    """
+    if not enabled:
+        return AltitudeDecision(False, 'altitude reference disabled by parameter')
+    if any(p.pose_heights_m is None or not p.pose_base_m for p in pairs):
+        return AltitudeDecision(False, 'no pose altitude for every pair')
+    heights = image_heights_m(pairs)
+    strips = np.array([p.strip_id for p in pairs])
+    pose_z = np.array([np.mean(p.pose_heights_m) for p in pairs])
+    along = np.array([p.pose_base_m for p in pairs])
+    offsets, steps, departures = [], [], []
+    for s in np.unique(strips):
+        h, z, x = heights[strips == s], pose_z[strips == s], np.cumsum(along[strips == s])
+        if len(h) > 2:
+            offsets.extend((h - z) - np.mean(h - z))
+            steps.extend(np.diff(h) - np.mean(np.diff(h)))
+            departures.extend(z - np.polyval(np.polyfit(x, z, 1), x))
+    if len(steps) < 2:
+        return AltitudeDecision(False, 'no strip of three pairs to check the pose altitude '
+                                       'against the image scale')
+    sigma_h = float(np.sqrt(np.mean(np.square(steps)) / 2.0))
+    rms_m = float(np.sqrt(np.mean(np.square(offsets))))
+    allowed_m = check_factor * np.sqrt(sigma_h**2 + altitude_accuracy_m**2 / 2.0)
+    if rms_m > allowed_m:
+        return AltitudeDecision(False, f'pose altitude disagrees with the image scale: RMS '
+                                       f'{rms_m:.2f} m over {len(offsets)} pairs, allowed '
+                                       f'{allowed_m:.2f} m', rms_m)
+    departure_m = float(np.sqrt(np.mean(np.square(departures))))
+    if departure_m <= check_factor * altitude_accuracy_m:
+        return AltitudeDecision(False, f'pose altitude agrees with the image scale (RMS '
+                                       f'{rms_m:.2f} m) and departs from level flight by '
+                                       f'{departure_m:.2f} m RMS, within its stated '
+                                       f'{altitude_accuracy_m:g} m: level flight kept', rms_m)
+    return AltitudeDecision(True, f'pose altitude agrees with the image scale (RMS {rms_m:.2f}'
+                                  f' m) and departs from level flight by {departure_m:.2f} m '
+                                  'RMS', rms_m)
+
+
 def trends_agree(phi_fit: TrendFit, bz_fit: TrendFit) -> bool:
     """
     Tell whether the b_z curvature does not contradict the phi trend.
@@ -264,7 +352,7 @@ def trends_agree(phi_fit: TrendFit, bz_fit: TrendFit) -> bool:
 
 def detection_test(best: TrendFit, phi_fit: TrendFit, bz_fit: TrendFit, corner_px: float,
                    p_max: float, r2_min: float, corner_min_px: float, min_pairs: int,
-                   n_pairs: int) -> DetectionTest:
+                   n_pairs: int, references: tuple[str, str] = ('', '')) -> DetectionTest:
     """
     Run the trend test on the best estimate ``best`` (see :func:`combine_trends`).
 
@@ -272,6 +360,10 @@ def detection_test(best: TrendFit, phi_fit: TrendFit, bz_fit: TrendFit, corner_p
     - the trends explain the data: ``R^2 >= r2_min``;
     - the b_z parabola does not contradict the phi trend (:func:`trends_agree`);
     - the implied corner distortion ``|kappa1 r^3 f|`` is at least ``corner_min_px``.
+
+    When it fails, the last entry of ``failed`` says what the test rested on: each trend with
+    its reference (``references``: the phi trend's and the b_z trend's, e.g. ``straight
+    flight``, ``pose altitude``), or that it gave no estimate and was left out.
     """
     failed = []
     if n_pairs < min_pairs:
@@ -290,6 +382,11 @@ def detection_test(best: TrendFit, phi_fit: TrendFit, bz_fit: TrendFit, corner_p
         failed.append('b_z curvature contradicts the phi trend')
     if not abs(corner_px) >= corner_min_px:
         failed.append(f'corner {abs(corner_px):.2f} px < {corner_min_px:g} px')
+    if failed:
+        used = [f'{name} ({reference})' if fit.usable else f'{name} left out (no estimate)'
+                for name, fit, reference in (('phi_trend', phi_fit, references[0]),
+                                             ('bz_trend', bz_fit, references[1]))]
+        failed.append('tested ' + ', '.join(used).replace(' ()', ''))
     return DetectionTest(not failed, p_value, best.r2, bz_agrees, corner_px, failed)
 
 

@@ -86,6 +86,13 @@ SPECS: dict[str, ParamSpec] = {
     'straight_flight_sigma_deg': ParamSpec(0.2, 'Attitude change between keyframes allowed by '
                                            'the straight, vertical flight assumption (deg).',
                                            0.001, 10.0),
+    'use_altitude': ParamSpec(True, 'Use the pose altitude as the b_z reference (subtract '
+                              'its height changes) when it agrees with the image scale and '
+                              'departs from a straight line beyond its accuracy; else level '
+                              'flight or a steady climb is assumed.'),
+    'altitude_accuracy_m': ParamSpec(1.0, 'Stated accuracy of the pose altitude over a strip '
+                                     '(m, 1 sigma): GPS about 1, RTK or a laser altimeter '
+                                     'about 0.05.', 0.001, 1000.0),
     'level_flight_sigma_rel': ParamSpec(0.01, 'Departure of the camera heights from a straight '
                                         'line along a strip (level flight or a steady climb) '
                                         'allowed in the adjustment, as a fraction of the '
@@ -105,7 +112,9 @@ SPECS: dict[str, ParamSpec] = {
                                 'keyframes) with every correction model (kappa1, kappa1+kappa2, '
                                 'hyperbolic, division) and choose one by BIC; seconds per bag.'),
     'attitude_check_factor': ParamSpec(3.0, 'Drop the attitude when image and pose rotations '
-                                       'differ by more than this many stated sigmas.', 1.0, 100.0),
+                                       'differ by more than this many stated sigmas, and the '
+                                       'altitude when it departs from the image scale by more '
+                                       'than this many expected sigmas.', 1.0, 100.0),
     'model_error_rel': ParamSpec(0.01, 'Type-B uncertainty added to kappa1_std, as a fraction '
                                  'of kappa1 (image-scale baseline, refinement tolerance).',
                                  0.0, 1.0),

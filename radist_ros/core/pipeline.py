@@ -434,7 +434,11 @@ class Pipeline:
                 prev.pose.map_from_optical, keyframe.pose.map_from_optical) @ rz)
         pair = PairData(strip.strip_id, prev.stamp_ns, keyframe.stamp_ns, left, right,
                         matches.idx_left, matches.idx_right, pose_angles,
-                        index_in_strip=strip.state.pairs + 1)
+                        index_in_strip=strip.state.pairs + 1,
+                        pose_heights_m=(float(prev.pose.position_m[2]),
+                                        float(keyframe.pose.position_m[2])),
+                        pose_base_m=float(np.linalg.norm(keyframe.pose.position_m
+                                                         - prev.pose.position_m)))
         kappa1_applied = self.latest_estimate.kappa1 if self.latest_estimate else 0.0
         failure = self._orient(pair, kappa1_applied, prev, keyframe)
         if failure:  # a false minimum, or none found: start again from the essential matrix

@@ -78,6 +78,8 @@ class PairObservation:
     pose_omega_rad: float | None = None
     pose_kappa_rad: float | None = None
     by: float = 0.0          # relative b_y, same units as bz
+    pose_heights_m: tuple[float, float] | None = None  # pose z (up) of left and right, m
+    pose_base_m: float | None = None  # distance between the two pose positions, m
 
 
 @dataclass
@@ -91,7 +93,9 @@ class PairData:
     ``left`` / ``right`` are the points as imaged, after any prior calibration from CameraInfo
     and before ``kappa1_applied``; ``idx_*`` index the keyframes' keypoints (tie points of
     three keyframes share them); ``pose_angles`` are (phi, omega, kappa) of the pose topic's
-    relative rotation in the same frame; ``scale`` carries the strip's model scale.
+    relative rotation in the same frame; ``pose_heights_m`` the pose z (up, m, any origin) of
+    the left and right cameras and ``pose_base_m`` the distance between them (m), when the
+    pair has poses; ``scale`` carries the strip's model scale.
     ``skip_*`` are matches of the keyframe before ``left``'s with ``right``'s (indices into
     their keypoints, points as imaged in the same frame), when the pipeline made them: they
     tie three keyframes together for the adjustment.
@@ -115,6 +119,8 @@ class PairData:
     skip_idx_right: np.ndarray | None = None
     skip_left: np.ndarray | None = None
     skip_right: np.ndarray | None = None
+    pose_heights_m: tuple[float, float] | None = None
+    pose_base_m: float | None = None
 
     def observation(self) -> PairObservation:
         pose = self.pose_angles or (None, None, None)
@@ -123,7 +129,8 @@ class PairData:
             phi_std_rad=self.ro.phi_std_rad, bz=self.ro.bz, bz_std=self.ro.bz_std,
             omega_rad=self.ro.omega_rad, kappa_rad=self.ro.kappa_rad,
             kappa1_applied=self.kappa1_applied, pose_phi_rad=pose[0], pose_omega_rad=pose[1],
-            pose_kappa_rad=pose[2], by=self.ro.by)
+            pose_kappa_rad=pose[2], by=self.ro.by, pose_heights_m=self.pose_heights_m,
+            pose_base_m=self.pose_base_m)
 
 
 @dataclass(frozen=True)
@@ -220,6 +227,7 @@ class Estimate:
     detected: bool
     prior_kappa1: float
     kappa1_total: float
+    altitude_reason: str = ''  # why the pose altitude was or was not the b_z reference
 
     def as_dict(self) -> dict:
         d = asdict(self)

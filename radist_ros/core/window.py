@@ -1,5 +1,5 @@
 """
-kappa1 of a window of oriented pairs: the phi reference, refinement, both trends, the test.
+kappa1 of a window of pairs: the phi and b_z references, refinement, both trends, the test.
 
 :func:`estimate_window` serves the running pipeline (its sliding window, every keyframe) and the
 post-flight analysis (one strip, a whole flight) alike. It keeps no state: the debounced flag
@@ -18,7 +18,14 @@ from .conventions import (
     kappa1_from_corner_px,
     opencv_k1_from_kappa1,
 )
-from .estimation import AttitudeDecision, decide_attitude_reference, detection_test, fit_trends
+from .estimation import (
+    AltitudeDecision,
+    AttitudeDecision,
+    decide_altitude_reference,
+    decide_attitude_reference,
+    detection_test,
+    fit_trends,
+)
 from .params import Params
 from .records import Camera, Estimate, PairData
 from .refinement import refine
@@ -42,10 +49,11 @@ NEGLIGIBLE_CORNER_PX = 0.5
 
 @dataclass(frozen=True)
 class WindowResult:
-    """The window's estimate (``detected`` = its own test result) and the phi reference used."""
+    """The window's estimate (``detected`` = its own test result) and the references used."""
 
     estimate: Estimate
     attitude: AttitudeDecision
+    altitude: AltitudeDecision
 
 
 def reference_sigma_rad(decision: AttitudeDecision, params: Params) -> float:
@@ -61,17 +69,26 @@ def reference_sigma_rad(decision: AttitudeDecision, params: Params) -> float:
 
 def estimate_window(pairs: list[PairData], camera: Camera, params: Params,
                     stamp_ns: int) -> WindowResult:
-    """Estimate kappa1 from ``pairs`` (re-orienting the stale ones in place) and test it."""
+    """
+    Estimate kappa1 from ``pairs`` (re-orienting the stale ones in place) and test it.
+
+    The phi and b_z references are decided once, on the pairs as they come (the image
+    rotations and scale they test are not changed by re-correcting the points).
+    """
     p, cam = params, camera
-    decision = decide_attitude_reference([q.observation() for q in pairs],
-                                         p.attitude_accuracy_deg, p.straight_flight_sigma_deg,
-                                         p.attitude_check_factor, p.use_attitude)
+    observations = [q.observation() for q in pairs]
+    decision = decide_attitude_reference(observations, p.attitude_accuracy_deg,
+                                         p.straight_flight_sigma_deg, p.attitude_check_factor,
+                                         p.use_attitude)
     sigma_ref = reference_sigma_rad(decision, p)
+    altitude = decide_altitude_reference(observations, p.altitude_accuracy_m,
+                                         p.attitude_check_factor, p.use_altitude)
     model_floor = kappa1_from_corner_px(p.model_error_corner_px, cam.width, cam.height, cam.K)
 
     def estimate(window):
         return fit_trends([q.observation() for q in window], sigma_ref, decision.used,
-                          p.model_error_rel, model_floor)
+                          p.model_error_rel, model_floor,
+                          p.altitude_accuracy_m if altitude.used else None)
 
     floor = kappa1_from_corner_px(NEGLIGIBLE_CORNER_PX, cam.width, cam.height, cam.K)
     fits, _ = refine(pairs, estimate, cam.K[0, 0], p.robust_scale_px, p.refine_tolerance,
@@ -79,8 +96,10 @@ def estimate_window(pairs: list[PairData], camera: Camera, params: Params,
     best = fits.best
     corner = corner_distortion_px(best.kappa1, cam.width, cam.height, cam.K)
     corner_std = abs(corner_distortion_px(best.std, cam.width, cam.height, cam.K))
+    references = ('pose attitude' if decision.used else 'straight flight',
+                  'pose altitude' if altitude.used else 'level flight')
     test = detection_test(best, fits.phi, fits.bz, corner, p.detect_p_value, p.detect_min_r2,
-                          p.detect_min_corner_px, p.detect_min_pairs, len(pairs))
+                          p.detect_min_corner_px, p.detect_min_pairs, len(pairs), references)
     prior = cam.prior_kappa1()
     total = prior + best.kappa1
     strips = len({q.strip_id for q in pairs})
@@ -90,14 +109,15 @@ def estimate_window(pairs: list[PairData], camera: Camera, params: Params,
         kappa1_bz_std=fits.bz.std,
         k1_opencv=opencv_k1_from_kappa1(total, cam.width, cam.height, cam.K),
         corner_distortion_px=corner, corner_distortion_std_px=corner_std,
-        method=fits.names + '/' + ('attitude_reference' if decision.used
-                                   else 'straight_flight'),
+        method='/'.join((fits.names, 'attitude_reference' if decision.used
+                         else 'straight_flight',
+                         'altitude_reference' if altitude.used else 'level_flight')),
         attitude_reason=decision.reason, pairs_in_window=len(pairs),
         frames_in_window=len(pairs) + strips, phi_slope=-2.0 * fits.phi.kappa1,
         p_value=test.p_value, trend_r2=test.trend_r2, bz_agrees=test.bz_agrees,
         test_passed=test.passed, test_failed=tuple(test.failed), detected=test.passed,
-        prior_kappa1=prior, kappa1_total=total)
-    return WindowResult(estimate, decision)
+        prior_kappa1=prior, kappa1_total=total, altitude_reason=altitude.reason)
+    return WindowResult(estimate, decision, altitude)
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,10 @@
 """
 The corrected calibration a replay writes, in the forms users load it in.
 
-The distortion vector is :func:`~radist_ros.bags.messages.corrected_distortion` (the one the
-node publishes on ``~/camera_info``); K, R and P are CameraInfo's. Three files:
+The distortion vector is :func:`~radist_ros.bags.messages.corrected_distortion` of the published
+estimate (:func:`~radist_ros.core.publish.choose_published`: the trends' kappa1, or the
+adjustment's model; the node publishes the same on ``~/camera_info``); K, R and P are
+CameraInfo's. Three files:
 
 - ``calibration.yaml``: the camera_info_manager / ``camera_calibration`` ``ost.yaml`` layout
   (``plumb_bob``, or ``rational_polynomial`` when CameraInfo had 8 coefficients), which a
@@ -18,12 +20,13 @@ import numpy as np
 import yaml
 
 from ..bags.messages import corrected_distortion
-from ..core.records import Camera, Estimate
+from ..core.publish import Published
+from ..core.records import Camera
 
 
-def camera_info_yaml(camera: Camera, estimate: Estimate, camera_name: str) -> str:
+def camera_info_yaml(camera: Camera, published: Published, camera_name: str) -> str:
     """camera_info_manager YAML (the ``ost.yaml`` of camera_calibration)."""
-    d = np.array(corrected_distortion(camera, estimate))
+    d = np.array(corrected_distortion(camera, published.correction()))
     K = np.asarray(camera.K, float)
     P = np.hstack([K, np.zeros((3, 1))])
 
@@ -36,26 +39,28 @@ def camera_info_yaml(camera: Camera, estimate: Estimate, camera_name: str) -> st
            'distortion_coefficients': matrix(1, d.size, d),
            'rectification_matrix': matrix(3, 3, np.eye(3)),
            'projection_matrix': matrix(3, 4, P)}
-    note = (f'# radist_ros: from kappa1 {estimate.kappa1_total:.6g} +- {estimate.kappa1_std:.2g}'
-            f' (paper convention), corner {estimate.corner_distortion_px:.2f} px (+ = barrel); '
-            f'method {estimate.method}\n')
+    coefficients = ', '.join(f'{c:.6g}' for c in published.coefficients)
+    note = (f'# radist_ros: CameraInfo\'s calibration followed by the {published.source}\' '
+            f'{published.model} ({coefficients}, paper convention), corner '
+            f'{published.corner_distortion_px:.2f} +- {published.corner_distortion_std_px:.2f} '
+            f'px (+ = barrel); method {published.method}\n')
     return note + yaml.safe_dump(doc, sort_keys=False)
 
 
-def opencv_yaml(camera: Camera, estimate: Estimate) -> str:
+def opencv_yaml(camera: Camera, published: Published) -> str:
     """cv2.FileStorage YAML: camera_matrix, distortion_coefficients, image_width/height."""
     fs = cv2.FileStorage('calibration.yaml', cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
     fs.write('image_width', int(camera.width))
     fs.write('image_height', int(camera.height))
     fs.write('camera_matrix', np.asarray(camera.K, float))
     fs.write('distortion_coefficients',
-             np.array(corrected_distortion(camera, estimate)).reshape(1, -1))
+             np.array(corrected_distortion(camera, published.correction())).reshape(1, -1))
     return fs.releaseAndGetString()
 
 
-def colmap_cameras_txt(camera: Camera, estimate: Estimate) -> str:
+def colmap_cameras_txt(camera: Camera, published: Published) -> str:
     """COLMAP cameras.txt with camera 1 in the OPENCV (or FULL_OPENCV) model."""
-    d = np.array(corrected_distortion(camera, estimate))
+    d = np.array(corrected_distortion(camera, published.correction()))
     K = np.asarray(camera.K, float)
     full = np.any(d[4:] != 0)
     params = [K[0, 0], K[1, 1], K[0, 2], K[1, 2], *d[:4]]
@@ -67,8 +72,9 @@ def colmap_cameras_txt(camera: Camera, estimate: Estimate) -> str:
             + ' '.join(f'{v:.10g}' for v in params) + '\n')
 
 
-def calibration_files(camera: Camera, estimate: Estimate, camera_name: str) -> dict[str, str]:
+def calibration_files(camera: Camera, published: Published, camera_name: str
+                      ) -> dict[str, str]:
     """File name -> text of the three forms of the corrected calibration."""
-    return {'calibration.yaml': camera_info_yaml(camera, estimate, camera_name),
-            'calibration_opencv.yaml': opencv_yaml(camera, estimate),
-            'colmap_cameras.txt': colmap_cameras_txt(camera, estimate)}
+    return {'calibration.yaml': camera_info_yaml(camera, published, camera_name),
+            'calibration_opencv.yaml': opencv_yaml(camera, published),
+            'colmap_cameras.txt': colmap_cameras_txt(camera, published)}

@@ -36,6 +36,7 @@ from ..bags.salvage import open_salvage
 from ..core.conventions import CONVENTIONS
 from ..core.params import Params
 from ..core.pipeline import Pipeline
+from ..core.publish import Published, choose_published, refined_detected
 from ..core.records import Estimate, PairRecord
 from ..core.window import RefinedEstimate
 from .analysis import KEYFRAME, SKIPPED, FlightAnalysis, ReportData
@@ -122,6 +123,7 @@ class Replay:
         self.strip_estimates: list[dict] = []
         self.flight_estimate: Estimate | None = None
         self.refined: RefinedEstimate | None = None
+        self.published: Published | None = None
         self._camera_problem = ''  # why the newest CameraInfo cannot be used, or ''
         self.camera_frame = ''  # CameraInfo's frame id: the camera's name in the calibration
 
@@ -168,6 +170,9 @@ class Replay:
         self.analysis.collect(self.pipeline.flush())
         self.strip_estimates, self.flight_estimate, self.refined = \
             self.analysis.combined_estimates(self.pipeline.camera)
+        best = self.flight_estimate or (self.estimates[-1] if self.estimates else None)
+        if best is not None:
+            self.published = choose_published(best, self.refined, self.params)
 
     def summary(self) -> dict:
         pipe = self.pipeline
@@ -205,6 +210,7 @@ class Replay:
             'strip_estimates': self.strip_estimates,
             'flight_estimate': self.flight_estimate.as_dict() if self.flight_estimate else None,
             'refined_estimate': self.refined.as_dict() if self.refined else None,
+            'published': self.published.as_dict() if self.published else None,
             'model_comparison': {'chosen': self.analysis.model_chosen,
                                  'fits': [asdict(f) for f in self.analysis.model_fits],
                                  'seconds': self.analysis.model_seconds}
@@ -342,14 +348,16 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
         if report:
             write_report(run.report_data(summary, truth), out_dir, write_atomic)
             summary['outputs'].append('report.html')
-        best = run.flight_estimate or (run.estimates[-1] if run.estimates else None)
-        if best is not None and run.pipeline.camera is not None:
-            for name, text in calibration_files(run.pipeline.camera, best,
+        if run.published is not None and run.pipeline.camera is not None:
+            for name, text in calibration_files(run.pipeline.camera, run.published,
                                                 run.camera_frame or bag.name).items():
                 write_atomic(out_dir / name, text)
                 summary['outputs'].append(name)
         if write_bag is not None:
-            bagio.write_results_bag(write_bag, run.pairs, run.estimates)
+            refined = None if run.refined is None else (
+                run.refined, run.pairs[-1].stamp_right_ns, run.pipeline.camera.prior_kappa1(),
+                refined_detected(run.refined, run.params))
+            bagio.write_results_bag(write_bag, run.pairs, run.estimates, refined)
             summary['results_bag'] = str(write_bag)
     except Exception as err:  # a failing report or bag must not cost the summary
         failure = f'writing the outputs failed: {type(err).__name__}: {err}'

@@ -320,7 +320,8 @@ def _verdict(summary: dict) -> str:
         return ('<div class="verdict"><p><b>No estimate</b>: '
                 f'{html.escape(str(summary.get("method", "")))}; frames rejected '
                 f'{html.escape(_fmt(summary.get("frames_rejected", {})))}.</p></div>')
-    detected = bool(summary.get('detected'))
+    published = summary.get('published')
+    detected = bool(published['detected'] if published else summary.get('detected'))
     why = [f'p = {last["p_value"]:.2g} (flag below the detection p-value)',
            f'trend R² = {last["trend_r2"]:.2f}',
            'b_z curvature agrees with the φ trend' if last['bz_agrees']
@@ -329,6 +330,8 @@ def _verdict(summary: dict) -> str:
            f'method {last["method"]}']
     if last.get('attitude_reason'):
         why.append(f'attitude reference: {last["attitude_reason"]}')
+    if last.get('altitude_reason'):
+        why.append(f'altitude reference: {last["altitude_reason"]}')
     if last.get('test_failed'):
         why.append('failed: ' + '; '.join(last['test_failed']))
     truth = summary.get('truth_kappa1')
@@ -349,14 +352,22 @@ def _verdict(summary: dict) -> str:
                  f'{last["corner_distortion_std_px"] * pixel_um:.1f} µm at the sensor (pixel '
                  f'{pixel_um:.2f} µm)' if pixel_um else '')
     items = ''.join(f'<li>{html.escape(w)}</li>' for w in why)
+    chosen = ''
+    if published:
+        coefficients = ', '.join(f'{c:.5g}' for c in published['coefficients'])
+        chosen = (f'<p><b>Published: the {html.escape(published["source"])}</b>, '
+                  f'{html.escape(published["model"])} ({coefficients}), corner '
+                  f'{published["corner_distortion_px"]:.2f} ± '
+                  f'{published["corner_distortion_std_px"]:.2f} px: '
+                  f'{html.escape(published["reason"])}; the calibration files hold it.</p>')
     headline = ('Radial distortion detected: the calibration no longer holds' if detected
                 else 'No radial distortion detected beyond the calibration')
     return (f'<div class="verdict"><p class="{"warn" if detected else "ok"}"><b>{headline}'
             f'</b></p><p>κ1 = {last["kappa1"]:.5g} ± {last["kappa1_std"]:.2g} (paper '
             f'convention), corner {last["corner_distortion_px"]:.2f} ± '
             f'{last["corner_distortion_std_px"]:.2f} px{at_sensor} (+ = barrel), k1 (OpenCV) = '
-            f'{last["k1_opencv"]:.5g}.</p>{truth_text}{changes}<p>Why:</p><ul>{items}</ul>'
-            '</div>')
+            f'{last["k1_opencv"]:.5g}.</p>{chosen}{truth_text}{changes}<p>Why (the '
+            f'trends):</p><ul>{items}</ul></div>')
 
 
 def _fmt(value) -> str:

@@ -15,7 +15,9 @@ What real flights showed can be switched on (all off by default, so seeded strip
 were): a fixed wing's steady pitch (``pitch_deg``, the optical axis tilted about the across-track
 axis) and roll oscillation (``roll_amplitude_deg`` over ``roll_period_s``, about the direction of
 flight); GPS noise (``gps_noise_m`` per axis, varying over seconds) and an altitude that drifts
-linearly by ``gps_alt_drift_m`` over the flight, in the published poses only; a pose origin at
+linearly by ``gps_alt_drift_m`` over the flight, in the published poses only; a true altitude
+that swings (``altitude_wander_m`` amplitude over ``altitude_wander_period_s``, a sine: an
+altitude hold hunting, in the images and the poses alike); a pose origin at
 the first camera (``pose_origin='first_camera'``, as VIO odometry starts) instead of on the
 ground below it; photo-rate capture (``frame_overlap`` 0.6-0.7, ``frame_period_s`` 1-3 s); and a
 low-contrast texture (``texture_contrast`` < 1, early-season NIR fields); and a rolling shutter
@@ -92,8 +94,15 @@ class FlightSpec:
     roll_period_s: float = 8.0
     gps_noise_m: float = 0.0
     gps_alt_drift_m: float = 0.0
+    altitude_wander_m: float = 0.0
+    altitude_wander_period_s: float = 20.0
     pose_origin: str = 'ground'
     texture_contrast: float = 1.0
+    # straight roads (dark bands ``road_width_m`` wide) at seeded angles across the ground the
+    # strip sees: the straight lines of the line-based estimator (set relief_m 0 for them to
+    # stay straight in the image)
+    roads: int = 0
+    road_width_m: float = 2.0
     line_delay_us: float = 0.0
     # a lens that changes in flight (a knock, a hard landing): frames from this index on are
     # imaged with corner_px_after (px at the corner, paper sign); None: one lens throughout
@@ -197,13 +206,17 @@ class Flight:
         self._setup_ground(rng)
 
     def position(self, t_s: float | np.ndarray) -> np.ndarray:
-        """Camera centre (m, ENU map) at time ``t_s`` after the start."""
+        """Camera centre (m, ENU map) at time ``t_s`` after the start, with its altitude swing."""
         t = np.asarray(t_s, float)
-        if self.spec.strips == 1:
+        spec = self.spec
+        swing = spec.altitude_wander_m * np.sin(2 * np.pi * t / spec.altitude_wander_period_s)
+        if spec.strips == 1:
             start = -self.direction * self.speed_mps * self.image_times_s[-1] / 2
-            return start + np.multiply.outer(t, self.direction * self.speed_mps) + \
-                np.array([0.0, 0.0, self.spec.altitude_m])
-        return self._lawnmower(t)[0]
+            position = start + np.multiply.outer(t, self.direction * self.speed_mps) + \
+                np.array([0.0, 0.0, spec.altitude_m])
+        else:
+            position = self._lawnmower(t)[0]
+        return position + np.multiply.outer(swing, np.array([0.0, 0.0, 1.0]))
 
     def _lawnmower(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position (m), unit direction of flight and bank angle (rad) along a lawnmower."""
@@ -272,6 +285,7 @@ class Flight:
         self.height_cell_m = 15.0
         self.heights = (spec.relief_m * coarse / max(np.abs(coarse).max(), 1e-9)).astype(
             np.float32)
+        self._draw_roads(rng, ends)
         u, v = np.meshgrid(np.arange(spec.width, dtype=np.float64),
                            np.arange(spec.height, dtype=np.float64))
         x = (u - spec.K[0, 2]) / spec.focal_px
@@ -285,6 +299,19 @@ class Flight:
         self._rays = rays(self.kappa1)
         after = spec.kappa1_after_change()
         self._rays_after = rays(after) if after is not None else self._rays
+
+    def _draw_roads(self, rng: np.random.Generator, track_m: np.ndarray) -> None:
+        """Paint ``roads`` straight dark bands through points along the track, any angle."""
+        spec = self.spec
+        length_px = 4 * max(self.texture.shape)
+        for _ in range(spec.roads):
+            east, north = track_m[int(rng.integers(0, len(track_m)))] + rng.normal(0, 20, 2)
+            angle = rng.uniform(0, np.pi)
+            centre = np.array([(east - self.x0) / self.texel_m, (self.y1 - north) / self.texel_m])
+            step = length_px * np.array([np.cos(angle), np.sin(angle)])
+            cv2.line(self.texture, tuple(int(v) for v in centre - step),
+                     tuple(int(v) for v in centre + step), int(rng.uniform(15, 45)),
+                     max(int(spec.road_width_m / self.texel_m), 1), cv2.LINE_AA)
 
     def _ground_height(self, east: np.ndarray, north: np.ndarray) -> np.ndarray:
         col = ((east - self.x0) / self.height_cell_m).astype(np.float32)

@@ -62,12 +62,12 @@ from ..bags.messages import (
     image_to_gray,
     pose_frame_convention,
     pose_from_msg,
-    refined_p_value,
     stamp_ns,
 )
 from ..core.frame_gaps import FrameGaps
 from ..core.params import SPECS, ParamsError, ParamSpec, check_value, make_params
 from ..core.pipeline import Pipeline
+from ..core.publish import Published, choose_published, refined_detected
 from ..core.records import Estimate, LensChangeRecord, PairRecord, Rejection
 from ..core.window import RefinedEstimate, refine_live_window
 from .qos import MODES, FollowingSubscription
@@ -181,6 +181,7 @@ class MonitorNode(Node):
             if node_values['refine_live'] else None
         self._refining: Future | None = None
         self._refined: RefinedEstimate | None = None
+        self._refined_stamp = 0  # the newest keyframe of the window it adjusted
         self._refinements = 0
 
         compressed = node_values['image_transport'] == 'compressed'
@@ -339,14 +340,11 @@ class MonitorNode(Node):
             return
         if refined is None or not self._running:
             return
-        detected = refined.trusted and \
-            abs(refined.corner_distortion_px) >= params.detect_min_corner_px and \
-            refined_p_value(refined) < params.detect_p_value
         msg = DistortionEstimate()
-        fill_refined_msg(msg, refined, stamp, prior_kappa1, detected)
+        fill_refined_msg(msg, refined, stamp, prior_kappa1, refined_detected(refined, params))
         msg.header.frame_id = self._camera_info.header.frame_id if self._camera_info else ''
         with self._stats_lock:
-            self._refined = refined
+            self._refined, self._refined_stamp = refined, stamp
             self._refinements += 1
         self._pub_refined.publish(msg)
 
@@ -458,9 +456,22 @@ class MonitorNode(Node):
         camera = self._pipeline.camera
         if camera is None:
             return
-        out.d = corrected_distortion(camera, est)
+        out.d = corrected_distortion(camera, self._published(est).correction())
         out.distortion_model = 'rational_polynomial' if len(out.d) == 8 else 'plumb_bob'
         self._pub_info.publish(out)
+
+    def _published(self, est: Estimate) -> Published:
+        """
+        Return the estimate ``~/camera_info`` carries: ``est`` or the last refinement.
+
+        The refinement when it is trusted and more precise (:func:`choose_published`) and its
+        window is of the current lens (it ended after the last lens change).
+        """
+        with self._stats_lock:
+            refined, stamp, change = self._refined, self._refined_stamp, self._last_change
+        if change is not None and stamp <= change.after_ns:
+            refined = None
+        return choose_published(est, refined, self._pipeline.params)
 
     def _publish_detected(self, detected: bool) -> None:
         self._published_detected = detected

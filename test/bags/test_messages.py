@@ -188,8 +188,7 @@ def test_results_messages_carry_every_field():
 def test_corrected_distortion_is_the_prior_then_the_estimate():
     """The published D undistorts as CameraInfo's calibration followed by the estimate."""
     prior_d = np.array([-0.05, 0.01, 1e-4, -2e-4, 0.001])
-    est = type('E', (), {'kappa1': 0.02, 'kappa1_total': 0.03})
-    d = messages.corrected_distortion(Camera(640, 480, K, prior_d), est)
+    d = messages.corrected_distortion(Camera(640, 480, K, prior_d), lens_models.Kappa(0.02))
     grid = lens_models.image_grid_norm(640, 480, K, 15)
     expected = lens_models.Kappa(0.02).undistort(
         lens_models.from_camera_info('plumb_bob', prior_d).undistort(grid))
@@ -198,8 +197,15 @@ def test_corrected_distortion_is_the_prior_then_the_estimate():
                                   (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14))
     assert np.max(np.linalg.norm(got.reshape(-1, 2) - expected, axis=1)) * K[0, 0] < \
         TOL['opencv_px']
-    none = messages.corrected_distortion(Camera(640, 480, K), est)
+    none = messages.corrected_distortion(Camera(640, 480, K), lens_models.Kappa(0.03))
     assert none[2:4] == [0.0, 0.0] and none[0] == pytest.approx(-0.03, rel=0.15)
+    # a correction with kappa2 (a published adjustment) is fitted the same way
+    two = lens_models.Kappa(0.03, -0.02)
+    d = messages.corrected_distortion(Camera(640, 480, K), two)
+    got = cv2.undistortPointsIter(grid.reshape(-1, 1, 2), np.eye(3), np.array(d), None, None,
+                                  (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14))
+    assert np.max(np.linalg.norm(got.reshape(-1, 2) - two.undistort(grid), axis=1)) * \
+        K[0, 0] < TOL['opencv_px']
 
 
 def test_a_12_bit_camera_is_scaled_by_its_range_not_by_8_bits():

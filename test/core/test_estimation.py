@@ -1,4 +1,8 @@
-"""kappa1 from trends: synthetic windows, the b_z parabola, the attitude decision, hysteresis."""
+"""
+kappa1 from trends: synthetic windows, the b_z parabola, the attitude and altitude decisions.
+
+Also the detection test and its hysteresis.
+"""
 
 
 import numpy as np
@@ -12,6 +16,7 @@ from radist_ros.core.estimation import (
     PairObservation,
     TrendFit,
     combine_trends,
+    decide_altitude_reference,
     decide_attitude_reference,
     detection_test,
     fit_kappa1_bz,
@@ -147,6 +152,70 @@ def test_hysteresis_does_not_flicker():
     h = Hysteresis(on_count=2, off_count=3)
     assert [h.update(x) for x in [True, False, True, True, False, True, False, False, False]] \
         == [False, False, False, True, True, True, True, True, False]
+
+
+def hunting_strip(kappa1, n, swing_m, drift_m=0.0, seed=0, height_m=80.0, base_m=24.0):
+    """
+    Make a level strip whose true altitude swings by ``swing_m`` (an altitude hold hunting).
+
+    The pairs' b_z carry the true height gains (in pair units, height of the left camera 1)
+    with the distortion of eq. (9); the pose altitude is the true one plus a drift growing to
+    ``drift_m`` over the strip (a consumer GPS), and the image base ``b`` the true base / height
+    with 0.3 % noise (the image scale's).
+    """
+    rng = np.random.default_rng(seed)
+    z = height_m + swing_m * np.sin(np.pi * np.arange(n + 1) / n)  # a hump over the strip
+    pose_z = z + drift_m * np.arange(n + 1) / n
+    pairs = []
+    for j in range(n):
+        b = base_m / z[j] * (1 + rng.normal(0, 0.003))
+        gain = (z[j + 1] - z[j]) / z[j]
+        pairs.append(PairObservation(1, b, -2 * b * kappa1, 1e-5, gain - b * b * kappa1, 1e-5,
+                                     0.0, 0.0, pose_heights_m=(pose_z[j], pose_z[j + 1]),
+                                     pose_base_m=base_m))
+    return pairs
+
+
+def test_the_pose_altitude_takes_a_hunting_altitude_out_of_the_bz_fit():
+    # 2 m of swing at 80 m bends b_z as much as a 2-3 px corner: level flight reads it as
+    # distortion, the pose altitude (exact here, stated to 5 cm) subtracts it
+    pairs = hunting_strip(0.02, 10, swing_m=2.0)
+    level = fit_kappa1_bz(pairs)
+    with_altitude = fit_kappa1_bz(pairs, altitude_sigma_m=0.05)
+    assert abs(level.kappa1 - 0.02) > 0.2 * 0.02
+    assert with_altitude.kappa1 == pytest.approx(0.02, rel=TOL['bz_first_order_rel'] * 5)
+
+
+def test_the_altitude_reference_is_used_only_when_it_agrees_and_is_needed():
+    hunting = hunting_strip(0.02, 10, swing_m=2.0)
+    used = decide_altitude_reference(hunting, 0.05, 3.0)
+    assert used.used and 'agrees with the image scale' in used.reason
+    # a GPS stated to 1 m cannot tell 2 m of swing from its own noise
+    gps = decide_altitude_reference(hunting, 1.0, 3.0)
+    assert not gps.used and gps.reason.endswith('level flight kept')
+    # level flight needs no reference: it is the more precise one
+    assert not decide_altitude_reference(hunting_strip(0.02, 10, 0.0), 0.05, 3.0).used
+    # a GPS altitude climbing 30 m that the image scale does not see is dropped, with the reason
+    drifting = decide_altitude_reference(hunting_strip(0.02, 10, 2.0, drift_m=30.0), 0.05, 3.0)
+    assert not drifting.used and 'disagrees with the image scale' in drifting.reason
+    assert drifting.rms_m > 5.0
+    no_pose = hunting[:-1] + [PairObservation(1, 0.3, 0.0, 1e-5, 0.0, 1e-5, 0.0, 0.0)]
+    assert decide_altitude_reference(no_pose, 0.05, 3.0).reason == \
+        'no pose altitude for every pair'
+    assert not decide_altitude_reference(hunting, 0.05, 3.0, enabled=False).used
+
+
+def test_a_failed_detection_says_what_it_rested_on():
+    phi = TrendFit(0.0001, 0.001, 1.0, 0.1, 5)
+    no_bz = TrendFit(float('nan'), float('inf'), float('nan'), 0.0, 0)
+    test = detection_test(phi, phi, no_bz, 0.1, 0.01, 0.5, 2.5, 3, 6,
+                          ('straight flight', 'level flight'))
+    assert not test.passed
+    assert test.failed[-1] == 'tested phi_trend (straight flight), bz_trend left out (no estimate)'
+    bz = TrendFit(0.0001, 0.001, 1.0, 0.1, 5)
+    test = detection_test(phi, phi, bz, 0.1, 0.01, 0.5, 2.5, 3, 6,
+                          ('pose attitude', 'pose altitude'))
+    assert test.failed[-1] == 'tested phi_trend (pose attitude), bz_trend (pose altitude)'
 
 
 def test_an_unusable_bz_fit_never_vetoes_the_detection():

@@ -192,7 +192,7 @@ def test_a_wandering_strip_over_planar_ground_at_45_deg():
                                               seed=30))
     last = [e for e in events if isinstance(e, Estimate)][-1]
     assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['degraded_rel'])
-    assert last.method == 'phi_trend+bz_trend/attitude_reference' and last.detected
+    assert last.method == 'phi_trend+bz_trend/attitude_reference/level_flight' and last.detected
 
 
 @pytest.mark.slow
@@ -209,7 +209,7 @@ def test_wandering_badly_published_attitude(corner_px, seed):
                       seed=seed, **dict(SMALL, frames=17))   # 6-7 pairs
     flight, events = run_in_memory(spec)
     last = [e for e in events if isinstance(e, Estimate)][-1]
-    assert last.method == 'phi_trend+bz_trend/straight_flight'
+    assert last.method == 'phi_trend+bz_trend/straight_flight/level_flight'
     five_px = kappa1_from_corner_px(5.0, spec.width, spec.height, spec.K)
     assert last.kappa1_phi_std > 0.2 * five_px
     assert last.kappa1_bz_std < 0.05 * five_px
@@ -336,9 +336,32 @@ def test_positions_without_an_attitude_rest_on_the_images():
     flight, events = run_in_memory(spec, attitude_known=False)
     assert reasons(events) == []
     _, _, last = strips_and_last(events)
-    assert last.method.endswith('/straight_flight')
+    assert last.method.endswith('/straight_flight/level_flight')
     assert last.attitude_reason == 'no pose attitude for every pair'
     assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
+
+
+@pytest.mark.slow
+def test_an_accurate_pose_altitude_takes_a_hunting_altitude_out_of_the_bz_trend():
+    """
+    The altitude swings 2 m at 80 m (an altitude hold hunting), no attitude published.
+
+    Level flight reads the swing as distortion in b_z (78 % off here); an altitude stated to
+    5 cm that agrees with the image scale becomes the b_z reference and takes it out. The same
+    altitude drifting 30 m over the strip (a consumer GPS) is dropped with the reason.
+    """
+    spec = FlightSpec(corner_px=8.0, seed=2, altitude_wander_m=2.0, **dict(SMALL, frames=17))
+    params = make_params({'altitude_accuracy_m': 0.05})
+    flight, events = run_in_memory(spec, params, attitude_known=False)
+    _, _, last = strips_and_last(events)
+    assert last.method == 'phi_trend+bz_trend/straight_flight/altitude_reference'
+    assert last.kappa1_bz == pytest.approx(flight.kappa1, rel=TOL['strip_rel'])
+    assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel'])
+    drifting = FlightSpec(**{**spec.__dict__, 'gps_alt_drift_m': 30.0})
+    _, events = run_in_memory(drifting, params, attitude_known=False)
+    _, _, last = strips_and_last(events)
+    assert last.method.endswith('/level_flight')
+    assert last.altitude_reason.startswith('pose altitude disagrees with the image scale')
 
 
 @pytest.mark.slow

@@ -1,8 +1,8 @@
 """
 The corrected calibration a replay writes.
 
-Each form loads back and undistorts as the estimate says (camera_info_manager YAML, OpenCV
-FileStorage, COLMAP cameras.txt).
+Each form loads back and undistorts as the published estimate says (camera_info_manager YAML,
+OpenCV FileStorage, COLMAP cameras.txt), the trends' kappa1 or the adjustment's kappa1+kappa2.
 """
 
 import cv2
@@ -19,11 +19,18 @@ from radist_ros.core.conventions import (
     opencv_k1_from_kappa1,
 )
 from radist_ros.core.lens_models import Kappa, from_camera_info, image_grid_norm
+from radist_ros.core.params import make_params
+from radist_ros.core.publish import Published, choose_published
 from radist_ros.core.records import Camera, Estimate
 from radist_ros.offline.calibration import calibration_files
 
 K = camera_matrix(1100.0, 1100.0, 639.5, 479.5)
 KAPPA1 = 0.0355  # 15 px at the corner of the default simulated camera
+
+
+def published(kappa1, camera):
+    """Publish the trends' estimate of ``kappa1`` as a flight without an adjustment does."""
+    return choose_published(estimate(kappa1, camera), None, make_params())
 
 
 def estimate(kappa1, camera):
@@ -51,7 +58,7 @@ def test_the_camera_info_yaml_undistorts_as_the_estimate_says():
     paper-convention kappa1 puts them, within the model fit over the image.
     """
     camera = Camera(1280, 960, K)
-    files = calibration_files(camera, estimate(KAPPA1, camera), 'nadir_cam')
+    files = calibration_files(camera, published(KAPPA1, camera), 'nadir_cam')
     doc = yaml.safe_load(files['calibration.yaml'])
     assert doc['camera_name'] == 'nadir_cam' and doc['distortion_model'] == 'plumb_bob'
     assert (doc['image_width'], doc['image_height']) == (1280, 960)
@@ -68,7 +75,7 @@ def test_the_camera_info_yaml_undistorts_as_the_estimate_says():
 def test_the_opencv_and_colmap_forms_carry_the_same_numbers():
     camera = Camera(1280, 960, K)
     est = estimate(KAPPA1, camera)
-    files = calibration_files(camera, est, 'cam')
+    files = calibration_files(camera, published(KAPPA1, camera), 'cam')
     D = yaml.safe_load(files['calibration.yaml'])['distortion_coefficients']['data']
     assert D[0] == pytest.approx(est.k1_opencv, rel=TOL['first_order_k1_rel'])
     fs = cv2.FileStorage(files['calibration_opencv.yaml'],
@@ -94,8 +101,7 @@ def test_a_prior_calibration_then_the_estimate_is_what_the_files_say(prior):
     """
     prior = np.array(prior)
     camera = Camera(1280, 960, K, prior)
-    est = estimate(KAPPA1, camera)
-    files = calibration_files(camera, est, 'cam')
+    files = calibration_files(camera, published(KAPPA1, camera), 'cam')
     doc = yaml.safe_load(files['calibration.yaml'])
     D = np.array(doc['distortion_coefficients']['data'])
     assert doc['distortion_model'] == ('rational_polynomial' if D.size == 8 else 'plumb_bob')
@@ -110,3 +116,19 @@ def test_a_prior_calibration_then_the_estimate_is_what_the_files_say(prior):
     assert np.max(np.linalg.norm(got - expected, axis=1)) * K[0, 0] < TOL['opencv_px']
     line = files['colmap_cameras.txt'].strip().splitlines()[-1].split()
     assert line[1] == 'FULL_OPENCV' and len(line) == 4 + 12  # fx fy cx cy, 8 coefficients
+
+
+def test_a_published_adjustment_with_kappa2_is_what_the_files_say():
+    """A lens with kappa2 (Seneca's) goes into the files as the adjustment fitted it."""
+    camera = Camera(1280, 960, K)
+    adjusted = Published('adjustment', 'trusted and more precise', 'refined/kappa1+kappa2/x',
+                         'kappa1+kappa2', (0.03, 0.02), 16.0, 0.5, True)
+    files = calibration_files(camera, adjusted, 'cam')
+    assert 'the adjustment' in files['calibration.yaml'].splitlines()[0]
+    D = np.array(yaml.safe_load(files['calibration.yaml'])['distortion_coefficients']['data'])
+    grid = image_grid_norm(1280, 960, K, 15)
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+    got = cv2.undistortPointsIter(grid.reshape(-1, 1, 2), np.eye(3), D, None, None,
+                                  criteria).reshape(-1, 2)
+    expected = Kappa(0.03, 0.02).undistort(grid)
+    assert np.max(np.linalg.norm(got - expected, axis=1)) * K[0, 0] < TOL['opencv_px']

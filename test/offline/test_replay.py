@@ -50,13 +50,17 @@ def test_default_strip_within_5_percent(tmp_path, capsys, storage, encoding, def
         refined['reason']
     assert abs(refined['kappa1'] - default_truth) < TOL['sigma_cover'] * refined['kappa1_std']
     assert refined['kappa1_std'] > flight['kappa1_std']
+    published = summary['published']   # so the trends are published, and the files hold them
+    assert published['source'] == 'trends' and published['coefficients'] == [flight['kappa1']]
+    assert published['reason'].startswith('the trends are more precise at the corner')
     assert flight['method'].startswith('phi_trend') and flight['test_passed']
     assert {'calibration.yaml', 'calibration_opencv.yaml', 'colmap_cameras.txt'} <= \
         set(summary['outputs'])
     assert all((tmp_path / 'out' / name).exists() for name in summary['outputs'])
     out = capsys.readouterr().out
     assert 'truth:' in out and 'kappa1 =' in out
-    assert 'cross-check, refined/kappa1/attitude_reference' in out
+    assert 'adjustment, refined/kappa1/attitude_reference' in out
+    assert 'published: the trends, kappa1' in out
     with open(tmp_path / 'out' / 'estimates.csv') as f:
         rows = list(csv.DictReader(f))
     assert [int(r['index_in_strip']) for r in rows] == list(range(1, keyframes))
@@ -121,7 +125,7 @@ def test_bad_attitude_is_dropped_with_reason(tmp_path, small_flight):
     write_flight_bag(flight, tmp_path / 'bag')
     assert main(['replay', str(tmp_path / 'bag'), '--out', str(tmp_path / 'out')]) == 0
     summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
-    assert summary['method'] == 'phi_trend+bz_trend/straight_flight'
+    assert summary['method'] == 'phi_trend+bz_trend/straight_flight/level_flight'
     assert 'disagrees' in summary['last_estimate']['attitude_reason']
     assert summary['kappa1'] == pytest.approx(flight.kappa1, rel=TOL['degraded_rel'])
 

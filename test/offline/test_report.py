@@ -81,15 +81,24 @@ def test_results_bag_has_the_replay_estimates(replayed):
     store = bagio.results_typestore()
     with AnyReader([root / 'results'], default_typestore=store) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-        last = None
+        last = refined = None
         for conn, _, raw in reader.messages():
             if conn.topic == '/radist/estimate':
                 last = reader.deserialize(raw, conn.msgtype)
+            elif conn.topic == '/radist/refined_estimate':
+                refined = reader.deserialize(raw, conn.msgtype)
     assert counts['/radist/relative_orientation'] == summary['pairs']
     assert counts['/radist/estimate'] == summary['pairs']
     assert counts['/radist/detected'] >= 1
     assert last.kappa1 == pytest.approx(summary['kappa1'], rel=TOL['bag_round_trip'])
     assert last.detected == summary['detected']
+    assert list(last.test_failed) == summary['last_estimate']['test_failed']
+    assert last.altitude_reason == summary['last_estimate']['altitude_reason'] != ''
+    # the flight's adjustment, once, as the node publishes it on ~/refined_estimate
+    assert counts['/radist/refined_estimate'] == 1
+    assert refined.method == summary['refined_estimate']['method']
+    assert refined.corner_distortion_px == pytest.approx(
+        summary['refined_estimate']['corner_distortion_px'], rel=TOL['bag_round_trip'])
 
 
 def test_results_bag_reads_with_generated_message_classes(replayed):

@@ -25,6 +25,7 @@ from radist_msgs.msg import DistortionEstimate  # noqa: E402
 from radist_ros.bags import io as bagio  # noqa: E402
 from radist_ros.bags.messages import corrected_distortion, stamp_ns  # noqa: E402
 from radist_ros.core.conventions import opencv_k1_from_kappa1  # noqa: E402
+from radist_ros.core.lens_models import Kappa  # noqa: E402
 from radist_ros.core.params import make_params  # noqa: E402
 from radist_ros.core.records import Camera  # noqa: E402
 from radist_ros.offline.replay import replay_bag  # noqa: E402
@@ -276,8 +277,8 @@ def test_runtime_parameters_and_corrected_camera_info(bags):
         assert infos[-1].distortion_model == 'plumb_bob'
         # the estimate as a calibration: k1 k2 k3 fitted to kappa1 (no prior in this bag)
         camera = Camera(infos[-1].width, infos[-1].height, np.array(infos[-1].k).reshape(3, 3))
-        assert list(infos[-1].d) == pytest.approx(corrected_distortion(camera,
-                                                                       probe.estimates[-1]))
+        assert list(infos[-1].d) == pytest.approx(corrected_distortion(
+            camera, Kappa(probe.estimates[-1].kappa1)))
 
 
 def test_overload_drops_oldest_and_counts(bags):
