@@ -103,9 +103,9 @@ def link_segments(segments: np.ndarray, min_chain_px: float) -> list[np.ndarray]
     return chains
 
 
-def edge_points(gray: np.ndarray, segments: np.ndarray) -> np.ndarray:
+def edge_points(gray: np.ndarray, chains: list[np.ndarray]) -> list[np.ndarray]:
     """
-    Return the points (px) where the edge under ``segments`` really runs, to sub-pixel.
+    Return, per chain of segments, the points (px) where its edge really runs, to sub-pixel.
 
     A segment is a straight fit to an edge that distortion bends, so points along it are
     straighter than the edge (sampling it would bias kappa1 low). Every
@@ -113,7 +113,14 @@ def edge_points(gray: np.ndarray, segments: np.ndarray) -> np.ndarray:
     :data:`EDGE_SEARCH_PX` for its peak (parabola through the three samples about it).
     """
     smooth = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 1.0)
-    gx, gy = cv2.Sobel(smooth, cv2.CV_32F, 1, 0), cv2.Sobel(smooth, cv2.CV_32F, 0, 1)
+    gradient = (cv2.Sobel(smooth, cv2.CV_32F, 1, 0), cv2.Sobel(smooth, cv2.CV_32F, 0, 1))
+    return [_edge_points(gray.shape, gradient, segments) for segments in chains]
+
+
+def _edge_points(shape: tuple[int, int], gradient: tuple[np.ndarray, np.ndarray],
+                 segments: np.ndarray) -> np.ndarray:
+    """Find the edge along ``segments`` in the image's ``gradient`` (x, y); see edge_points."""
+    gx, gy = gradient
     offsets = np.arange(-EDGE_SEARCH_PX, EDGE_SEARCH_PX + 0.25, 0.5)
     out = []
     for seg in segments:
@@ -134,8 +141,8 @@ def edge_points(gray: np.ndarray, segments: np.ndarray) -> np.ndarray:
         t = offsets[peak] + 0.5 * np.clip(vertex, -1.0, 1.0)  # samples are 0.5 px apart
         inside = (np.abs(offsets[peak]) < EDGE_SEARCH_PX) & \
             np.all((grid[:, 0] >= 0) & (grid[:, -1] >= 0), axis=1) & \
-            (grid[:, 0, 0] < gray.shape[1]) & (grid[:, -1, 0] < gray.shape[1]) & \
-            (grid[:, 0, 1] < gray.shape[0]) & (grid[:, -1, 1] < gray.shape[0])
+            (grid[:, 0, 0] < shape[1]) & (grid[:, -1, 0] < shape[1]) & \
+            (grid[:, 0, 1] < shape[0]) & (grid[:, -1, 1] < shape[0])
         out.append((centres + t[:, None] * normal)[inside])
     return np.concatenate(out) if out else np.zeros((0, 2))
 
@@ -181,6 +188,6 @@ def kappa1_from_chains(chains_px: list[np.ndarray], K: np.ndarray, robust_scale_
 def kappa1_from_lines(images: list[np.ndarray], K: np.ndarray, min_chain_px: float = 300.0
                       ) -> LineEstimate:
     """Estimate kappa1 from the straight edges of ``images`` (8-bit gray, one camera)."""
-    chains = [edge_points(gray, c) for gray in images
-              for c in link_segments(line_segments(gray), min_chain_px)]
+    chains = [points for gray in images
+              for points in edge_points(gray, link_segments(line_segments(gray), min_chain_px))]
     return kappa1_from_chains([c for c in chains if len(c) >= 3], K)

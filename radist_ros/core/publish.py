@@ -4,16 +4,19 @@ Which estimate a flight publishes, the linear trends' or the adjustment's, and w
 The trends (:func:`~radist_ros.core.window.estimate_window`) are the fast path, every keyframe;
 the self-calibrating adjustment (:func:`~radist_ros.core.window.refine_window`) is exact for
 tilted frames and fits a lens with kappa2, but on near-vertical simulated strips it is the less
-precise of the two (its corner sigma 0.4-0.8 px against the trends' 0.25-0.32, and its error
-larger: ``docs/benchmarks.md``). So the adjustment is published when it is **trusted** (it
+accurate of the two (corner error 1.7 % median against the trends' 0.3 % on the realistic
+block, ``docs/benchmarks.md``). So the adjustment is published when it is **trusted** (it
 converged, its priors hold, its corner does not rest on the phi prior) **and more precise** at
-the corner than the trends; otherwise the trends are, and the adjustment stays their
-cross-check. Both are residuals to CameraInfo's calibration, in the paper's convention; corner
-values in px (``r_ideal - r_dist`` at the image corner, + = barrel).
+the corner than the trends from their data (their stated type-B terms aside); otherwise the
+trends are, and the adjustment stays their cross-check. Both are residuals to CameraInfo's
+calibration, in the paper's convention; corner values in px (``r_ideal - r_dist`` at the image
+corner, + = barrel).
 """
 
 import math
 from dataclasses import asdict, dataclass
+
+import numpy as np
 
 from .adjustment import MODELS
 from .lens_models import Kappa
@@ -40,10 +43,6 @@ class Published:
     corner_distortion_std_px: float
     detected: bool
 
-    @property
-    def kappa1(self) -> float:
-        return self.coefficients[0]
-
     def correction(self):
         """Return the residual correction as a :mod:`~radist_ros.core.lens_models` model."""
         return MODELS[self.model][0](*self.coefficients) if self.source == 'adjustment' \
@@ -68,25 +67,44 @@ def refined_detected(refined, params: Params) -> bool:
                 and refined_p_value(refined) < params.detect_p_value)
 
 
+def trends_data_std_px(trends: Estimate, params: Params) -> float:
+    """
+    Return the trends' corner sigma from their data alone (px), without the type-B terms.
+
+    ``kappa1_std`` holds ``model_error_rel`` x kappa1 and ``model_error_corner_px`` in
+    quadrature (:func:`~radist_ros.core.estimation.combine_trends`): a stated allowance for what
+    no scatter shows, sized on the accuracy benchmark, where the trends' errors are several
+    times smaller than it. The adjustment carries no such term, so precision is compared
+    without it.
+    """
+    corner = abs(trends.corner_distortion_px)
+    stated = abs(trends.corner_distortion_std_px)
+    return float(np.sqrt(max(stated**2 - (params.model_error_rel * corner)**2
+                             - params.model_error_corner_px**2, 0.0)))
+
+
 def choose_published(trends: Estimate, refined, params: Params) -> Published:
     """
     Publish the adjustment ``refined`` when it is trusted and more precise than ``trends``.
 
-    ``refined`` is a :class:`~radist_ros.core.window.RefinedEstimate` or None (not run, or too
-    few tie points); the reason says which rule decided.
+    More precise: its corner sigma is below the trends' from their data
+    (:func:`trends_data_std_px`). ``refined`` is a
+    :class:`~radist_ros.core.window.RefinedEstimate` or None (not run, or too few tie
+    points); the reason says which rule decided.
     """
     trend_std = abs(trends.corner_distortion_std_px)
+    data_std = trends_data_std_px(trends, params)
     if refined is not None and refined.trusted and \
-            refined.corner_distortion_std_px < trend_std:
+            refined.corner_distortion_std_px < data_std:
         return Published(
             'adjustment', f'the adjustment is trusted and more precise at the corner '
             f'({refined.corner_distortion_std_px:.2f} px against the trends\' '
-            f'{trend_std:.2f} px)', refined.method, refined.model,
+            f'{data_std:.2f} px from their data)', refined.method, refined.model,
             tuple(float(c) for c in refined.coefficients), refined.corner_distortion_px,
             refined.corner_distortion_std_px, refined_detected(refined, params))
     why = 'no adjustment' if refined is None else \
         'the adjustment is not trusted' if not refined.trusted else \
-        (f'the trends are more precise at the corner ({trend_std:.2f} px against the '
-         f'adjustment\'s {refined.corner_distortion_std_px:.2f} px)')
+        (f'the trends are more precise at the corner ({data_std:.2f} px from their data '
+         f'against the adjustment\'s {refined.corner_distortion_std_px:.2f} px)')
     return Published('trends', why, trends.method, 'kappa1', (float(trends.kappa1),),
                      trends.corner_distortion_px, trend_std, bool(trends.detected))

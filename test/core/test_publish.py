@@ -2,9 +2,11 @@
 
 from dataclasses import replace
 
+import numpy as np
+
 from radist_ros.core.lens_models import Kappa
 from radist_ros.core.params import make_params
-from radist_ros.core.publish import choose_published, refined_detected
+from radist_ros.core.publish import choose_published, refined_detected, trends_data_std_px
 from radist_ros.core.records import Estimate
 from radist_ros.core.window import RefinedEstimate
 
@@ -36,8 +38,8 @@ def test_otherwise_the_trends_are_published_and_the_reason_says_why():
     for refined, why in ((None, 'no adjustment'),
                          (replace(REFINED, trusted=False), 'the adjustment is not trusted'),
                          (replace(REFINED, corner_distortion_std_px=12.0),
-                          'the trends are more precise at the corner (11.90 px against the '
-                          "adjustment's 12.00 px)")):
+                          'the trends are more precise at the corner (11.90 px from their '
+                          "data against the adjustment's 12.00 px)")):
         published = choose_published(TRENDS, refined, params)
         assert (published.source, published.reason) == ('trends', why)
         assert published.coefficients == (0.01,) and published.correction() == Kappa(0.01)
@@ -50,3 +52,20 @@ def test_an_adjustment_flags_the_lens_when_trusted_significant_and_large():
     assert not refined_detected(replace(REFINED, trusted=False), params)
     assert not refined_detected(replace(REFINED, corner_distortion_px=2.0), params)  # < 2.5 px
     assert not refined_detected(replace(REFINED, corner_distortion_std_px=8.0), params)  # p 0.01
+
+
+def test_the_trends_type_b_terms_do_not_count_as_imprecision():
+    """
+    A simulated strip: the trends' stated sigma is almost all type-B (0.25 px + 1 %).
+
+    Their errors are several times smaller than it (docs/benchmarks.md), so an adjustment of
+    0.2 px does not beat them: precision is compared on the data alone.
+    """
+    corner = 15.0
+    stated = float(np.hypot(0.25, 0.01 * corner) * 1.0001)
+    trends = replace(TRENDS, corner_distortion_px=corner, corner_distortion_std_px=stated,
+                     detected=True)
+    params = make_params()
+    assert trends_data_std_px(trends, params) < 0.01
+    published = choose_published(trends, replace(REFINED, corner_distortion_std_px=0.2), params)
+    assert published.source == 'trends' and published.corner_distortion_std_px == stated
