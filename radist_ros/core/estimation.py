@@ -18,9 +18,10 @@ when it is trusted, and otherwise straight, vertical flight is assumed (``phi_re
 wander is noise. In the chained b_z the real rotations cancel (the baseline of each pair is
 carried through the same rotations the images measured), leaving one tilt per strip; its noise
 is the orientation noise and departures from level flight. Those departures are subtracted with
-the pose altitude when it is accurate enough and agrees with the image scale (its reference),
-and otherwise level flight (or a steady climb) is assumed. The best estimate is the
-inverse-variance mean of the two, and the detection test is applied to it.
+the pose altitude when it agrees with the image scale and departs from a straight line beyond
+its stated accuracy (its reference); otherwise level flight (or a steady climb) is assumed.
+The best estimate is the inverse-variance mean of the two, and the detection test is applied
+to it.
 """
 
 from dataclasses import dataclass, field
