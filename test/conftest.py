@@ -59,7 +59,7 @@ TOL = {
     'bz_first_order_rel': 2e-3,  # the b_z fit is first order in the accumulated angle
     'exif_position_rel': 2e-3,  # 10 m steps through EXIF degrees-minutes-seconds
     'adjustment_exact_rel': 1e-3,  # the adjustment of exact points (solver tolerance)
-    'grouped_jacobian_rel': 1e-5,  # grouped and dense forward differences (their step noise)
+    'closed_jacobian_rel': 2e-6,  # closed form vs central differences (intrinsics: forward)
     'klt_median_px': 0.02,      # a Lanczos-resampled image motion tracked by LK (resampling error)
     'klt_max_px': 0.06,         # ... the worst point of it
     'klt_rotated_px': 0.08,     # median under 1 deg of roll: LK's window only translates

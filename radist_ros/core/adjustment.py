@@ -26,10 +26,12 @@ its second keyframe's along-track position is held by a soft prior (the model sc
 
 Solved with scipy's ``least_squares`` on the poses and kappa1 alone (variable projection):
 each evaluation places every tie point where its rays meet best (a closed form), so the
-unknowns are six per keyframe, not three more per point. The full problem with the points as
+unknowns are six per keyframe, not three more per point; its Jacobian is in closed form
+through the intersection (:meth:`_Problem.jacobian`). The full problem with the points as
 unknowns (trust-region reflective, sparse finite-difference Jacobian) did not converge in
 3000 evaluations on a six-keyframe strip; this one converges in seconds
-(docs/benchmarks.md). A first robust solve (soft-L1) finds the gross errors, then
+(docs/benchmarks.md). Observations far off at the start are trimmed
+(:data:`START_GROSS_ERROR_PX`); a first robust solve (soft-L1) finds the other gross errors, then
 Levenberg-Marquardt on the trimmed, weighted observations; kappa1's standard deviation
 comes from the Jacobian at the solution, scaled by the reduced chi-square when above one.
 """
@@ -38,12 +40,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import coo_matrix, csr_matrix
+from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation
 
 from .chaining import StripState
-from .conventions import phi_omega_kappa_from_rotation
 from .lens_models import Division, Hyperbolic, Kappa
 from .orientation import GROSS_ERROR_SIGMAS
 from .records import PairData
@@ -57,6 +58,12 @@ FTOL = 1e-5
 ROBUST_EVALUATIONS = 30
 MAX_EVALUATIONS = 100  # per unknown (Levenberg-Marquardt's finite differences count too)
 TRIM_ROUNDS = 2  # solve, trim gross errors and reweight, twice; then the final solve
+# observations this far off at the start (the chained pairs) are trimmed before the robust
+# solve: on simulated tilted strips and the real ones 90 % of them start within 1 px and 1-2 %
+# beyond 20 px, most beyond 100 px (tracks merged through a false match). Left in, the
+# soft-L1 solve spent its evaluations on them without converging (not in 200 either): two
+# simulated 14-photo strips took 7-8 s each against 2-2.5 s, to the same corner within 0.4 px
+START_GROSS_ERROR_PX = 20.0
 # the scale gauge (second keyframe's along-track position), model units: kappa1 does not
 # depend on the scale, so a soft gauge is enough and keeps the problem well conditioned
 SCALE_GAUGE_SIGMA = 1e-3
@@ -104,6 +111,7 @@ class AdjustmentResult:
     # of the coefficients and, when it was adjusted, ln(focal), scaled as kappa1_std is
     covariance: np.ndarray
     focal_px: float  # as adjusted (the given one when fixed)
+    x: np.ndarray  # the solution, laid out as :class:`_Problem` has it (a later solve's start)
 
     @property
     def bic(self) -> float:
@@ -221,23 +229,28 @@ def _tracks(run: list[PairData], first_camera: int):
 
 
 def _intersect_rays(rotations: np.ndarray, centres: np.ndarray, cams: np.ndarray,
-                    track: np.ndarray, ideal: np.ndarray, n_tracks: int) -> np.ndarray:
+                    track: np.ndarray, ideal: np.ndarray, n_tracks: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """
     Each track's point nearest (least squares) to the rays of all its observations.
 
     ``ideal`` are the observations after the distortion correction, in the photogrammetric
     frame (ray ``(x, y, -1)``); the point minimises the squared distances to the rays, a
     closed form of two or more views: ``X = (sum A_i)^-1 sum A_i C_i``, ``A_i = I - d_i d_i^T``.
+    Returns the points, the unit rays ``d_i`` (model frame), the norms of the rays before
+    normalising, and each track's ``sum A_i``.
     """
     rays = np.einsum('nij,nj->ni', rotations[cams],
                      np.column_stack([ideal, -np.ones(len(ideal))]))
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    ray_norm = np.linalg.norm(rays, axis=1)
+    rays /= ray_norm[:, None]
     projector = (np.eye(3) - rays[:, :, None] * rays[:, None, :]).reshape(-1, 9)
     weighted = np.einsum('nij,nj->ni', projector.reshape(-1, 3, 3), centres[cams])
     # per-track sums (bincount is far faster than np.add.at)
     normal = np.stack([np.bincount(track, projector[:, k], n_tracks) for k in range(9)], 1)
     rhs = np.stack([np.bincount(track, weighted[:, k], n_tracks) for k in range(3)], 1)
-    return np.linalg.solve(normal.reshape(-1, 3, 3), rhs[:, :, None])[:, :, 0]
+    return np.linalg.solve(normal.reshape(-1, 3, 3), rhs[:, :, None])[:, :, 0], \
+        rays, ray_norm, normal.reshape(-1, 3, 3)
 
 
 class _Problem:
@@ -256,6 +269,7 @@ class _Problem:
         self.focal_px, self.phi_sigma, self.height_sigma = focal_px, phi_sigma_rad, \
             height_sigma_rel
         self.use_pose_phi = use_pose_phi
+        self.model = model
         self.model_class, self.n_dist = MODELS[model]
         self.focal_sigma = focal_sigma_rel
         self.n_intrinsic = self.n_dist + (1 if focal_sigma_rel > 0 else 0)
@@ -292,109 +306,138 @@ class _Problem:
             ['phi'] * (len(ch.stamps) - 1) + ['height'] * len(ch.stamps) + ['gauge']
             for ch, _ in self.chains] + [['focal'] * (self.n_intrinsic - self.n_dist)])
         self.first_cam = np.cumsum([0] + [len(ch.stamps) for ch, _ in self.chains])[:-1]
-        structure = self._jacobian_structure()
-        self._groups = _column_groups(structure)
-        self._rows_of = structure.tocsc()  # per column, the rows that depend on it
-        # the last evaluation (x, weights, residuals): least_squares asks for the Jacobian at
-        # the point it just evaluated
-        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-
-    def _camera_columns(self, camera: int) -> np.ndarray:
-        """Return the parameter columns of a camera (none for a chain's first, fixed, camera)."""
-        chain = int(np.searchsorted(self.first_cam, camera, side='right')) - 1
-        j = camera - self.first_cam[chain]
-        if j == 0:
-            return np.empty(0, int)
-        start = self.cam_offset[chain] + CAMERA_PARAMS * j
-        return np.arange(start, start + CAMERA_PARAMS)
-
-    def _jacobian_structure(self) -> csr_matrix:
-        """
-        Which parameter each residual depends on, in the order residuals() returns them.
-
-        An observation on the model's coefficients and every camera that sees its track (they
-        place its point); a phi prior on its two cameras' rotations; a height prior on its
-        camera's centre and its chain's line; the scale gauge on the second camera's centre.
-        """
-        rows, cols = [], []
-        n_obs = len(self.obs)
-        track_cams = [[] for _ in range(self.n_tracks)]
-        for cam, track in zip(self.cams, self.track):
-            track_cams[track].append(cam)
-        cam_cols = [self._camera_columns(c) for c in range(self.n_cameras)]
-        track_cols = [np.concatenate([np.arange(self.n_intrinsic)] + [cam_cols[c] for c in cams])
-                      for cams in track_cams]
-        for i, track in enumerate(self.track):
-            for row in (2 * i, 2 * i + 1):
-                rows.append(np.full(len(track_cols[track]), row))
-                cols.append(track_cols[track])
-        row = 2 * n_obs
-        for (chain, _), line, first in zip(self.chains, self.line_offset, self.first_cam):
-            n = len(chain.stamps)
-            for j in range(1, n):
-                rotation = np.concatenate([cam_cols[first + j - 1][:3], cam_cols[first + j][:3]])
-                rows.append(np.full(len(rotation), row))
-                cols.append(rotation)
-                row += 1
-            for j in range(n):
-                depends = np.concatenate([cam_cols[first + j][3:], [line, line + 1]])
-                rows.append(np.full(len(depends), row))
-                cols.append(depends)
-                row += 1
-            rows.append(np.full(len(cam_cols[first + 1][3:4]), row))
-            cols.append(cam_cols[first + 1][3:4])
-            row += 1
-        if self.n_intrinsic > self.n_dist:  # the focal's prior
-            rows.append(np.array([row]))
-            cols.append(np.array([self.n_dist]))
-            row += 1
-        rows, cols = np.concatenate(rows), np.concatenate(cols).astype(int)
-        return csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(row, self.n_params))
+        # per camera, its first parameter column (-1: a chain's first camera, fixed)
+        self.camera_column = np.full(self.n_cameras, -1)
+        for offset, first, (chain, _) in zip(self.cam_offset, self.first_cam, self.chains):
+            j = np.arange(1, len(chain.stamps))
+            self.camera_column[first + j] = offset + CAMERA_PARAMS * j
+        self._pairs_in_track = _pairs_in_track(self.track, self.n_tracks)
+        # the last evaluation (x, weights, residuals, intermediates): least_squares asks for the
+        # Jacobian at the point it just evaluated
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray, _Evaluation] | None = None
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         """
-        Differentiate :meth:`residuals` forwards, a group of columns at a time.
+        Differentiate :meth:`residuals`: in closed form, forward differences for the intrinsics.
 
-        Forward differences of :meth:`residuals`, perturbing at once the columns of a group
-        (no residual depends on two of them): tracks span a few consecutive keyframes, so a
-        40-camera flight needs about 35 evaluations instead of 240.
+        The camera columns in closed form, through the tie points' intersection (each point
+        moves with every ray of its track, ``dX = N^-1 sum (dA_i (C_i - X) + A_i dC_i)``) and
+        the rotations' right Jacobians; the few intrinsic columns (coefficients, focal) move
+        every residual and are forward differences. Three to four times faster than the
+        grouped forward differences of every column it replaced (a 6- and a 40-keyframe
+        window: 17 against 51 ms, 26 against 95 ms), and agrees with central differences
+        (test/core/test_adjustment.py).
         """
         last = self._last
         if last is not None and last[1] is self.weight and np.array_equal(last[0], x):
-            f0 = last[2]
+            f0, ev = last[2], last[3]
         else:
-            f0 = self.residuals(x)
-        rows_of = self._rows_of
+            f0, ev = self._evaluate(x)
         jac = np.zeros((len(f0), len(x)))
-        for group in self._groups:
-            step = FD_STEP * np.maximum(1.0, np.abs(x[group]))
+        for col in range(self.n_intrinsic):
+            step = FD_STEP * max(1.0, abs(x[col]))
             moved = x.copy()
-            moved[group] += step
-            change = self.residuals(moved) - f0
-            for col, h in zip(group, step):
-                rows = rows_of.indices[rows_of.indptr[col]:rows_of.indptr[col + 1]]
-                jac[rows, col] = change[rows] / h
+            moved[col] += step
+            jac[:, col] = (self._evaluate(moved)[0] - f0) / step
+        self._reprojection_jacobian(ev, jac)
+        self._prior_jacobian(x, ev, jac)
         return jac
+
+    def _reprojection_jacobian(self, ev: '_Evaluation', jac: np.ndarray) -> None:
+        """Fill the reprojection rows' camera columns (see :meth:`jacobian`)."""
+        cams, eye = self.cams, np.eye(3)
+        rot = ev.rotations[cams]
+        rot_t = np.swapaxes(rot, 1, 2)
+        right = _right_jacobians(ev.rotvecs)[cams]
+        d = ev.rays
+        projector = eye - d[:, :, None] * d[:, None, :]
+        # the unit ray's change with the camera's rotation, then the projector's applied to
+        # the camera's offset from its point
+        ray = np.column_stack([ev.ideal, -np.ones(len(d))])
+        d_ray = projector @ (-rot @ _hat(ray) @ right) / ev.ray_norm[:, None, None]
+        offset = ev.centres[cams] - ev.points[self.track]
+        along = np.sum(d * offset, axis=1)
+        d_projected = -(along[:, None, None] * eye + d[:, :, None] * offset[:, None, :]) @ d_ray
+        point_of = np.concatenate([d_projected, projector], axis=2)  # N dX / d(rotvec, C)
+        local = ev.local
+        z = local[:, 2]
+        d_pi = np.zeros((len(d), 2, 3))
+        d_pi[:, 0, 0] = d_pi[:, 1, 1] = -1.0 / z
+        d_pi[:, :, 2] = local[:, :2] / z[:, None]**2
+        radial = ev.radial_dir
+        outer = radial[:, :, None] * radial[:, None, :]
+        back = outer / ev.stretch[:, None, None] + (np.eye(2) - outer) / ev.factor[:, None, None]
+        to_residual = -ev.scale[:, None, None] * back @ d_pi  # d residual / d local
+        through_point = to_residual @ rot_t @ np.linalg.inv(ev.normal)[self.track]
+        own = to_residual @ np.concatenate([_hat(local) @ right, -rot_t], axis=2)
+        k, j = self._pairs_in_track
+        free = self.camera_column[cams[j]] >= 0
+        k, j = k[free], j[free]
+        values = through_point[k] @ point_of[j]
+        same = k == j
+        values[same] += own[k[same]]
+        rows = 2 * k[:, None] + np.arange(2)
+        cols = self.camera_column[cams[j]][:, None] + np.arange(CAMERA_PARAMS)
+        jac[rows[:, :, None], cols[:, None, :]] = values
+
+    def _prior_jacobian(self, x: np.ndarray, ev: '_Evaluation', jac: np.ndarray) -> None:
+        """Fill the priors' rows: phi of consecutive rotations, heights on a line, the gauge."""
+        right = _right_jacobians(ev.rotvecs)
+        row = 2 * len(self.obs)
+        for (chain, _), line, first in zip(self.chains, self.line_offset, self.first_cam):
+            n = len(chain.stamps)
+            cameras = first + np.arange(n)
+            relative = np.swapaxes(ev.rotations[cameras[:-1]], 1, 2) @ ev.rotations[cameras[1:]]
+            r02, r22 = relative[:, 0, 2], relative[:, 2, 2]
+            g02, g22 = -r22 / (r02**2 + r22**2), r02 / (r02**2 + r22**2)
+            # d phi / d(right perturbation of the later rotation), (left of the earlier one)
+            later = np.column_stack([-(g02 * relative[:, 0, 1] + g22 * relative[:, 2, 1]),
+                                     g02 * relative[:, 0, 0] + g22 * relative[:, 2, 0],
+                                     np.zeros(n - 1)])
+            earlier = np.column_stack([-g22 * relative[:, 1, 2],
+                                       -g02 * relative[:, 2, 2] + g22 * relative[:, 0, 2],
+                                       g02 * relative[:, 1, 2]])
+            for i in range(n - 1):
+                for camera, grad in ((cameras[i], earlier[i]), (cameras[i + 1], later[i])):
+                    col = self.camera_column[camera]
+                    if col >= 0:
+                        jac[row + i, col:col + 3] = grad @ right[camera] / self.phi_sigma
+            row += n - 1
+            slope = x[line + 1]
+            for i, camera in enumerate(cameras):
+                col = self.camera_column[camera]
+                if col >= 0:
+                    jac[row + i, col + 3] = -slope / self.height_sigma
+                    jac[row + i, col + 5] = 1.0 / self.height_sigma
+                jac[row + i, line] = -1.0 / self.height_sigma
+                jac[row + i, line + 1] = -ev.centres[camera, 0] / self.height_sigma
+            row += n
+            jac[row, self.camera_column[first + 1] + 3] = 1.0 / SCALE_GAUGE_SIGMA
+            row += 1
 
     def _keep_tracks(self, max_tracks: int) -> None:
         """
-        Keep at most ``max_tracks`` tracks, the longest first, evenly spread over the rest.
+        Keep at most ``max_tracks`` tracks, an equal share starting at every keyframe.
 
-        Keep at most ``max_tracks`` tracks, the longest first (they tie three keyframes
-        together), evenly spread over the rest: the solve time grows with the points while
-        kappa1's precision saturates (on the simulated strips, 1000 to 1500 of them).
+        Keep at most ``max_tracks`` tracks: the solve time grows with the points while kappa1's
+        precision saturates (on the simulated strips, 1000 to 1500 of them). Taken in turns
+        over the keyframes a track starts at, the longest first at each (they tie three
+        keyframes together), so every keyframe keeps its share. Taking the longest tracks of
+        the whole window first left the last keyframe of a 14-photo strip one observation:
+        a camera the images no longer held, which the robust solve sent spinning and
+        Levenberg-Marquardt then chased for 800 iterations (40 s).
         """
         n = self.n_tracks
         if n <= max_tracks:
             return
         length = np.bincount(self.track, minlength=n)
-        order = np.argsort(-length, kind='stable')
-        long_ones = order[length[order] > 2][:max_tracks]
-        rest = order[length[order] <= 2]
-        spare = max_tracks - len(long_ones)
-        picked = rest[np.linspace(0, len(rest), spare, endpoint=False).astype(int)] \
-            if spare > 0 else np.empty(0, int)
-        keep = np.sort(np.concatenate([long_ones, picked]))
+        first = np.full(n, self.n_cameras)
+        np.minimum.at(first, self.track, self.cams)
+        by_camera = np.lexsort((-length, first))  # per first keyframe, the longest first
+        starts = np.searchsorted(first[by_camera], first[by_camera], side='left')
+        turn = np.empty(n, int)
+        turn[by_camera] = np.arange(n) - starts  # a track's place at its first keyframe
+        keep = np.sort(np.lexsort((first, -length, turn))[:max_tracks])
         new_id = np.full(n, -1)
         new_id[keep] = np.arange(len(keep))
         mask = new_id[self.track] >= 0
@@ -416,27 +459,58 @@ class _Problem:
                 if len(along) > 1 else (0.0, 0.0)
         return x
 
-    def poses(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rotations (photo frame -> model frame) and centres of every camera."""
-        rotations = np.array(self.R0)
+    def started_from(self, start: AdjustmentResult) -> np.ndarray:
+        """
+        Return the unknowns of ``start`` in this problem's layout.
+
+        Its poses and focal as they are; its first coefficient as this model's first (negated
+        for the division model, whose ``l1`` is ``-kappa1`` to first order: see
+        :data:`MODELS`), the second (when this model has one) from ``start`` when it is of
+        the same model, else zero.
+        """
+        given = len(start.coefficients)
+        if len(start.x) - given != self.n_params - self.n_dist:
+            raise ValueError('start is a solution of another window or focal setting')
+        coefficients = np.zeros(self.n_dist)
+        if start.model == self.model:
+            coefficients[:] = start.coefficients
+        else:
+            first = start.kappa1 if MODELS[start.model][0] is not Division else -start.kappa1
+            coefficients[0] = -first if self.model_class is Division else first
+        return np.concatenate([coefficients, start.x[given:]])
+
+    def poses(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Return the rotations (photo frame -> model frame), centres and rotation vectors.
+
+        Every camera's rotation is its initial one times ``exp(rotvec)`` (zero for a chain's
+        fixed first camera).
+        """
+        rotvecs = np.zeros((self.n_cameras, 3))
         centres = np.array(self.C0)
         for (chain, _), cam_offset, first in zip(self.chains, self.cam_offset, self.first_cam):
             n = len(chain.stamps)
             block = x[cam_offset + CAMERA_PARAMS:cam_offset + CAMERA_PARAMS * n].reshape(-1, 6)
-            rotations[first + 1:first + n] = rotations[first + 1:first + n] @ \
-                Rotation.from_rotvec(block[:, :3]).as_matrix()
+            rotvecs[first + 1:first + n] = block[:, :3]
             centres[first + 1:first + n] = block[:, 3:]
-        return rotations, centres
+        rotations = np.array(self.R0) @ Rotation.from_rotvec(rotvecs).as_matrix()
+        return rotations, centres, rotvecs
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
-        rotations, centres = self.poses(x)
+        out, evaluation = self._evaluate(x)
+        self._last = (x.copy(), self.weight, out, evaluation)
+        return out
+
+    def _evaluate(self, x: np.ndarray) -> tuple[np.ndarray, '_Evaluation']:
+        """Return the residuals (reprojection, px x weight; then the priors) and intermediates."""
+        rotations, centres, rotvecs = self.poses(x)
         focal_log = x[self.n_dist] if self.n_intrinsic > self.n_dist else 0.0
         obs = self.obs * np.exp(-focal_log)  # normalized by the adjusted focal
         r2 = np.sum(obs**2, axis=1)
         factor, stretch = self.model_class(*x[:self.n_dist]).scale(r2)
         ideal = obs * factor[:, None]
-        points = _intersect_rays(rotations, centres, self.cams, self.track, ideal,
-                                 self.n_tracks)
+        points, rays, ray_norm, normal = _intersect_rays(rotations, centres, self.cams,
+                                                         self.track, ideal, self.n_tracks)
         local = np.einsum('nji,nj->ni', rotations[self.cams],
                           points[self.track] - centres[self.cams])
         predicted = -local[:, :2] / local[:, 2:3]
@@ -449,18 +523,18 @@ class _Problem:
         radial = np.sum(error * radial_dir, axis=1)
         tangential = error - radial[:, None] * radial_dir
         error = radial[:, None] * radial_dir / stretch[:, None] + tangential / factor[:, None]
-        reprojection = (error * (self.focal_px * np.exp(focal_log) * self.weight)[:, None]
-                        ).ravel()
+        scale = self.focal_px * np.exp(focal_log) * self.weight
+        reprojection = (error * scale[:, None]).ravel()
         priors = []
         for (chain, _), line_offset, first in zip(self.chains, self.line_offset,
                                                   self.first_cam):
             n = len(chain.stamps)
-            for j in range(1, n):
-                relative = rotations[first + j - 1].T @ rotations[first + j]
-                phi = phi_omega_kappa_from_rotation(relative)[0]
-                reference = chain.pose_phi[j - 1] if self.use_pose_phi and \
-                    chain.pose_phi[j - 1] is not None else 0.0
-                priors.append((phi - reference) / self.phi_sigma)
+            relative = np.swapaxes(rotations[first:first + n - 1], 1, 2) @ \
+                rotations[first + 1:first + n]
+            phi = np.arctan2(-relative[:, 0, 2], relative[:, 2, 2])  # conventions' phi
+            reference = np.array([p if self.use_pose_phi and p is not None else 0.0
+                                  for p in chain.pose_phi])
+            priors.extend((phi - reference) / self.phi_sigma)
             a, c = x[line_offset:line_offset + 2]
             heights = centres[first:first + n, 2]
             along = centres[first:first + n, 0]
@@ -469,30 +543,75 @@ class _Problem:
         if self.n_intrinsic > self.n_dist:
             priors.append(focal_log / self.focal_sigma)
         out = np.concatenate([reprojection, priors])
-        self._last = (x.copy(), self.weight, out)
-        return out
+        evaluation = _Evaluation(rotations, centres, rotvecs, ideal, points, rays, ray_norm,
+                                 normal, local, radial_dir, factor, stretch, scale)
+        return out, evaluation
 
 
-def _column_groups(structure: csr_matrix) -> list[np.ndarray]:
+@dataclass(frozen=True)
+class _Evaluation:
+    """What :meth:`_Problem.jacobian` needs of an evaluation (per camera, track, observation)."""
+
+    rotations: np.ndarray
+    centres: np.ndarray
+    rotvecs: np.ndarray
+    ideal: np.ndarray  # corrected observations (normalized)
+    points: np.ndarray
+    rays: np.ndarray  # unit, model frame
+    ray_norm: np.ndarray  # of (ideal, -1) before normalising
+    normal: np.ndarray  # per track, sum of I - d d^T
+    local: np.ndarray  # the point in the camera frame
+    radial_dir: np.ndarray
+    factor: np.ndarray
+    stretch: np.ndarray
+    scale: np.ndarray  # px per normalized unit, times the weight
+
+
+def _hat(v: np.ndarray) -> np.ndarray:
+    """Return the cross-product matrices ``[v]x`` of rows ``v`` (n, 3) -> (n, 3, 3)."""
+    out = np.zeros((len(v), 3, 3))
+    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    out[:, 1, 0], out[:, 2, 0], out[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return out
+
+
+def _right_jacobians(rotvecs: np.ndarray) -> np.ndarray:
     """
-    Group the columns so that no two in a group share a row.
+    Return SO(3)'s right Jacobians at ``rotvecs`` (n, 3): ``exp(v + d) = exp(v) exp(J_r d)``.
 
-    Columns in groups that share no row (greedy colouring of their conflict graph,
-    Curtis-Powell-Reid): one residual evaluation gives a whole group's derivatives.
+    ``J_r = I - (1 - cos t) / t^2 [v]x + (t - sin t) / t^3 [v]x^2``, ``t = |v|`` (series
+    below 1e-6 rad).
     """
-    conflicts = (structure.T @ structure).tocsr()
-    colour = np.full(structure.shape[1], -1)
-    for col in range(structure.shape[1]):
-        taken = colour[conflicts.indices[conflicts.indptr[col]:conflicts.indptr[col + 1]]]
-        colour[col] = next(c for c in range(structure.shape[1] + 1) if c not in set(taken))
-    return [np.flatnonzero(colour == c) for c in range(colour.max() + 1)]
+    theta = np.linalg.norm(rotvecs, axis=1)
+    small = theta < 1e-6
+    t = np.where(small, 1.0, theta)
+    first = np.where(small, 0.5, (1.0 - np.cos(t)) / t**2)
+    second = np.where(small, 1.0 / 6.0, (t - np.sin(t)) / t**3)
+    hat = _hat(rotvecs)
+    return np.eye(3) - first[:, None, None] * hat + second[:, None, None] * hat @ hat
+
+
+def _pairs_in_track(track: np.ndarray, n_tracks: int) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return every ordered pair of observations of one track (``track`` sorted).
+
+    An observation's residual depends on every camera of its track (they place its point):
+    pair ``(k, j)`` is the block of observation k's rows and observation j's camera.
+    """
+    length = np.bincount(track, minlength=n_tracks)
+    start = np.cumsum(length) - length
+    per_obs = length[track]
+    k = np.repeat(np.arange(len(track)), per_obs)
+    within = np.arange(len(k)) - np.repeat(np.cumsum(per_obs) - per_obs, per_obs)
+    return k, start[track[k]] + within
 
 
 def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
                   phi_sigma_rad: float, use_pose_phi: bool, height_sigma_rel: float,
                   robust_scale_px: float = 1.0, model: str = 'kappa1',
                   max_tracks: int = MAX_TRACKS, weight: np.ndarray | None = None,
-                  focal_sigma_rel: float = 0.0) -> AdjustmentResult | None:
+                  focal_sigma_rel: float = 0.0, start: AdjustmentResult | None = None
+                  ) -> AdjustmentResult | None:
     """
     Adjust the window's keyframes, tie points and kappa1 (see the module docstring).
 
@@ -513,19 +632,30 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
     the final solve alone, on those observations, so that models compare on the same data.
     ``focal_sigma_rel`` > 0 adjusts the focal too, with a prior of that relative sigma about
     ``focal_px`` (a focal from EXIF is good to a few per cent; on a tilted strip a 2 % error
-    moves the corner by 1-2 px, docs/benchmarks.md); 0 keeps it fixed.
+    moves the corner by 1-2 px, docs/benchmarks.md); 0 keeps it fixed. ``start`` (a result on
+    the same pairs and focal setting) starts the solve from its poses and coefficients instead
+    of the chained pairs and ``kappa1_initial``: a second model on the same observations then
+    converges in a few iterations. Not for other priors: on the real Seneca strips, solves
+    with a widened phi prior started from the solution under the contradicted one ended in
+    other minima (strip B 14.5, C 28.3 px at the corner; 18.3 and 20.1 from the chained
+    pairs, reference 19.4).
     """
     problem = _Problem(pairs, focal_px, phi_sigma_rad, use_pose_phi, height_sigma_rel,
                        model, max_tracks, focal_sigma_rel)
     if problem.n_tracks < MIN_TRACKS:
         return None
     x = problem.initial(-kappa1_initial if problem.model_class is Division else kappa1_initial)
+    if start is not None:
+        x = problem.started_from(start)
     n_obs = len(problem.obs)
     first_round = 0
     if weight is not None:
         problem.weight, first_round = np.asarray(weight, float), TRIM_ROUNDS
         inlier = problem.weight > 0
         sigma_px = float(1.0 / np.median(problem.weight[inlier]))
+    else:  # the false merges, off by hundreds of px where the start is, go first
+        start_px = np.hypot(*problem.residuals(x)[:2 * n_obs].reshape(-1, 2).T)
+        problem.weight = np.where(start_px <= START_GROSS_ERROR_PX, 1.0, 0.0)
     for round_ in range(first_round, TRIM_ROUNDS + 1):
         if round_ == 0:  # gross errors are still in: a robust loss
             result = least_squares(problem.residuals, x, jac=problem.jacobian, method='trf',
@@ -571,7 +701,7 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
         phi_prior_rms=prior_rms['phi'], height_prior_rms=prior_rms['height'],
         converged=bool(result.success), covariance=covariance,
         focal_px=float(focal_px * np.exp(x[problem.n_dist]) if n > problem.n_dist
-                       else focal_px))
+                       else focal_px), x=x.copy())
 
 
 @dataclass(frozen=True)
@@ -603,10 +733,10 @@ def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float
 
     The paper's model is adjusted first, with its robust solve and trimming; every model is
     then solved on its observations with its sigma (the ``weight`` of :func:`adjust_window`),
-    so their chi-squares compare. The choice is the smallest BIC: a model with more
-    coefficients wins only when it lowers chi-square by more than ln N per coefficient, not
-    whenever its residual is smaller (it always is, by a little). ``([], '')`` when the window
-    holds too few tracks.
+    so their chi-squares compare, each started from the paper model's solution. The choice is
+    the smallest BIC: a model with more coefficients wins only when it lowers chi-square by
+    more than ln N per coefficient, not whenever its residual is smaller (it always is, by a
+    little). ``([], '')`` when the window holds too few tracks.
     """
     common = dict(focal_px=focal_px, kappa1_initial=kappa1_initial,
                   phi_sigma_rad=phi_sigma_rad, use_pose_phi=use_pose_phi,
@@ -616,7 +746,7 @@ def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float
         return [], ''
     fits = []
     for name in models:
-        result = adjust_window(pairs, model=name, weight=base.weight, **common)
+        result = adjust_window(pairs, model=name, weight=base.weight, start=base, **common)
         fits.append(ModelFit(name, result.coefficients, result.rms_px, result.chi2,
                              result.bic, result.corner_px(corner_radius_norm, focal_px)[0]))
     return fits, min(fits, key=lambda f: f.bic).model

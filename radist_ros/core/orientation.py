@@ -72,6 +72,38 @@ def coplanarity_residuals_px(params: np.ndarray, bx: float, left: np.ndarray, ri
     return triple / bx * focal_px
 
 
+def coplanarity_jacobian_px(params: np.ndarray, bx: float, left: np.ndarray, right: np.ndarray,
+                            focal_px: float = 1.0) -> np.ndarray:
+    """
+    Return the derivatives of :func:`coplanarity_residuals_px` by ``(by, bz, phi, omega, kappa)``.
+
+    ``F = B . (u x R u') = (R u') . (B x u)``: by the base, the components of ``u x R u'``;
+    by an angle, ``(dR/d angle u') . (B x u)``, with ``R = R_phi R_omega R_kappa``
+    differentiated factor by factor. Closed form: the orientation solves dozens of times per
+    keyframe pair, and forward differences cost five more evaluations each.
+    """
+    by, bz, phi, omega, kappa = params
+    cp, sp, co, so = np.cos(phi), np.sin(phi), np.cos(omega), np.sin(omega)
+    ck, sk = np.cos(kappa), np.sin(kappa)
+    r_phi = np.array([[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]])
+    r_omega = np.array([[1.0, 0.0, 0.0], [0.0, co, -so], [0.0, so, co]])
+    r_kappa = np.array([[ck, -sk, 0.0], [sk, ck, 0.0], [0.0, 0.0, 1.0]])
+    d_phi = np.array([[-sp, 0.0, -cp], [0.0, 0.0, 0.0], [cp, 0.0, -sp]])
+    d_omega = np.array([[0.0, 0.0, 0.0], [0.0, -so, -co], [0.0, co, -so]])
+    d_kappa = np.array([[-sk, -ck, 0.0], [ck, -sk, 0.0], [0.0, 0.0, 0.0]])
+    ones = -np.ones((left.shape[0], 1))
+    rays_left = np.hstack([left, ones])
+    rays_right = np.hstack([right, ones])
+    rotated = rays_right @ (r_phi @ r_omega @ r_kappa).T
+    base_cross_left = np.cross(np.array([bx, by, bz]), rays_left)
+    jac = np.empty((left.shape[0], 5))
+    jac[:, :2] = np.cross(rays_left, rotated)[:, 1:]
+    for column, d_rot in zip((2, 3, 4), (d_phi @ r_omega @ r_kappa, r_phi @ d_omega @ r_kappa,
+                                         r_phi @ r_omega @ d_kappa)):
+        jac[:, column] = np.sum((rays_right @ d_rot.T) * base_cross_left, axis=1)
+    return jac / bx * focal_px
+
+
 def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
                                focal_px: float = 1.0, robust_scale_px: float = 1.0,
                                inlier_threshold_px: float = 3.0,
@@ -95,7 +127,7 @@ def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
     x0 = np.zeros(5) if initial is None else np.asarray(initial, float)
 
     def solve(start, keep):
-        return least_squares(coplanarity_residuals_px, start,
+        return least_squares(coplanarity_residuals_px, start, jac=coplanarity_jacobian_px,
                              args=(bx, left[keep], right[keep], focal_px), loss='soft_l1',
                              f_scale=robust_scale_px, method='trf', x_scale=np.full(5, 1e-2),
                              xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)

@@ -30,8 +30,10 @@ from .params import Params
 from .records import Camera, Estimate, PairData
 from .refinement import refine
 
-# the adjustment's unknowns grow with the keyframes and its finite-difference Jacobian with
-# their square: a flight is adjusted over its longest strips up to this many keyframes
+# a flight is adjusted over its longest strips up to this many keyframes: each solve step
+# factors a dense Jacobian (observations x 6 per keyframe), so its cost grows with the square of
+# the keyframes. On a simulated 10-strip survey (13-pair strips) three strips gave the corner
+# 15.15 +- 0.27 px (truth 15.0) in 5.4 s, two 16.0 +- 0.41 px, not trusted, in 4.2 s
 MAX_ADJUSTED_KEYFRAMES = 40
 COMPARED_KEYFRAMES = 9  # the model comparison's window: the longest strip, at most this long
 # a prior whose RMS residual exceeds this many of its sigmas is contradicted by the images
@@ -238,18 +240,18 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
     started = time.perf_counter()
     model = 'kappa1' if p.refine_model == 'auto' else p.refine_model
 
-    def adjust(sigmas, name=model, weight=None):
+    def adjust(sigmas, name=model, weight=None, start=None):
         return adjust_window(pairs, f, linear.kappa1, sigmas[0], attitude.used, sigmas[1],
                              p.robust_scale_px, model=name, weight=weight,
-                             focal_sigma_rel=p.focal_sigma_rel)
+                             focal_sigma_rel=p.focal_sigma_rel, start=start)
 
     result = adjust(sigmas)
     if result is None:
         return None
     if p.refine_model == 'auto':
-        two = adjust(sigmas, 'kappa1+kappa2', result.weight)
+        two = adjust(sigmas, 'kappa1+kappa2', result.weight, start=result)
         result = min((result, two), key=lambda r: r.bic)
-    widened = []
+    widened = []  # re-solved from the chained pairs, not from the contradicted solution
     for _ in range(REWEIGHT_ROUNDS):
         rms = (result.phi_prior_rms, result.height_prior_rms)
         if not result.converged or max(rms) <= PRIOR_RMS_LIMIT:

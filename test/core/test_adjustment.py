@@ -9,7 +9,12 @@ import numpy as np
 import pytest
 from conftest import TOL
 
-from radist_ros.core.adjustment import MODELS, _Problem, adjust_window, compare_models
+from radist_ros.core.adjustment import (
+    MODELS,
+    _Problem,
+    adjust_window,
+    compare_models,
+)
 from radist_ros.core.chaining import scale_transfer
 from radist_ros.core.conventions import (
     camera_matrix,
@@ -88,6 +93,25 @@ def test_noisy_points_give_kappa1_within_its_sigma(seed):
     assert result.sigma_px == pytest.approx(0.3, rel=TOL['noise_std_rel'])
 
 
+def test_tracks_merged_through_false_matches_are_trimmed_and_kappa1_holds():
+    """
+    One match in fifty of every pair is linked to the wrong keypoint of its right image.
+
+    Tracks are then merged across ground points (their rays meet nowhere: errors of hundreds to
+    thousands of px at the start, as on real strips). kappa1 stays within 2 sigma, and the
+    solve keeps the observations of the untouched tracks.
+    """
+    pairs = strip_pairs(noise_px=0.3, seed=4)
+    rng = np.random.default_rng(4)
+    for pair in pairs:
+        chosen = rng.choice(len(pair.right), len(pair.right) // 50, replace=False)
+        pair.idx_right[chosen] = pair.idx_right[rng.permutation(chosen)]
+    result = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01)
+    assert result.converged and abs(result.kappa1 - KAPPA1) < TOL['sigma_cover'] * \
+        result.kappa1_std
+    assert np.mean(result.weight == 0) < 0.1
+
+
 def test_the_priors_carry_part_of_kappa1_on_a_nadir_strip():
     """
     The same strip with the straight and level flight priors loosened a hundredfold.
@@ -102,14 +126,36 @@ def test_the_priors_carry_part_of_kappa1_on_a_nadir_strip():
     assert abs(loose.kappa1 - KAPPA1) < 3.0 * loose.kappa1_std
 
 
-def test_track_selection_keeps_the_three_fold_points_first():
+def _first_cameras(problem):
+    """Return each track's first keyframe and its length."""
+    first = np.full(problem.n_tracks, problem.n_cameras)
+    np.minimum.at(first, problem.track, problem.cams)
+    return first, np.bincount(problem.track)
+
+
+def test_track_selection_gives_every_keyframe_its_share_longest_first():
+    """
+    Capped below the three-fold points, every keyframe a track can start at keeps an equal share.
+
+    The longest tracks of each keyframe first. Taking the window's longest tracks first kept
+    the first keyframes' alone (tracks are numbered along the strip) and left the last ones
+    almost no observation.
+    """
     pairs = strip_pairs()
     full = _Problem(pairs, FOCAL_PX, 1e-3, False, 0.01, 'kappa1', max_tracks=10**6)
-    capped = _Problem(pairs, FOCAL_PX, 1e-3, False, 0.01, 'kappa1', max_tracks=2000)
-    long_full = np.sum(np.bincount(full.track) > 2)
-    assert capped.n_tracks == 2000 and long_full < 2000 < full.n_tracks
-    assert np.sum(np.bincount(capped.track) > 2) == long_full
+    cap = 1000
+    capped = _Problem(pairs, FOCAL_PX, 1e-3, False, 0.01, 'kappa1', max_tracks=cap)
+    full_first, full_length = _first_cameras(full)
+    assert np.sum(full_length > 2) > cap
+    first, length = _first_cameras(capped)
+    starts = np.bincount(first, minlength=capped.n_cameras)[:-1]  # the last starts none
+    assert capped.n_tracks == cap and starts.max() - starts.min() <= 1
+    for camera in range(capped.n_cameras - 1):
+        shortest_kept = length[first == camera].min()
+        assert np.sort(full_length[full_first == camera])[::-1][starts[camera] - 1] == \
+            shortest_kept
     assert capped.track.max() == capped.n_tracks - 1 and len(capped.obs) == len(capped.cams)
+    assert np.all(np.diff(capped.track) >= 0)  # still sorted: the Jacobian's pairs rely on it
 
 
 def test_too_few_tie_points_give_no_result():
@@ -134,23 +180,30 @@ def test_a_long_flight_is_adjusted_over_its_longest_strips():
     assert adjustment_pairs(long, max_keyframes=20) == long[-19:]
 
 
-def test_the_grouped_jacobian_is_the_dense_forward_difference():
+@pytest.mark.parametrize('model,focal_sigma_rel',
+                         [('kappa1', 0.0), ('kappa1+kappa2', 0.02), ('division', 0.0)])
+def test_the_closed_form_jacobian_is_the_central_difference(model, focal_sigma_rel):
     """
-    Columns perturbed together share no residual.
+    The closed-form Jacobian agrees with scipy's central differences.
 
-    The grouped Jacobian equals scipy's dense forward differences, in fewer evaluations than
-    unknowns on a 10-camera strip.
+    On a 10-camera strip, away from the solution (every unknown perturbed by 0.03 rad or model
+    units: far enough that the rotations' right Jacobians differ from I - [v]x / 2), with
+    unequal and zero (trimmed) weights and the pose-phi prior on, for one- and
+    two-coefficient models and with the focal free.
     """
     from scipy.optimize._numdiff import approx_derivative
 
-    problem = _Problem(strip_pairs(noise_px=0.3, cameras=10), FOCAL_PX, 1e-3, False, 1e-3,
-                       'kappa1', 1500)
-    x = problem.initial(KAPPA1) + 1e-4 * np.random.default_rng(1).standard_normal(
-        problem.n_params)
-    dense = approx_derivative(problem.residuals, x, method='2-point')
-    grouped = problem.jacobian(x)
-    assert len(problem._groups) < 0.7 * problem.n_params
-    assert np.abs(grouped - dense).max() <= TOL['grouped_jacobian_rel'] * np.abs(dense).max()
+    pairs = strip_pairs(noise_px=0.3, cameras=10)
+    for pair, angle in zip(pairs, np.linspace(-0.01, 0.01, len(pairs))):
+        pair.pose_angles = (angle, 0.0, 0.0)
+    problem = _Problem(pairs, FOCAL_PX, 1e-3, True, 1e-3, model, 1500, focal_sigma_rel)
+    rng = np.random.default_rng(1)
+    x = problem.initial(KAPPA1) + 3e-2 * rng.standard_normal(problem.n_params)
+    problem.weight = rng.uniform(0.5, 2.0, len(problem.obs))
+    problem.weight[::7] = 0.0
+    central = approx_derivative(problem.residuals, x, method='3-point')
+    closed = problem.jacobian(x)
+    assert np.abs(closed - central).max() <= TOL['closed_jacobian_rel'] * np.abs(central).max()
 
 
 CORNER_NORM = float(np.hypot(0.58, 0.44))  # the strip's image corner
@@ -168,6 +221,13 @@ def _profile_px(fit):
     (Kappa(0.06, -0.06), {'kappa1+kappa2', 'hyperbolic', 'division'}),  # moustache
 ])
 def test_the_model_comparison_frees_a_second_term_only_when_the_lens_needs_it(lens, chosen):
+    """
+    The matching model wins, and its profile is within 2 of its sigmas of the truth.
+
+    2 sigma, not a fixed 0.3 px: on these 8-camera strips with 0.3 px of noise the corner's
+    sigma is 0.7 px (kappa1: 11.13 +- 0.68 px against 11.58; moustache: 10.63 +- 0.70
+    against 10.88), so a 0.3 px bound would test the draw, not the estimator.
+    """
     pairs = strip_pairs(noise_px=0.3, cameras=8, lens=lens)
     fits, best = compare_models(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01,
                                 CORNER_NORM)
@@ -176,7 +236,12 @@ def test_the_model_comparison_frees_a_second_term_only_when_the_lens_needs_it(le
     by_name = {f.model: f for f in fits}
     r = np.linspace(0.0, CORNER_NORM, 50)
     truth = (lens.scale(r**2)[0] - 1.0) * r * FOCAL_PX
-    assert np.max(np.abs(_profile_px(by_name[best]) - truth)) < 0.3  # px over the image
+    base = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01)
+    own = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01, model=best,
+                        weight=base.weight, start=base)
+    corner_sigma_px = own.corner_px(CORNER_NORM, FOCAL_PX)[1]
+    assert np.max(np.abs(_profile_px(by_name[best]) - truth)) < TOL['sigma_cover'] * \
+        corner_sigma_px
     assert by_name['kappa1+kappa2'].chi2 <= by_name['kappa1'].chi2 + 1e-6  # nested: no worse
     if best != 'kappa1':
         assert by_name['kappa1'].bic - by_name[best].bic > 100  # the one-term model fails

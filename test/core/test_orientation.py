@@ -13,6 +13,8 @@ from radist_ros.core.conventions import (
 from radist_ros.core.orientation import (
     align_points,
     baseline_angle_rad,
+    coplanarity_jacobian_px,
+    coplanarity_residuals_px,
     essential_start,
     six_point_orientation,
     solve_relative_orientation,
@@ -33,6 +35,23 @@ def test_recovers_parameters_exactly_without_distortion():
     assert ro.residual_rms_px < 1e-6
     lam, mu = triangulate_depths(left, right, ro)
     assert np.all(lam > 0.9) and np.all(mu > 0.9)
+
+
+def test_the_coplanarity_jacobian_is_the_central_difference():
+    """The closed-form derivatives agree with central differences, far from vertical too."""
+    from scipy.optimize._numdiff import approx_derivative
+
+    rng = np.random.default_rng(3)
+    bx = 0.3
+    left, right = project_pair(random_ground(rng, 100, bx), bx,
+                               np.array([0.02, -0.03, 0.05, -0.04, 0.1]))
+    for params in ([0.0, 0.0, 0.0, 0.0, 0.0], [0.05, -0.04, 0.2, -0.25, 0.6]):
+        args = (bx, left, right, 1100.0)
+        closed = coplanarity_jacobian_px(np.array(params), *args)
+        central = approx_derivative(coplanarity_residuals_px, np.array(params), method='3-point',
+                                    args=args)
+        assert np.abs(closed - central).max() <= TOL['closed_jacobian_rel'] * \
+            np.abs(central).max()
 
 
 def test_gross_false_matches_are_dropped_and_solved_without():

@@ -256,3 +256,51 @@ def test_brighton_beach_survey(tmp_path):
     assert abs(flight['corner_distortion_px'] - reference) < 2 * flight[
         'corner_distortion_std_px']
     assert (tmp_path / 'out' / 'report.html').exists()
+
+
+SENECA = DATA / 'seneca'
+
+
+def _seneca_strips() -> dict[str, list[str]]:
+    """Strip name -> its photo stems, from the 'IMG_a-IMG_b' ranges of the data's info.json."""
+    info = json.loads((SENECA / 'info.json').read_text())
+    strips = {}
+    for name, text in info['strips'].items():
+        first, last = text.split(',')[0].split('-')
+        strips[name] = sorted(p.name for p in (SENECA / 'images').glob('*.jpg')
+                              if first <= p.stem <= last)
+    return strips
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (SENECA / 'images').is_dir(), reason='../shared/data/seneca absent')
+@pytest.mark.parametrize('strip', ['A', 'B', 'C'])
+def test_a_seneca_fixed_wing_strip_publishes_the_reference_lens(strip, tmp_path):
+    """
+    8-9 real photos of a tilted fixed-wing strip, imported and replayed with the defaults.
+
+    The published correction at the corner is within max(3 px, 15 %) of the COLMAP reference
+    of the whole block and within 2 of its sigmas, and the flag is raised. Before the
+    adjustment kept an equal share of tie points per keyframe and trimmed the false merges
+    at its start, strips B and C missed the first or the second (docs/benchmarks.md).
+    """
+    from radist_ros.core.conventions import polynomial_profile_px
+
+    photos = tmp_path / 'photos'
+    photos.mkdir()
+    for name in _seneca_strips()[strip]:
+        (photos / name).symlink_to((SENECA / 'images' / name).resolve())
+    bag = tmp_path / 'bag'
+    assert main(['import-images', str(photos), '--out', str(bag), '--width', '1600']) == 0
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out'), '--quiet']) == 0
+    published = json.loads((tmp_path / 'out' / 'summary.json').read_text())['published']
+    ref = json.loads((SENECA / 'info.json').read_text())['colmap_reference']
+    with Image.open(SENECA / 'images' / _seneca_strips()[strip][0]) as image:
+        width, height = 1600, round(image.height * 1600 / image.width)
+    corner_px = np.hypot(width - 1, height - 1) / 2
+    reference = polynomial_profile_px([ref['k1'], ref['k2']], np.array([corner_px]),
+                                      ref['f_px_at_1600'])[0]
+    error = abs(published['corner_distortion_px'] - reference)
+    assert error <= max(3.0, 0.15 * abs(reference))
+    assert error <= 2 * published['corner_distortion_std_px']
+    assert published['detected']
