@@ -30,8 +30,8 @@ unknowns are six per keyframe, not three more per point; its Jacobian is in clos
 through the intersection (:meth:`_Problem.jacobian`). The full problem with the points as
 unknowns (trust-region reflective, sparse finite-difference Jacobian) did not converge in
 3000 evaluations on a six-keyframe strip; this one converges in seconds
-(docs/benchmarks.md). Observations far off at the start are trimmed
-(:data:`START_GROSS_ERROR_PX`); a first robust solve (soft-L1) finds the other gross errors, then
+(docs/benchmarks.md). Tracks far off at the start are trimmed (:data:`START_GROSS_ERROR_PX`);
+a first robust solve (soft-L1) finds the other gross errors, then
 Levenberg-Marquardt on the trimmed, weighted observations; kappa1's standard deviation
 comes from the Jacobian at the solution, scaled by the reduced chi-square when above one.
 """
@@ -58,11 +58,13 @@ FTOL = 1e-5
 ROBUST_EVALUATIONS = 30
 MAX_EVALUATIONS = 100  # per unknown (Levenberg-Marquardt's finite differences count too)
 TRIM_ROUNDS = 2  # solve, trim gross errors and reweight, twice; then the final solve
-# observations this far off at the start (the chained pairs) are trimmed before the robust
-# solve: on simulated tilted strips and the real ones 90 % of them start within 1 px and 1-2 %
-# beyond 20 px, most beyond 100 px (tracks merged through a false match). Left in, the
-# soft-L1 solve spent its evaluations on them without converging (not in 200 either): two
-# simulated 14-photo strips took 7-8 s each against 2-2.5 s, to the same corner within 0.4 px
+# a track with an observation this far off at the start (the chained pairs) is trimmed before
+# the robust solve: on simulated tilted strips and the real ones 90 % of the observations start
+# within 1 px and 1-2 % beyond 20 px, most beyond 100 px (tracks merged through a false
+# match). Left in, the soft-L1 solve spent its evaluations on them without converging (not in
+# 200 either): two simulated 14-photo strips took 7-8 s each against 2-2.5 s. The whole track
+# goes: trimming only its far observations kept the rest of a merged track, and a 0 px strip
+# came out at 2.7 +- 0.3 px (0.2 +- 0.5 px with the tracks dropped)
 START_GROSS_ERROR_PX = 20.0
 # the scale gauge (second keyframe's along-track position), model units: kappa1 does not
 # depend on the scale, so a soft gauge is enough and keeps the problem well conditioned
@@ -653,9 +655,11 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
         problem.weight, first_round = np.asarray(weight, float), TRIM_ROUNDS
         inlier = problem.weight > 0
         sigma_px = float(1.0 / np.median(problem.weight[inlier]))
-    else:  # the false merges, off by hundreds of px where the start is, go first
+    else:  # tracks merged through a false match, hundreds of px off at the start, go first
         start_px = np.hypot(*problem.residuals(x)[:2 * n_obs].reshape(-1, 2).T)
-        problem.weight = np.where(start_px <= START_GROSS_ERROR_PX, 1.0, 0.0)
+        merged = np.bincount(problem.track, start_px > START_GROSS_ERROR_PX,
+                             problem.n_tracks) > 0
+        problem.weight = np.where(merged[problem.track], 0.0, 1.0)
     for round_ in range(first_round, TRIM_ROUNDS + 1):
         if round_ == 0:  # gross errors are still in: a robust loss
             result = least_squares(problem.residuals, x, jac=problem.jacobian, method='trf',
