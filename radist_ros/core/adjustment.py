@@ -45,6 +45,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation
 
 from .chaining import StripState
+from .conventions import phi_of_rotations
 from .lens_models import Division, Hyperbolic, Kappa
 from .orientation import GROSS_ERROR_SIGMAS
 from .records import PairData
@@ -533,7 +534,7 @@ class _Problem:
             n = len(chain.stamps)
             relative = np.swapaxes(rotations[first:first + n - 1], 1, 2) @ \
                 rotations[first + 1:first + n]
-            phi = np.arctan2(-relative[:, 0, 2], relative[:, 2, 2])  # conventions' phi
+            phi = phi_of_rotations(relative)
             reference = np.array([p if self.use_pose_phi and p is not None else 0.0
                                   for p in chain.pose_phi])
             priors.extend((phi - reference) / self.phi_sigma)

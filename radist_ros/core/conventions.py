@@ -184,22 +184,33 @@ def kappa1_from_opencv_k1(k1: float, width: int, height: int, K: np.ndarray,
     return float(np.sum(r_dist**3 * (r_ideal - r_dist)) / np.sum(r_dist**6))
 
 
-def rotation_from_phi_omega_kappa(phi_rad: float, omega_rad: float,
-                                  kappa_rad: float) -> np.ndarray:
-    """Return ``R_phi(y) R_omega(x) R_kappa(z)`` in the paper's phi-omega-kappa convention."""
+def phi_omega_kappa_factors(phi_rad: float, omega_rad: float, kappa_rad: float
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return ``R_phi`` (about y), ``R_omega`` (x) and ``R_kappa`` (z), the paper's factors."""
     cp, sp = np.cos(phi_rad), np.sin(phi_rad)
     co, so = np.cos(omega_rad), np.sin(omega_rad)
     ck, sk = np.cos(kappa_rad), np.sin(kappa_rad)
-    r_phi = np.array([[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]])
-    r_omega = np.array([[1.0, 0.0, 0.0], [0.0, co, -so], [0.0, so, co]])
-    r_kappa = np.array([[ck, -sk, 0.0], [sk, ck, 0.0], [0.0, 0.0, 1.0]])
+    return (np.array([[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]]),
+            np.array([[1.0, 0.0, 0.0], [0.0, co, -so], [0.0, so, co]]),
+            np.array([[ck, -sk, 0.0], [sk, ck, 0.0], [0.0, 0.0, 1.0]]))
+
+
+def rotation_from_phi_omega_kappa(phi_rad: float, omega_rad: float,
+                                  kappa_rad: float) -> np.ndarray:
+    """Return ``R_phi(y) R_omega(x) R_kappa(z)`` in the paper's phi-omega-kappa convention."""
+    r_phi, r_omega, r_kappa = phi_omega_kappa_factors(phi_rad, omega_rad, kappa_rad)
     return r_phi @ r_omega @ r_kappa
+
+
+def phi_of_rotations(R: np.ndarray) -> np.ndarray:
+    """Return the phi angle (rad) of rotation matrices ``R`` (..., 3, 3), paper convention."""
+    return np.arctan2(-R[..., 0, 2], R[..., 2, 2])
 
 
 def phi_omega_kappa_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
     """Inverse of :func:`rotation_from_phi_omega_kappa` (valid for |omega| < 90 deg)."""
     omega = float(np.arcsin(np.clip(-R[1, 2], -1.0, 1.0)))
-    phi = float(np.arctan2(-R[0, 2], R[2, 2]))
+    phi = float(phi_of_rotations(R))
     kappa = float(np.arctan2(R[1, 0], R[1, 1]))
     return phi, omega, kappa
 

@@ -13,6 +13,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .conventions import (
+    phi_omega_kappa_factors,
     phi_omega_kappa_from_rotation,
     rotation_about_z,
     rotation_from_phi_omega_kappa,
@@ -85,9 +86,7 @@ def coplanarity_jacobian_px(params: np.ndarray, bx: float, left: np.ndarray, rig
     by, bz, phi, omega, kappa = params
     cp, sp, co, so = np.cos(phi), np.sin(phi), np.cos(omega), np.sin(omega)
     ck, sk = np.cos(kappa), np.sin(kappa)
-    r_phi = np.array([[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]])
-    r_omega = np.array([[1.0, 0.0, 0.0], [0.0, co, -so], [0.0, so, co]])
-    r_kappa = np.array([[ck, -sk, 0.0], [sk, ck, 0.0], [0.0, 0.0, 1.0]])
+    r_phi, r_omega, r_kappa = phi_omega_kappa_factors(phi, omega, kappa)
     d_phi = np.array([[-sp, 0.0, -cp], [0.0, 0.0, 0.0], [cp, 0.0, -sp]])
     d_omega = np.array([[0.0, 0.0, 0.0], [0.0, -so, -co], [0.0, co, -so]])
     d_kappa = np.array([[-sk, -ck, 0.0], [ck, -sk, 0.0], [0.0, 0.0, 0.0]])

@@ -6,7 +6,9 @@ bag, and the Brighton Beach survey when its data is present.
 """
 
 import json
+import sys
 import zlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -261,17 +263,6 @@ def test_brighton_beach_survey(tmp_path):
 SENECA = DATA / 'seneca'
 
 
-def _seneca_strips() -> dict[str, list[str]]:
-    """Strip name -> its photo stems, from the 'IMG_a-IMG_b' ranges of the data's info.json."""
-    info = json.loads((SENECA / 'info.json').read_text())
-    strips = {}
-    for name, text in info['strips'].items():
-        first, last = text.split(',')[0].split('-')
-        strips[name] = sorted(p.name for p in (SENECA / 'images').glob('*.jpg')
-                              if first <= p.stem <= last)
-    return strips
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(not (SENECA / 'images').is_dir(), reason='../shared/data/seneca absent')
 @pytest.mark.parametrize('strip', ['A', 'B', 'C'])
@@ -284,22 +275,21 @@ def test_a_seneca_fixed_wing_strip_publishes_the_reference_lens(strip, tmp_path)
     adjustment kept an equal share of tie points per keyframe and trimmed the false merges
     at its start, strips B and C missed the first or the second (docs/benchmarks.md).
     """
-    from radist_ros.core.conventions import polynomial_profile_px
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'scripts'))
+    from bench_real import reference_px, seneca_strips  # the real panel's own protocol
 
+    strip_photos = seneca_strips(SENECA)[f'Seneca {strip}']
     photos = tmp_path / 'photos'
     photos.mkdir()
-    for name in _seneca_strips()[strip]:
-        (photos / name).symlink_to((SENECA / 'images' / name).resolve())
+    for photo in strip_photos:
+        (photos / photo.name).symlink_to(photo.resolve())
     bag = tmp_path / 'bag'
     assert main(['import-images', str(photos), '--out', str(bag), '--width', '1600']) == 0
     assert main(['replay', str(bag), '--out', str(tmp_path / 'out'), '--quiet']) == 0
     published = json.loads((tmp_path / 'out' / 'summary.json').read_text())['published']
-    ref = json.loads((SENECA / 'info.json').read_text())['colmap_reference']
-    with Image.open(SENECA / 'images' / _seneca_strips()[strip][0]) as image:
-        width, height = 1600, round(image.height * 1600 / image.width)
-    corner_px = np.hypot(width - 1, height - 1) / 2
-    reference = polynomial_profile_px([ref['k1'], ref['k2']], np.array([corner_px]),
-                                      ref['f_px_at_1600'])[0]
+    with Image.open(strip_photos[0]) as image:
+        height = round(image.height * 1600 / image.width)
+    reference = reference_px(SENECA, np.array([np.hypot(1599, height - 1) / 2]))[0]
     error = abs(published['corner_distortion_px'] - reference)
     assert error <= max(3.0, 0.15 * abs(reference))
     assert error <= 2 * published['corner_distortion_std_px']
