@@ -66,6 +66,7 @@ bench: $(STAMP)
 	$(BIN)/python scripts/bench_change.py
 	$(BIN)/python scripts/bench_vs_colmap.py
 	$(BIN)/python scripts/bench_models.py
+	$(BIN)/python scripts/bench_window.py
 
 clean:
 	rm -rf build out $(VENV)

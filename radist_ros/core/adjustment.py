@@ -193,42 +193,44 @@ def _tracks(run: list[PairData], first_camera: int):
     connected component (scipy's ``connected_components``); one that holds two keypoints of
     the same keyframe is a false match somewhere and is left out.
     """
-    node_of: dict[tuple[int, int], int] = {}
-    xy: list[np.ndarray] = []
-    cam_of: list[int] = []
-    edges: list[tuple[int, int]] = []
+    ends_cam, ends_keypoint, ends_xy = [], [], []  # both ends of every edge, edge by edge
 
-    def node(cam: int, keypoint: int, point: np.ndarray) -> int:
-        key = (cam, keypoint)
-        if key not in node_of:
-            node_of[key] = len(xy)
-            xy.append(point)
-            cam_of.append(cam)
-        return node_of[key]
+    def add(cam_left: int, cam_right: int, idx_left, idx_right, left, right) -> None:
+        ends_cam.append(np.repeat([[cam_left, cam_right]], len(idx_left), axis=0))
+        ends_keypoint.append(np.column_stack([idx_left, idx_right]).astype(np.int64))
+        ends_xy.append(np.stack([left, right], axis=1))
 
     for k, pair in enumerate(run):
-        for il, ir, pl, pr in zip(pair.idx_left, pair.idx_right, pair.left, pair.right):
-            edges.append((node(k, int(il), pl), node(k + 1, int(ir), pr)))
+        add(k, k + 1, pair.idx_left, pair.idx_right, pair.left, pair.right)
         if k > 0 and pair.skip_idx_left is not None:
-            for il, ir, pl, pr in zip(pair.skip_idx_left, pair.skip_idx_right, pair.skip_left,
-                                      pair.skip_right):
-                edges.append((node(k - 1, int(il), pl), node(k + 1, int(ir), pr)))
-    n = len(xy)
-    if not edges:
+            add(k - 1, k + 1, pair.skip_idx_left, pair.skip_idx_right, pair.skip_left,
+                pair.skip_right)
+    end_cam = np.concatenate(ends_cam).ravel()
+    if not len(end_cam):
         return np.empty(0, int), np.empty(0, int), np.empty((0, 2))
-    e = np.array(edges)
-    graph = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    end_keypoint = np.concatenate(ends_keypoint).ravel()
+    # a node is a (keyframe, keypoint), numbered in the order it first appears
+    key = end_cam * (int(end_keypoint.max()) + 1) + end_keypoint
+    _, first, node = np.unique(key, return_index=True, return_inverse=True)
+    by_appearance = np.argsort(first)
+    number = np.empty_like(by_appearance)
+    number[by_appearance] = np.arange(len(first))
+    edges = number[node].reshape(-1, 2)
+    cams = end_cam[first[by_appearance]]
+    xy = np.concatenate(ends_xy).reshape(-1, 2)[first[by_appearance]]
+    n = len(xy)
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
     _, label = connected_components(graph, directed=False)
-    cams = np.array(cam_of)
     # a component seeing one keyframe twice: drop it
-    per_camera = np.unique(np.column_stack([label, cams]), axis=0)[:, 0]
+    n_keyframes = int(cams.max()) + 1
+    per_camera = np.unique(label * n_keyframes + cams) // n_keyframes
     size = np.bincount(label)
     distinct = np.bincount(per_camera, minlength=len(size))
     good = (distinct == size) & (size >= 2)
     keep = good[label]
     _, track = np.unique(label[keep], return_inverse=True)
     order = np.lexsort((cams[keep], track))
-    return (cams[keep][order] + first_camera, track[order], np.array(xy)[keep][order])
+    return (cams[keep][order] + first_camera, track[order], xy[keep][order])
 
 
 def _intersect_rays(rotations: np.ndarray, centres: np.ndarray, cams: np.ndarray,

@@ -232,6 +232,12 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
     holds at its final sigma, and the corner moves by less than its sigma with the phi prior
     :data:`PHI_TEST_FACTOR` times wider (on parallel nadir strips the prior carries it: on
     Brighton Beach the corner, -10.1 px, moved 7.1 px; the reference is -17.7).
+
+    Every solve after the first takes the first one's observations and sigmas (its
+    ``weight``) and starts from the chained pairs: the re-solves then differ from the first in
+    their priors alone, and skip the robust solve (its dense SVD per step was about half the
+    refinement's time; on the real panel and seven realistic strips the corners moved by at
+    most 0.4 px, well within their sigmas, docs/benchmarks.md).
     """
     p, cam = params, camera
     sigmas = _prior_sigmas(params, attitude)
@@ -248,8 +254,9 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
     result = adjust(sigmas)
     if result is None:
         return None
+    observed = result.weight
     if p.refine_model == 'auto':
-        two = adjust(sigmas, 'kappa1+kappa2', result.weight, start=result)
+        two = adjust(sigmas, 'kappa1+kappa2', observed, start=result)
         result = min((result, two), key=lambda r: r.bic)
     widened = []  # re-solved from the chained pairs, not from the contradicted solution
     for _ in range(REWEIGHT_ROUNDS):
@@ -259,7 +266,7 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
         sigmas = tuple(s * r if r > PRIOR_RMS_LIMIT else s for s, r in zip(sigmas, rms))
         widened = [name for name, r in zip(('phi reference', 'level flight'), rms)
                    if r > PRIOR_RMS_LIMIT or name in widened]
-        result = adjust(sigmas, result.model)
+        result = adjust(sigmas, result.model, observed)
     corner, std = result.corner_px(radius, f)
     holds = max(result.phi_prior_rms, result.height_prior_rms) <= PRIOR_RMS_LIMIT
     reason = 'did not converge' if not result.converged else \
@@ -270,7 +277,7 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
                              f'{result.height_prior_rms:.1f} sigma)'))
     rests = False
     if result.converged:  # the critical configuration: does the corner rest on the phi prior?
-        loose = adjust((sigmas[0] * PHI_TEST_FACTOR, sigmas[1]), result.model)
+        loose = adjust((sigmas[0] * PHI_TEST_FACTOR, sigmas[1]), result.model, observed)
         moved = abs(loose.corner_px(radius, f)[0] - corner)
         rests = not loose.converged or moved > std
         reason += (f'; with the phi prior {PHI_TEST_FACTOR:g} x wider the corner moves '

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from conftest import TOL
 
+from radist_ros.core import window
 from radist_ros.core.adjustment import (
     MODELS,
     _Problem,
@@ -256,17 +257,27 @@ def _refine(pairs):
 
 
 @pytest.mark.slow
-def test_a_contradicted_straight_flight_prior_is_widened_to_what_the_images_show():
+def test_a_contradicted_straight_flight_prior_is_widened_to_what_the_images_show(monkeypatch):
     """
     A fixed wing whose pitch wanders 3 deg from photo to photo (0.3 px of noise).
 
     The straight-flight prior (0.2 deg) is contradicted: its sigma is rescaled by its RMS, the
     corner comes out within 2 sigma of the truth and the reason says what was widened. Kept at
-    0.2 deg, the prior pulls the corner off by more than that.
+    0.2 deg, the prior pulls the corner off by more than that. Every re-solve (the widened
+    priors, the phi test) is on the first solve's observations and sigmas.
     """
     pairs = strip_pairs(np.radians(8.0), noise_px=0.3, cameras=8, seed=4,
                         pitch_wander_rad=np.radians(3.0))
+    solves = []
+
+    def recorded(*args, **kwargs):
+        solves.append((kwargs['weight'], adjust_window(*args, **kwargs)))
+        return solves[-1][1]
+
+    monkeypatch.setattr(window, 'adjust_window', recorded)
     refined = _refine(pairs)
+    assert solves[0][0] is None and len(solves) >= 3  # robust first, widened, phi test
+    assert all(weight is solves[0][1].weight for weight, _ in solves[1:])
     truth = KAPPA1 * CORNER_NORM**3 * FOCAL_PX
     assert refined.trusted and refined.reason.startswith('phi reference widened')
     assert refined.phi_sigma_deg > 1.0
