@@ -7,7 +7,10 @@ in the image: 0 deg flies along image -y, 90 deg along +x, 45 deg diagonally.
 
 Distortion follows the paper's convention: a pixel at distorted normalized position ``x_d`` shows
 the ground along the ideal ray ``x_d (1 + kappa1 r_d^2 + kappa2 r_d^4)`` (``kappa2`` 0 unless
-set), so rendering needs no inversion.
+set), so rendering needs no inversion. ``lens`` swaps that correction for another model of
+:mod:`radist_ros.core.lens_models` with the same two numbers: the division model
+``x_d / (1 - kappa1 r_d^2 - kappa2 r_d^4)`` or the hyperbolic ``x_d exp(kappa1 r_d^2 + kappa2
+r_d^4)``, each kappa1 to first order (a lens whose truth is another model).
 The true attitude wanders (smooth random process, ``attitude_noise_deg`` 1-sigma per axis); the
 published attitude is the true one times an error rotation (``attitude_error_deg`` per axis).
 
@@ -52,12 +55,12 @@ from ..bags.messages import (
 from ..core.conventions import (
     CONVENTIONS,
     camera_matrix,
-    corner_distortion_px,
     corner_radius_norm,
     kappa1_from_corner_px,
     opencv_k1_from_kappa1,
 )
 from ..core.keyframes import chord_norm
+from ..core.lens_models import Division, Hyperbolic, Kappa
 
 NADIR_NORTH_UP = np.diag([1.0, -1.0, -1.0])  # map_from_optical: x east, y south, z down
 T0_NS = 1_700_000_000 * 10**9
@@ -72,6 +75,10 @@ class FlightSpec:
     # r^4 term of the same correction model, x_ideal = x_d (1 + kappa1 r^2 + kappa2 r^4):
     # 0 is the kappa1 lens the method assumes; set it to try a lens it does not model
     kappa2: float = 0.0
+    # the correction model of the lens, with (kappa1, kappa2) as its coefficients: 'kappa',
+    # 'division' (l1 = -kappa1, l2 = -kappa2: the sign of kappa1 stays the barrel's) or
+    # 'hyperbolic' (k1 = kappa1, k2 = kappa2)
+    lens: str = 'kappa'
     frames: int = 25
     heading_deg: float = 0.0
     attitude_noise_deg: float = 0.1
@@ -130,6 +137,16 @@ class FlightSpec:
         if self.kappa1 is not None:
             return float(self.kappa1)
         return kappa1_from_corner_px(self.corner_px or 0.0, self.width, self.height, self.K)
+
+    def lens_model(self, kappa1: float):
+        """Return the lens as a correction model (:mod:`~radist_ros.core.lens_models`)."""
+        if self.lens == 'kappa':
+            return Kappa(kappa1, self.kappa2)
+        if self.lens == 'division':
+            return Division(-kappa1, -self.kappa2)
+        if self.lens == 'hyperbolic':
+            return Hyperbolic(kappa1, self.kappa2)
+        raise ValueError(f"lens {self.lens!r}: one of 'kappa', 'division', 'hyperbolic'")
 
     def kappa1_after_change(self) -> float | None:
         """kappa1 (paper convention) of the frames from ``change_at_frame`` on, or None."""
@@ -293,7 +310,7 @@ class Flight:
         r2 = x**2 + y**2
 
         def rays(kappa1):
-            scale = 1.0 + kappa1 * r2 + spec.kappa2 * r2**2
+            scale = spec.lens_model(kappa1).scale(r2)[0]
             return np.stack([x * scale, y * scale, np.ones_like(x)], axis=-1).reshape(-1, 3)
 
         self._rays = rays(self.kappa1)
@@ -377,6 +394,13 @@ class Flight:
             published = Rotation.from_rotvec(self._pose_error[i]).as_matrix() @ true
             yield self.spec.start_ns + int(round(t * 1e9)), positions[i], published
 
+    def corner_distortion_px(self) -> float:
+        """Return the lens's ``r_ideal - r_dist`` at the image corner (px, + barrel)."""
+        spec = self.spec
+        radius = corner_radius_norm(spec.width, spec.height, spec.K)
+        factor = spec.lens_model(self.kappa1).scale(np.array([radius**2]))[0][0]
+        return float((factor - 1.0) * radius * spec.focal_px)
+
     def truth(self) -> dict:
         """Return the known answer, with its conventions spelled out."""
         spec = self.spec
@@ -384,10 +408,8 @@ class Flight:
             'kappa1': self.kappa1,
             'kappa1_convention': CONVENTIONS['kappa1'],
             'kappa2': spec.kappa2,
-            'corner_distortion_px': corner_distortion_px(self.kappa1, spec.width, spec.height,
-                                                         spec.K)
-            + spec.kappa2 * corner_radius_norm(spec.width, spec.height, spec.K)**5
-            * spec.focal_px,
+            'lens': spec.lens,
+            'corner_distortion_px': self.corner_distortion_px(),
             'k1_opencv': opencv_k1_from_kappa1(self.kappa1, spec.width, spec.height, spec.K),
             'camera': {'width': spec.width, 'height': spec.height, 'K': spec.K.tolist()},
             'speed_mps': self.speed_mps,

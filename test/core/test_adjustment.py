@@ -22,7 +22,7 @@ from radist_ros.core.conventions import (
     distort_points,
     rotation_from_phi_omega_kappa,
 )
-from radist_ros.core.lens_models import Kappa
+from radist_ros.core.lens_models import Division, Hyperbolic, Kappa
 from radist_ros.core.params import make_params
 from radist_ros.core.records import Camera, PairData
 from radist_ros.core.refinement import orient_pair
@@ -220,6 +220,10 @@ def _profile_px(fit):
 @pytest.mark.parametrize('lens,chosen', [
     (Kappa(KAPPA1), {'kappa1'}),  # the extra terms do not pay their ln N
     (Kappa(0.06, -0.06), {'kappa1+kappa2', 'hyperbolic', 'division'}),  # moustache
+    # the other truths: the two-term models stay 0.02-0.04 px apart over such a lens, so any
+    # of them may win (docs/benchmarks.md, models), but not the one-term model
+    (Hyperbolic(0.06, -0.06), {'kappa1+kappa2', 'hyperbolic', 'division'}),
+    (Division(-0.06, 0.06), {'kappa1+kappa2', 'hyperbolic', 'division'}),
 ])
 def test_the_model_comparison_frees_a_second_term_only_when_the_lens_needs_it(lens, chosen):
     """

@@ -66,3 +66,27 @@ def test_a_lens_that_changes_at_a_frame():
     assert corner_distortion_px(truth['kappa1_after'], 640, 480, changed.spec.K) == \
         pytest.approx(15.0, abs=TOL['geometry'])
     assert plain.truth()['change'] is None
+
+
+@pytest.mark.parametrize('lens,correction', [
+    ('kappa', lambda k1, k2, r2: 1 + k1 * r2 + k2 * r2**2),
+    ('division', lambda k1, k2, r2: 1 / (1 - k1 * r2 - k2 * r2**2)),
+    ('hyperbolic', lambda k1, k2, r2: np.exp(k1 * r2 + k2 * r2**2))])
+def test_the_lens_can_follow_another_correction_model(lens, correction):
+    """The truth's corner is the chosen model's (closed form), and it reaches the images."""
+    kappa1, kappa2 = 0.05, -0.02
+    flight = Flight(spec(kappa1=kappa1, corner_px=None, kappa2=kappa2, lens=lens))
+    K = flight.spec.K
+    radius = np.hypot(K[0, 2], K[1, 2]) / K[0, 0]
+    expected = (correction(kappa1, kappa2, radius**2) - 1.0) * radius * K[0, 0]
+    assert flight.truth()['corner_distortion_px'] == pytest.approx(expected, rel=1e-12)
+    assert flight.truth()['lens'] == lens
+    if lens != 'kappa':
+        plain = Flight(spec(kappa1=kappa1, corner_px=None, kappa2=kappa2))
+        rng_a, rng_b = np.random.default_rng(0), np.random.default_rng(0)
+        assert not np.array_equal(plain.render(0, rng_a), flight.render(0, rng_b))
+
+
+def test_an_unknown_lens_model_is_refused():
+    with pytest.raises(ValueError, match='fisheye'):
+        Flight(spec(lens='fisheye'))
