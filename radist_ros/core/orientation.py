@@ -68,9 +68,14 @@ def coplanarity_residuals_px(params: np.ndarray, bx: float, left: np.ndarray, ri
     ones = -np.ones((left.shape[0], 1))
     rays_left = np.hstack([left, ones])
     rays_right = np.hstack([right, ones]) @ rot.T
-    base = np.array([bx, by, bz])
-    triple = np.cross(rays_left, rays_right) @ base
+    # (u x u') . B = u' . (B x u): two small matrix products, no per-row cross product
+    triple = np.einsum('ij,ij->i', rays_right, rays_left @ _cross_matrix(bx, by, bz).T)
     return triple / bx * focal_px
+
+
+def _cross_matrix(bx: float, by: float, bz: float) -> np.ndarray:
+    """Return ``[B]x``, the matrix with ``[B]x u = B x u``."""
+    return np.array([[0.0, -bz, by], [bz, 0.0, -bx], [-by, bx, 0.0]])
 
 
 def coplanarity_jacobian_px(params: np.ndarray, bx: float, left: np.ndarray, right: np.ndarray,
@@ -94,9 +99,11 @@ def coplanarity_jacobian_px(params: np.ndarray, bx: float, left: np.ndarray, rig
     rays_left = np.hstack([left, ones])
     rays_right = np.hstack([right, ones])
     rotated = rays_right @ (r_phi @ r_omega @ r_kappa).T
-    base_cross_left = np.cross(np.array([bx, by, bz]), rays_left)
+    base_cross_left = rays_left @ _cross_matrix(bx, by, bz).T
     jac = np.empty((left.shape[0], 5))
-    jac[:, :2] = np.cross(rays_left, rotated)[:, 1:]
+    # components y and z of u x R u'
+    jac[:, 0] = rays_left[:, 2] * rotated[:, 0] - rays_left[:, 0] * rotated[:, 2]
+    jac[:, 1] = rays_left[:, 0] * rotated[:, 1] - rays_left[:, 1] * rotated[:, 0]
     for column, d_rot in zip((2, 3, 4), (d_phi @ r_omega @ r_kappa, r_phi @ d_omega @ r_kappa,
                                          r_phi @ r_omega @ d_kappa)):
         jac[:, column] = np.sum((rays_right @ d_rot.T) * base_cross_left, axis=1)

@@ -197,8 +197,9 @@ class KltTracker:
         margin = int(np.ceil(BORDER_PX * s))
         mask = np.zeros(small.shape, np.uint8)
         mask[margin:-margin, margin:-margin] = 255
-        for x, y in (taken_px + 0.5) * s - 0.5:
-            cv2.circle(mask, (int(round(x)), int(round(y))), int(np.ceil(spacing)), 0, -1)
+        radius = int(np.ceil(spacing))
+        for x, y in np.rint((taken_px + 0.5) * s - 0.5).astype(int).tolist():
+            cv2.circle(mask, (x, y), radius, 0, -1)
         corners = cv2.goodFeaturesToTrack(small, budget, QUALITY, spacing, mask=mask)
         if corners is None:
             return np.empty((0, 2))
