@@ -56,6 +56,9 @@ coverage: $(ROS_STAMP) browser
 
 bench: $(STAMP)
 	$(BIN)/pip install -q -r requirements-bench.txt  # pycolmap: benchmark-only
+	# gtsam: benchmark-only (scripts/bench_solvers.py); its wheel asks for pytest>=9, which
+	# it does not import, so its dependencies (numpy) are taken from the venv as they are
+	$(BIN)/pip install -q --no-deps gtsam==4.3.0
 	$(BIN)/python scripts/bench_accuracy.py
 	$(BIN)/python scripts/bench_latency.py
 	$(BIN)/python scripts/bench_throughput.py
@@ -67,6 +70,7 @@ bench: $(STAMP)
 	$(BIN)/python scripts/bench_vs_colmap.py
 	$(BIN)/python scripts/bench_models.py
 	$(BIN)/python scripts/bench_window.py
+	$(BIN)/python scripts/bench_solvers.py
 
 clean:
 	rm -rf build out $(VENV)

@@ -77,13 +77,17 @@ def time_window(window: dict) -> dict:
     return {'seconds': best, 'refined': refined}
 
 
+def all_windows(jobs: int) -> list[dict]:
+    """Return the window of every strip (:data:`CORNERS` x the realistic seeds)."""
+    cases = [(seed, corner) for corner in CORNERS for seed in SEEDS]
+    with Pool(jobs) as pool:
+        return pool.map(window_of, cases)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
-    args = parser.parse_args()
-    cases = [(seed, corner) for corner in CORNERS for seed in SEEDS]
-    with Pool(args.jobs) as pool:
-        windows = pool.map(window_of, cases)
+    windows = all_windows(parser.parse_args().jobs)
     rows = ['| strip | keyframes | corner, px (truth) | sigma, px | model | trusted | time, s |',
             '|---|---|---|---|---|---|---|']
     seconds, errors = [], []

@@ -30,8 +30,9 @@ unknowns are six per keyframe, not three more per point; its Jacobian is in clos
 through the intersection (:meth:`_Problem.jacobian`). The full problem with the points as
 unknowns (trust-region reflective, sparse finite-difference Jacobian) did not converge in
 3000 evaluations on a six-keyframe strip; this one converges in seconds
-(docs/benchmarks.md). Tracks far off at the start are trimmed (:data:`START_GROSS_ERROR_PX`);
-a first robust solve (soft-L1) finds the other gross errors, then
+(docs/benchmarks.md); GTSAM with the points as unknowns was as accurate with the same tie
+points and no faster (docs/benchmarks.md, solvers). Tracks far off at the start are trimmed
+(:data:`START_GROSS_ERROR_PX`); a first robust solve (soft-L1) finds the other gross errors, then
 Levenberg-Marquardt on the trimmed, weighted observations; kappa1's standard deviation
 comes from the Jacobian at the solution, scaled by the reduced chi-square when above one.
 """
