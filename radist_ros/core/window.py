@@ -237,7 +237,7 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
     ``weight``) and starts from the chained pairs: the re-solves then differ from the first in
     their priors alone, and skip the robust solve (its dense SVD per step was about half the
     refinement's time; on the real panel and seven realistic strips the corners moved by at
-    most 0.4 px, well within their sigmas, docs/benchmarks.md).
+    most 0.43 px, within a fifth of their sigmas, docs/benchmarks.md).
     """
     p, cam = params, camera
     sigmas = _prior_sigmas(params, attitude)
