@@ -12,10 +12,10 @@ against the truth (px), and the comparison's time (four adjustments of the longe
 to 9 keyframes, one process).
 
 And, without images, how far apart the models are: each model fitted to each true lens over
-the image (:func:`radist_ros.core.lens_models.convert`), its largest error (px). Two-term
-models that stay within a few hundredths of a pixel of each other cannot be told apart by
-images with 0.1-0.3 px of matching noise: the comparison can then only say whether the lens
-needs a second term. Writes the models section of docs/benchmarks.md.
+the image (:func:`radist_ros.core.lens_models.convert`), its largest error (px): the two-term
+models stay a few hundredths of a pixel apart, so where the comparison picks another two-term
+model than the true one, its profile is as good. Writes the models section of
+docs/benchmarks.md.
 
     python scripts/bench_models.py
 """
@@ -49,7 +49,7 @@ def _per_corner(px: float, power: int) -> float:
     return px / BASE.focal_px / R_CORNER**(power + 1)
 
 
-# name: (FlightSpec.lens, kappa1, kappa2); and the model that is the truth of each
+# name: (FlightSpec.lens, kappa1, kappa2)
 LENSES = {'kappa1 (15 px)': ('kappa', _per_corner(15.0, 2), 0.0),
           'moustache (+25 / -10 px)': ('kappa', _per_corner(25.0, 2), _per_corner(-10.0, 4)),
           'hyperbolic (+25 / -10)': ('hyperbolic', _per_corner(25.0, 2), _per_corner(-10.0, 4)),
