@@ -66,6 +66,7 @@ bench: $(STAMP)
 	$(BIN)/python scripts/bench_brighton.py
 	$(BIN)/python scripts/bench_realistic.py
 	$(BIN)/python scripts/bench_real.py
+	$(BIN)/python scripts/bench_block.py
 	$(BIN)/python scripts/bench_change.py
 	$(BIN)/python scripts/bench_vs_colmap.py
 	$(BIN)/python scripts/bench_models.py

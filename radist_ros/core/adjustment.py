@@ -24,6 +24,13 @@ Without these priors a straight nadir strip is a critical configuration (kappa1 
 dome, docs/facts.md). The gauge: each strip's first keyframe is fixed (identity, origin) and
 its second keyframe's along-track position is held by a soft prior (the model scale).
 
+Parallel strips of a survey that the pipeline matched across (side matches,
+:class:`~radist_ros.core.records.SideMatch`) are one **block**: their tracks join across
+the strips, every strip after the first is brought into the first one's frame (a similarity
+on the points they share) and its first keyframe freed, so one gauge holds the block; the
+focal is adjusted too (:data:`BLOCK_FOCAL_SIGMA_REL`). The side overlap sees the same ground
+at other image radii from other strips, which a single strip cannot.
+
 Solved with scipy's ``least_squares`` on the poses and kappa1 alone (variable projection):
 each evaluation places every tie point where its rays meet best (a closed form), so the
 unknowns are six per keyframe, not three more per point; its Jacobian is in closed form
@@ -52,6 +59,18 @@ from .orientation import GROSS_ERROR_SIGMAS
 from .records import PairData
 
 MIN_TRACKS = 30
+# points two chains must share through side matches to be adjusted in one frame
+MIN_SIDE_POINTS = 20
+# A block of strips tied by side matches is adjusted with its focal (this prior sigma about
+# CameraInfo's) and up to this many tie points. On Brighton Beach's three strips (DJI
+# Phantom 3, focal 936 px from the EXIF and a sensor-width table) the block gives 1103 px
+# (COLMAP's block 1123) and a corner of -17.5 +- 0.7 px against COLMAP's -17.7; with the
+# focal fixed, -13.3 +- 0.9; with 1500 or 4000 tie points, -11.9 +- 1.3 and -9.0 +- 0.8, far
+# outside their sigmas (scripts/bench_block.py, docs/benchmarks.md: the sigma does not
+# cover the choice of tie points). A single strip keeps both as they were: its focal is not
+# determined (Seneca C: 1130 px and +14.9 px against +19.4)
+BLOCK_FOCAL_SIGMA_REL = 0.3
+MAX_BLOCK_TRACKS = 15000
 MAX_TRACKS = 1500
 # a relative cost change of 1e-5 moves kappa1 by less than 1e-3 of itself (simulated strip)
 FTOL = 1e-5
@@ -68,6 +87,15 @@ TRIM_ROUNDS = 2  # solve, trim gross errors and reweight, twice; then the final 
 # goes: trimming only its far observations kept the rest of a merged track, and a 0 px strip
 # came out at 2.7 +- 0.3 px (0.2 +- 0.5 px with the tracks dropped)
 START_GROSS_ERROR_PX = 20.0
+# ... and in a block (side matches, all its tie points) so is a track whose point, where its
+# rays meet at the start, lies behind a camera that sees it (depth below this, model units:
+# heights are about 1): a false match, whose rays meet with zero residual however the poses
+# move. On Brighton Beach's three-strip block 106 such tracks of 12759 (most also beyond
+# 20 px) moved the corner from -17.5 to -8.4 px (reference -17.7). Not on a single strip at
+# its 1500 tie points: there it trimmed one two-view track of the real panel (Seneca B),
+# which moved that corner by half its sigma, 18.4 to 18.1 +- 0.6 px against the reference's
+# 19.4, and nothing on the simulated blocks (docs/benchmarks.md)
+MIN_DEPTH = 1e-3
 # the scale gauge (second keyframe's along-track position), model units: kappa1 does not
 # depend on the scale, so a soft gauge is enough and keeps the problem well conditioned
 SCALE_GAUGE_SIGMA = 1e-3
@@ -116,6 +144,7 @@ class AdjustmentResult:
     covariance: np.ndarray
     focal_px: float  # as adjusted (the given one when fixed)
     x: np.ndarray  # the solution, laid out as :class:`_Problem` has it (a later solve's start)
+    joined_strips: int = 0  # strips adjusted as blocks through side matches (0: none)
 
     @property
     def bic(self) -> float:
@@ -184,43 +213,51 @@ def _chains(pairs: list[PairData]) -> list[tuple[_Chain, list[PairData]]]:
     return chains
 
 
-def _tracks(run: list[PairData], first_camera: int):
+def _edges(run: list[PairData], first_camera: int) -> list[tuple]:
     """
-    Tie points of a run: (camera, track, xy) per observation.
+    Return the matches of a run as edges: (camera a, camera b, keypoints a, b, xy a, b).
+
+    The matches of consecutive pairs and the skip matches of a pair (the keyframe before its
+    left one with its right one, :class:`~radist_ros.core.records.PairData`).
+    """
+    edges = []
+    for k, pair in enumerate(run):
+        cam = first_camera + k
+        edges.append((cam, cam + 1, pair.idx_left, pair.idx_right, pair.left, pair.right))
+        if k > 0 and pair.skip_idx_left is not None:
+            edges.append((cam - 1, cam + 1, pair.skip_idx_left, pair.skip_idx_right,
+                          pair.skip_left, pair.skip_right))
+    return edges
+
+
+def _tracks(edges: list[tuple]):
+    """
+    Tie points of a window's matches (:func:`_edges`): camera, track, xy, keypoint per observation.
 
     A node is a keypoint of a keyframe (keypoint indices are unique per keyframe); edges are
-    the matches of consecutive pairs and the skip matches of a pair (the keyframe before its
-    left one with its right one, :class:`~radist_ros.core.records.PairData`). A track is a
-    connected component (scipy's ``connected_components``); one that holds two keypoints of
-    the same keyframe is a false match somewhere and is left out.
+    matches. A track is a connected component (scipy's ``connected_components``); one that
+    holds two keypoints of the same keyframe is a false match somewhere and is left out.
     """
-    ends_cam, ends_keypoint, ends_xy = [], [], []  # both ends of every edge, edge by edge
-
-    def add(cam_left: int, cam_right: int, idx_left, idx_right, left, right) -> None:
-        ends_cam.append(np.repeat([[cam_left, cam_right]], len(idx_left), axis=0))
-        ends_keypoint.append(np.column_stack([idx_left, idx_right]).astype(np.int64))
-        ends_xy.append(np.stack([left, right], axis=1))
-
-    for k, pair in enumerate(run):
-        add(k, k + 1, pair.idx_left, pair.idx_right, pair.left, pair.right)
-        if k > 0 and pair.skip_idx_left is not None:
-            add(k - 1, k + 1, pair.skip_idx_left, pair.skip_idx_right, pair.skip_left,
-                pair.skip_right)
-    end_cam = np.concatenate(ends_cam).ravel()
-    if not len(end_cam):
-        return np.empty(0, int), np.empty(0, int), np.empty((0, 2))
-    end_keypoint = np.concatenate(ends_keypoint).ravel()
+    if not edges or not sum(len(e[2]) for e in edges):
+        return np.empty(0, int), np.empty(0, int), np.empty((0, 2)), np.empty(0, int)
+    end_cam = np.concatenate([np.repeat([[a, b]], len(ia), axis=0)
+                              for a, b, ia, _, _, _ in edges]).ravel()
+    end_keypoint = np.concatenate([np.column_stack([ia, ib]).astype(np.int64)
+                                   for _, _, ia, ib, _, _ in edges]).ravel()
+    ends_xy = np.concatenate([np.stack([xa, xb], axis=1) for _, _, _, _, xa, xb in edges])
     # a node is a (keyframe, keypoint), numbered in the order it first appears
     key = end_cam * (int(end_keypoint.max()) + 1) + end_keypoint
     _, first, node = np.unique(key, return_index=True, return_inverse=True)
     by_appearance = np.argsort(first)
     number = np.empty_like(by_appearance)
     number[by_appearance] = np.arange(len(first))
-    edges = number[node].reshape(-1, 2)
+    edge_nodes = number[node].reshape(-1, 2)
     cams = end_cam[first[by_appearance]]
-    xy = np.concatenate(ends_xy).reshape(-1, 2)[first[by_appearance]]
+    keypoints = end_keypoint[first[by_appearance]]
+    xy = ends_xy.reshape(-1, 2)[first[by_appearance]]
     n = len(xy)
-    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    graph = coo_matrix((np.ones(len(edge_nodes)), (edge_nodes[:, 0], edge_nodes[:, 1])),
+                       shape=(n, n))
     _, label = connected_components(graph, directed=False)
     # a component seeing one keyframe twice: drop it
     n_keyframes = int(cams.max()) + 1
@@ -231,7 +268,7 @@ def _tracks(run: list[PairData], first_camera: int):
     keep = good[label]
     _, track = np.unique(label[keep], return_inverse=True)
     order = np.lexsort((cams[keep], track))
-    return (cams[keep][order] + first_camera, track[order], xy[keep][order])
+    return cams[keep][order], track[order], xy[keep][order], keypoints[keep][order]
 
 
 def _intersect_rays(rotations: np.ndarray, centres: np.ndarray, cams: np.ndarray,
@@ -259,14 +296,50 @@ def _intersect_rays(rotations: np.ndarray, centres: np.ndarray, cams: np.ndarray
         rays, ray_norm, normal.reshape(-1, 3, 3)
 
 
+def _side_edges(pairs: list[PairData], chains: list, first_cam: np.ndarray) -> list[tuple]:
+    """Return the side matches of the window's keyframes as edges (:func:`_edges`)."""
+    camera_of = {stamp: int(first) + j for (chain, _), first in zip(chains, first_cam)
+                 for j, stamp in enumerate(chain.stamps)}
+    edges = []
+    for pair in pairs:
+        for m in pair.side:
+            a, b = camera_of.get(m.own_stamp_ns), camera_of.get(m.other_stamp_ns)
+            if a is not None and b is not None and a != b:
+                edges.append((a, b, m.idx_own, m.idx_other, m.own, m.other))
+    return edges
+
+
+def _similarity(src: np.ndarray, dst: np.ndarray, rounds: int = 3
+                ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Return ``(s, R, t, inlier)`` with ``dst ~ s R src + t`` (Umeyama's closed form, trimmed).
+
+    Each round fits the inliers (scipy's ``align_vectors`` for the rotation) and keeps the
+    points within three times their median distance.
+    """
+    keep = np.ones(len(src), bool)
+    for _ in range(rounds):
+        mean_src, mean_dst = src[keep].mean(axis=0), dst[keep].mean(axis=0)
+        rotation = Rotation.align_vectors(dst[keep] - mean_dst, src[keep] - mean_src)[0]
+        rot = rotation.as_matrix()
+        turned = (src[keep] - mean_src) @ rot.T
+        scale = float(np.sum(turned * (dst[keep] - mean_dst)) / np.sum(turned * turned))
+        shift = mean_dst - scale * rot @ mean_src
+        error = np.linalg.norm(dst - (scale * src @ rot.T + shift), axis=1)
+        keep = error <= 3.0 * np.median(error[keep])
+    return scale, rot, shift, keep
+
+
 class _Problem:
     """
     Unknowns and residuals of one window.
 
     The layout of the parameter vector is ``[model coefficients, (focal: ln(f / focal_px)),
-    per chain: (camera 1..n: rotvec, centre), (line a, c)]``; the focal is an unknown only with
-    a ``focal_sigma_rel`` prior. The tie points are not unknowns: every evaluation places them
-    (:func:`_intersect_rays`).
+    per chain: (camera 0 or 1..n: rotvec, centre), (line a, c)]``; a chain's camera 0 is fixed
+    (the gauge) unless side matches put the chain in an earlier one's frame (a block,
+    :meth:`_join_chains`), and the focal is an unknown only with a ``focal_sigma_rel`` prior or
+    in a block (:data:`BLOCK_FOCAL_SIGMA_REL`). The tie points are not unknowns: every
+    evaluation places them (:func:`_intersect_rays`).
     """
 
     def __init__(self, pairs: list[PairData], focal_px: float, phi_sigma_rad: float,
@@ -277,50 +350,95 @@ class _Problem:
         self.use_pose_phi = use_pose_phi
         self.model = model
         self.model_class, self.n_dist = MODELS[model]
+        self.chains = _chains(pairs)
+        sizes = [len(chain.stamps) for chain, _ in self.chains]
+        self.first_cam = np.cumsum([0] + sizes)[:-1]
+        self.n_cameras = int(sum(sizes))
+        self.R0 = np.array([r for chain, _ in self.chains for r in chain.rotations])
+        self.C0 = np.array([c for chain, _ in self.chains for c in chain.centres])
+        edges = [e for (_, run), first in zip(self.chains, self.first_cam)
+                 for e in _edges(run, first)]
+        # parallel strips tied by side matches share one frame: the first one's
+        self.root = list(range(len(self.chains)))
+        chain_of = np.repeat(np.arange(len(sizes)), sizes)
+        side = _side_edges(pairs, self.chains, self.first_cam)
+        if side:
+            self._join_chains(edges, side, chain_of)
+            edges += [e for e in side if self.root[chain_of[e[0]]] == self.root[chain_of[e[1]]]]
+        self.joined_strips = sum(self.root.count(c) for c in set(self.root)
+                                 if self.root.count(c) > 1)
+        if self.joined_strips:  # a block: the tilts between its photos hold the focal
+            focal_sigma_rel = max(focal_sigma_rel, BLOCK_FOCAL_SIGMA_REL)
+            max_tracks = max(max_tracks, MAX_BLOCK_TRACKS)
         self.focal_sigma = focal_sigma_rel
         self.n_intrinsic = self.n_dist + (1 if focal_sigma_rel > 0 else 0)
-        self.chains = _chains(pairs)
-        self.cam_offset, self.line_offset = [], []   # per chain: first free camera parameter
-        cams, tracks, obs = [], [], []
-        self.R0, self.C0 = [], []
-        n_cam = 0
-        n_track = 0
+        self.cam_offset, self.line_offset = [], []  # per chain: camera j at offset + 6 j
         index = self.n_intrinsic
-        for chain, run in self.chains:
-            c, t, xy = _tracks(run, n_cam)
-            cams.append(c)
-            tracks.append(t + n_track)
-            obs.append(xy)
-            self.R0 += chain.rotations
-            self.C0 += chain.centres
-            self.cam_offset.append(index - CAMERA_PARAMS)  # camera 0 of the chain is fixed
-            index += CAMERA_PARAMS * (len(chain.stamps) - 1)
+        self.camera_column = np.full(self.n_cameras, -1)  # -1: a block's first camera, fixed
+        for c, (first, n) in enumerate(zip(self.first_cam, sizes)):
+            j0 = 1 if self.root[c] == c else 0  # the camera that holds the block's gauge
+            self.cam_offset.append(index - CAMERA_PARAMS * j0)
+            j = np.arange(j0, n)
+            self.camera_column[first + j] = self.cam_offset[-1] + CAMERA_PARAMS * j
+            index += CAMERA_PARAMS * (n - j0)
             self.line_offset.append(index)
             index += 2
-            n_cam += len(chain.stamps)
-            n_track += int(t.max()) + 1 if len(t) else 0
-        self.n_cameras = n_cam
         self.n_params = index
-        self.cams = np.concatenate(cams)
-        self.track = np.concatenate(tracks)
-        self.obs = np.concatenate(obs)
-        self.n_tracks = n_track
+        self.cams, self.track, self.obs, _ = _tracks(edges)
+        self.n_tracks = int(self.track.max()) + 1 if len(self.track) else 0
         self._keep_tracks(max_tracks)
         self.weight = np.ones(len(self.obs))  # 1 / sigma_px, 0 for trimmed observations
         # which prior each prior residual belongs to, in the order residuals() appends them
         self.prior_group = np.concatenate([
-            ['phi'] * (len(ch.stamps) - 1) + ['height'] * len(ch.stamps) + ['gauge']
-            for ch, _ in self.chains] + [['focal'] * (self.n_intrinsic - self.n_dist)])
-        self.first_cam = np.cumsum([0] + [len(ch.stamps) for ch, _ in self.chains])[:-1]
-        # per camera, its first parameter column (-1: a chain's first camera, fixed)
-        self.camera_column = np.full(self.n_cameras, -1)
-        for offset, first, (chain, _) in zip(self.cam_offset, self.first_cam, self.chains):
-            j = np.arange(1, len(chain.stamps))
-            self.camera_column[first + j] = offset + CAMERA_PARAMS * j
+            ['phi'] * (n - 1) + ['height'] * n + (['gauge'] if self.root[c] == c else [])
+            for c, n in enumerate(sizes)] + [['focal'] * (self.n_intrinsic - self.n_dist)])
         self._pairs_in_track = _pairs_in_track(self.track, self.n_tracks)
         # the last evaluation (x, weights, residuals, intermediates): least_squares asks for the
         # Jacobian at the point it just evaluated
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray, _Evaluation] | None = None
+
+    def _join_chains(self, edges: list[tuple], side: list[tuple], chain_of: np.ndarray) -> None:
+        """
+        Bring the chains that side matches tie into the frame of the earlier chain they tie to.
+
+        Every chain is chained in its own frame (its first keyframe at the origin, its own
+        scale). The points of a chain's own tracks, intersected at the chained poses, meet
+        those of an earlier chain through the side matches; a similarity (scale, rotation,
+        shift: :func:`_similarity`) on at least :data:`MIN_SIDE_POINTS` of them maps the one
+        frame onto the other, and the chain's starting poses go with it. ``self.root`` then
+        says, per chain, whose frame (and gauge) it is in.
+        """
+        cams, track, xy, keypoint = _tracks(edges)
+        if not len(track):
+            return
+        points = _intersect_rays(self.R0, self.C0, cams, track,
+                                 xy, int(track.max()) + 1)[0]
+        track_of = dict(zip(zip(cams.tolist(), keypoint.tolist()), track.tolist()))
+        shared: dict[tuple[int, int], list[tuple[int, int]]] = {}  # (earlier, later) chain
+        for a, b, idx_a, idx_b, _, _ in side:
+            if chain_of[a] > chain_of[b]:
+                a, b, idx_a, idx_b = b, a, idx_b, idx_a
+            found = shared.setdefault((chain_of[a], chain_of[b]), [])
+            for ka, kb in zip(idx_a.tolist(), idx_b.tolist()):
+                ta, tb = track_of.get((a, ka)), track_of.get((b, kb))
+                if ta is not None and tb is not None:
+                    found.append((ta, tb))
+        to_root = {}  # chain -> (scale, rotation, shift) of its frame into its root's
+        for (earlier, later), found in sorted(shared.items(), key=lambda s: (s[0][1],
+                                                                             -len(s[1]))):
+            if later in to_root or len(found) < MIN_SIDE_POINTS:
+                continue
+            scale_e, rot_e, shift_e = to_root.get(earlier, (1.0, np.eye(3), np.zeros(3)))
+            ta, tb = np.array(found).T
+            dst = scale_e * points[ta] @ rot_e.T + shift_e
+            scale, rot, shift, inlier = _similarity(points[tb], dst)
+            if inlier.sum() < MIN_SIDE_POINTS:
+                continue
+            to_root[later] = (scale, rot, shift)
+            self.root[later] = self.root[earlier]
+            cameras = chain_of == later
+            self.R0[cameras] = rot @ self.R0[cameras]
+            self.C0[cameras] = scale * self.C0[cameras] @ rot.T + shift
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         """
@@ -418,8 +536,9 @@ class _Problem:
                 jac[row + i, line] = -1.0 / self.height_sigma
                 jac[row + i, line + 1] = -ev.centres[camera, 0] / self.height_sigma
             row += n
-            jac[row, self.camera_column[first + 1] + 3] = 1.0 / SCALE_GAUGE_SIGMA
-            row += 1
+            if self.camera_column[first] < 0:
+                jac[row, self.camera_column[first + 1] + 3] = 1.0 / SCALE_GAUGE_SIGMA
+                row += 1
 
     def _keep_tracks(self, max_tracks: int) -> None:
         """
@@ -454,15 +573,12 @@ class _Problem:
     def initial(self, kappa1: float) -> np.ndarray:
         x = np.zeros(self.n_params)
         x[0] = kappa1
-        for (chain, _), cam_offset, line_offset in zip(self.chains, self.cam_offset,
-                                                       self.line_offset):
-            for j in range(1, len(chain.stamps)):
-                x[cam_offset + CAMERA_PARAMS * j + 3:cam_offset + CAMERA_PARAMS * j + 6] = \
-                    chain.centres[j]
-            heights = np.array([c[2] for c in chain.centres])
-            along = np.array([c[0] for c in chain.centres])
-            x[line_offset:line_offset + 2] = np.polyfit(along, heights, 1)[::-1] \
-                if len(along) > 1 else (0.0, 0.0)
+        free = self.camera_column >= 0
+        x[self.camera_column[free][:, None] + 3 + np.arange(3)] = self.C0[free]
+        for first, (chain, _), line_offset in zip(self.first_cam, self.chains, self.line_offset):
+            centres = self.C0[first:first + len(chain.stamps)]
+            x[line_offset:line_offset + 2] = np.polyfit(centres[:, 0], centres[:, 2], 1)[::-1] \
+                if len(centres) > 1 else (0.0, 0.0)
         return x
 
     def started_from(self, start: AdjustmentResult) -> np.ndarray:
@@ -489,17 +605,15 @@ class _Problem:
         """
         Return the rotations (photo frame -> model frame), centres and rotation vectors.
 
-        Every camera's rotation is its initial one times ``exp(rotvec)`` (zero for a chain's
+        Every camera's rotation is its initial one times ``exp(rotvec)`` (zero for a block's
         fixed first camera).
         """
         rotvecs = np.zeros((self.n_cameras, 3))
-        centres = np.array(self.C0)
-        for (chain, _), cam_offset, first in zip(self.chains, self.cam_offset, self.first_cam):
-            n = len(chain.stamps)
-            block = x[cam_offset + CAMERA_PARAMS:cam_offset + CAMERA_PARAMS * n].reshape(-1, 6)
-            rotvecs[first + 1:first + n] = block[:, :3]
-            centres[first + 1:first + n] = block[:, 3:]
-        rotations = np.array(self.R0) @ Rotation.from_rotvec(rotvecs).as_matrix()
+        centres = self.C0.copy()
+        free = self.camera_column >= 0
+        block = x[self.camera_column[free][:, None] + np.arange(CAMERA_PARAMS)]
+        rotvecs[free], centres[free] = block[:, :3], block[:, 3:]
+        rotations = self.R0 @ Rotation.from_rotvec(rotvecs).as_matrix()
         return rotations, centres, rotvecs
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
@@ -545,7 +659,9 @@ class _Problem:
             heights = centres[first:first + n, 2]
             along = centres[first:first + n, 0]
             priors.extend((heights - a - c * along) / self.height_sigma)
-            priors.append((centres[first + 1, 0] - chain.centres[1][0]) / SCALE_GAUGE_SIGMA)
+            if self.camera_column[first] < 0:  # the block's gauge
+                priors.append((centres[first + 1, 0] - self.C0[first + 1, 0])
+                              / SCALE_GAUGE_SIGMA)
         if self.n_intrinsic > self.n_dist:
             priors.append(focal_log / self.focal_sigma)
         out = np.concatenate([reprojection, priors])
@@ -660,9 +776,12 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
         inlier = problem.weight > 0
         sigma_px = float(1.0 / np.median(problem.weight[inlier]))
     else:  # tracks merged through a false match, hundreds of px off at the start, go first
-        start_px = np.hypot(*problem.residuals(x)[:2 * n_obs].reshape(-1, 2).T)
-        merged = np.bincount(problem.track, start_px > START_GROSS_ERROR_PX,
-                             problem.n_tracks) > 0
+        start, evaluation = problem._evaluate(x)
+        start_px = np.hypot(*start[:2 * n_obs].reshape(-1, 2).T)
+        bad = start_px > START_GROSS_ERROR_PX
+        if problem.joined_strips:  # ... and in a block, those meeting behind a camera
+            bad |= evaluation.local[:, 2] > -MIN_DEPTH
+        merged = np.bincount(problem.track, bad, problem.n_tracks) > 0
         problem.weight = np.where(merged[problem.track], 0.0, 1.0)
     for round_ in range(first_round, TRIM_ROUNDS + 1):
         if round_ == 0:  # gross errors are still in: a robust loss
@@ -709,7 +828,7 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
         phi_prior_rms=prior_rms['phi'], height_prior_rms=prior_rms['height'],
         converged=bool(result.success), covariance=covariance,
         focal_px=float(focal_px * np.exp(x[problem.n_dist]) if n > problem.n_dist
-                       else focal_px), x=x.copy())
+                       else focal_px), x=x.copy(), joined_strips=problem.joined_strips)
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,15 @@ from .orientation import (
 )
 from .params import Params
 from .poses import CameraPose, PoseBuffer
-from .records import Camera, Estimate, LensChangeRecord, PairData, PairRecord, Rejection
+from .records import (
+    Camera,
+    Estimate,
+    LensChangeRecord,
+    PairData,
+    PairRecord,
+    Rejection,
+    SideMatch,
+)
 from .refinement import image_scale_baseline, orient_pair
 from .tracking import KltTracker
 from .window import estimate_window, reference_sigma_rad
@@ -56,6 +64,15 @@ ATTITUDE_SLACK_SIGMAS = 3.0
 MIN_RELATIVE_TILT_BOUND_DEG = 5.0
 # what confirms a gap or a turn that the pose predicted ('' = the images turned)
 STRIP_BREAKS = ('textureless', 'few_matches', 'no_parallax', '')
+# side matches (photo regime): the keyframes kept for them, bounded memory (SIFT descriptors
+# kept as bytes, 2 MB per photo at 16000 keypoints). A lawnmower survey flies the strip beside
+# the current one just before it, so its keyframe beside the current one is at most two strips'
+# length back: 40 keyframes cover strips of 20
+SIDE_KEYFRAMES = 40
+SIDE_MATCHES_PER_KEYFRAME = 2  # the nearest keyframes of other strips, each matched
+# a keyframe of another strip is beside this one when their centres are closer than this
+# fraction of the footprint's longer side (m, from the height above ground)
+SIDE_REACH = 0.6
 
 
 @dataclass
@@ -63,6 +80,34 @@ class _Keyframe:
     stamp_ns: int
     features: Features
     pose: CameraPose
+
+
+@dataclass(frozen=True)
+class _SideKeyframe:
+    """A keyframe kept for side matches: its features, position (m) and strip frame."""
+
+    stamp_ns: int
+    features: Features  # SIFT's descriptors (whole numbers 0-255 in float32) kept as bytes
+    position_m: np.ndarray
+    strip_id: int
+    angle_rad: float
+    sift: bool
+
+    @staticmethod
+    def keep(keyframe: '_Keyframe', strip_id: int, angle_rad: float) -> '_SideKeyframe':
+        """Keep ``keyframe`` with SIFT descriptors as bytes: a quarter of the memory."""
+        d = keyframe.features.descriptors
+        sift = d is not None and d.dtype == np.float32
+        features = Features(keyframe.features.points_px, d.astype(np.uint8)) if sift \
+            else keyframe.features
+        return _SideKeyframe(keyframe.stamp_ns, features, keyframe.pose.position_m.copy(),
+                             strip_id, angle_rad, sift)
+
+    def matchable(self) -> Features:
+        """Return the features as the matcher takes them (FLANN's kd-trees take float32)."""
+        if not self.sift:
+            return self.features
+        return Features(self.features.points_px, self.features.descriptors.astype(np.float32))
 
 
 @dataclass
@@ -139,6 +184,7 @@ class Pipeline:
         self._last_frame_ns: int | None = None  # the frame _process saw before this one
         self._strip: _Strip | None = None
         self._strip_count = 0
+        self._side: deque[_SideKeyframe] = deque(maxlen=SIDE_KEYFRAMES)
         if camera is not None:
             self.set_camera(camera)
 
@@ -229,6 +275,7 @@ class Pipeline:
         self._previous = None
         self._candidate = None
         self._strip = None
+        self._side.clear()
         self.latest_estimate = None
         self.tilt_margin_deg = 0.0
         if self.selector is not None:
@@ -450,6 +497,9 @@ class Pipeline:
         strip.angle_rad = angle
         if self.photo_rate and strip.before_last is not None:
             self._match_skip(pair, strip.before_last, keyframe, angle)
+        if self.photo_rate:  # descriptors: the strips beside this one
+            new = [prev, keyframe] if pair.index_in_strip == 1 else [keyframe]
+            pair.side = tuple(m for k in new for m in self._match_side(k, strip.strip_id, angle))
         strip.before_last = prev
         if strip.last_pair is not None:
             s = scale_transfer(strip.last_pair, pair)
@@ -493,6 +543,39 @@ class Pipeline:
                                       angle_rad)
         pair.skip_right = align_points(
             self._photo(keyframe.features.points_px[matches.idx_right]), angle_rad)
+
+    def _match_side(self, keyframe: _Keyframe, strip_id: int, angle_rad: float
+                    ) -> list[SideMatch]:
+        """
+        Match ``keyframe`` with the nearest kept keyframes of other strips beside it; keep it.
+
+        A survey's parallel strips share 60 % of their width; without matches across them every
+        strip is adjusted on its own, the critical configuration of a nadir strip (kappa1
+        trades for a dome), and a three-strip block (Brighton Beach) came out at -5.5 px against
+        its reference's -17.7 (docs/benchmarks.md). Candidates are the keyframes of other strips
+        within :data:`SIDE_REACH` of the footprint (height from the images), the nearest
+        :data:`SIDE_MATCHES_PER_KEYFRAME` of them; a failed match adds nothing.
+        """
+        matches = []
+        height_m = self.selector.height_m(keyframe.pose)
+        if height_m is not None:
+            reach_m = SIDE_REACH * height_m * max(self.camera.width, self.camera.height) \
+                / self.camera.K[0, 0]
+            others = [(float(np.linalg.norm(k.position_m[:2] - keyframe.pose.position_m[:2])),
+                       k) for k in self._side if k.strip_id != strip_id]
+            nearest = sorted((d, i, k) for i, (d, k) in enumerate(others) if d < reach_m)
+            for _, _, other in nearest[:SIDE_MATCHES_PER_KEYFRAME]:
+                found = self.matcher.match(keyframe.features, other.matchable())
+                if not found.ok:
+                    continue
+                matches.append(SideMatch(
+                    keyframe.stamp_ns, other.stamp_ns, found.idx_left, found.idx_right,
+                    align_points(self._photo(keyframe.features.points_px[found.idx_left]),
+                                 angle_rad),
+                    align_points(self._photo(other.features.points_px[found.idx_right]),
+                                 other.angle_rad)))
+        self._side.append(_SideKeyframe.keep(keyframe, strip_id, angle_rad))
+        return matches
 
     def _baseline_angle(self, left: np.ndarray, right: np.ndarray, solve: bool) -> float:
         """

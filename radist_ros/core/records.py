@@ -82,6 +82,26 @@ class PairObservation:
     pose_base_m: float | None = None  # distance between the two pose positions, m
 
 
+@dataclass(frozen=True)
+class SideMatch:
+    """
+    Matches of a keyframe with one of another strip whose footprint it overlaps.
+
+    Parallel strips of a survey see the same ground from the side (60 % side overlap): these
+    matches tie the strips into one block for the adjustment. ``own`` / ``other`` are the
+    points as imaged (normalized, prior calibration removed), each aligned in its own
+    strip's frame (:func:`~radist_ros.core.orientation.align_points`), ``idx_*`` index the two
+    keyframes' keypoints as :class:`PairData`'s do.
+    """
+
+    own_stamp_ns: int
+    other_stamp_ns: int
+    idx_own: np.ndarray
+    idx_other: np.ndarray
+    own: np.ndarray
+    other: np.ndarray
+
+
 @dataclass
 class PairData:
     """
@@ -98,7 +118,8 @@ class PairData:
     pair has poses; ``scale`` carries the strip's model scale.
     ``skip_*`` are matches of the keyframe before ``left``'s with ``right``'s (indices into
     their keypoints, points as imaged in the same frame), when the pipeline made them: they
-    tie three keyframes together for the adjustment.
+    tie three keyframes together for the adjustment. ``side`` holds the matches of the pair's
+    new keyframes with keyframes of earlier strips beside them (:class:`SideMatch`).
     """
 
     strip_id: int
@@ -121,6 +142,7 @@ class PairData:
     skip_right: np.ndarray | None = None
     pose_heights_m: tuple[float, float] | None = None
     pose_base_m: float | None = None
+    side: tuple[SideMatch, ...] = ()
 
     def observation(self) -> PairObservation:
         pose = self.pose_angles or (None, None, None)

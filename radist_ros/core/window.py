@@ -130,8 +130,11 @@ class RefinedEstimate:
     The adjustment is :func:`~radist_ros.core.adjustment.adjust_window`.
 
     ``model`` is the correction fitted (:data:`~radist_ros.core.adjustment.MODELS`) and
-    ``coefficients`` its own; ``kappa1`` is the first of them and ``kappa1_std`` its sigma
-    alone (with kappa2 beside it, the corner is the number to read). ``trusted``: converged,
+    ``coefficients`` its own, in coordinates normalized by CameraInfo's focal even when the
+    adjustment moved it to ``focal_px`` (every model's coefficient i multiplies r^(2i): scaled
+    by ``(f_camera / focal_px)^(2i)`` the profile in pixels is the same); ``kappa1`` is the
+    first of them and ``kappa1_std`` its sigma alone (with kappa2 beside it, the corner is the
+    number to read). ``trusted``: converged,
     and the corner does not rest on a prior its residuals contradict (:func:`refine_window`);
     ``reason`` says why or why not. ``agrees``: within :data:`AGREEMENT_SIGMAS` combined
     sigmas of the linear estimate at the corner. Corner values in px, ``r_ideal - r_dist`` at
@@ -152,7 +155,7 @@ class RefinedEstimate:
     height_prior_rms: float
     phi_sigma_deg: float  # the priors' sigmas as finally weighted
     height_sigma_rel: float
-    focal_px: float  # as adjusted (focal_sigma_rel > 0), else CameraInfo's
+    focal_px: float  # as adjusted (focal_sigma_rel > 0 or a block), else CameraInfo's
     trusted: bool
     reason: str
     agrees: bool
@@ -230,8 +233,10 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
     priors as reweighted: a nadir strip, whose kappa1 rests on the phi prior (the critical
     configuration), gets the wide sigma of a widened prior. Trusted: converged, every prior
     holds at its final sigma, and the corner moves by less than its sigma with the phi prior
-    :data:`PHI_TEST_FACTOR` times wider (on parallel nadir strips the prior carries it: on
-    Brighton Beach the corner, -10.1 px, moved 7.1 px; the reference is -17.7).
+    :data:`PHI_TEST_FACTOR` times wider (on parallel nadir strips adjusted one by one the
+    prior carries it: on Brighton Beach the corner, -10.1 px, moved 7.1 px; the reference is
+    -17.7. Adjusted as one block through their side matches, the images hold it: 0.2 px).
+    Strips joined into blocks are named in ``reason`` with the focal the block gave.
 
     Every solve after the first takes the first one's observations and sigmas (its
     ``weight``) and starts from the chained pairs: the re-solves then differ from the first in
@@ -275,6 +280,9 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
          f'{np.degrees(sigmas[0]):.2g} deg, height {sigmas[1]:.2g})'
          + ('' if holds else f', still contradicted (RMS {result.phi_prior_rms:.1f} / '
                              f'{result.height_prior_rms:.1f} sigma)'))
+    if result.joined_strips:
+        reason = (f'{result.joined_strips} strips adjusted as blocks through their side '
+                  f'matches, focal {result.focal_px:.0f} px; ') + reason
     rests = False
     if result.converged:  # the critical configuration: does the corner rest on the phi prior?
         loose = adjust((sigmas[0] * PHI_TEST_FACTOR, sigmas[1]), result.model, observed)
@@ -284,13 +292,15 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
                    f'{moved:.1f} px: ' + ('it rests on the prior' if rests
                                           else 'the images hold it'))
     trusted = result.converged and holds and not rests
-    kappa1_std = float(np.sqrt(result.covariance[0, 0]))
+    to_camera = (f / result.focal_px)**(2 * np.arange(1, len(result.coefficients) + 1))
+    coefficients = tuple(float(c) for c in np.array(result.coefficients) * to_camera)
+    kappa1_std = float(np.sqrt(result.covariance[0, 0]) * to_camera[0])
     linear_std = abs(corner_distortion_px(linear.kappa1_std, cam.width, cam.height, cam.K))
     agrees = bool(abs(corner - linear.corner_distortion_px) <= AGREEMENT_SIGMAS
                   * np.hypot(std, linear_std))
     return RefinedEstimate(
-        kappa1=result.kappa1, kappa1_std=kappa1_std, model=result.model,
-        coefficients=result.coefficients, corner_distortion_px=corner,
+        kappa1=coefficients[0], kappa1_std=kappa1_std, model=result.model,
+        coefficients=coefficients, corner_distortion_px=corner,
         corner_distortion_std_px=std,
         method=f'refined/{result.model}/' + ('attitude_reference' if attitude.used
                                              else 'straight_flight'),

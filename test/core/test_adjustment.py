@@ -13,6 +13,7 @@ from radist_ros.core import window
 from radist_ros.core.adjustment import (
     MODELS,
     _Problem,
+    _similarity,
     adjust_window,
     compare_models,
 )
@@ -20,11 +21,12 @@ from radist_ros.core.chaining import scale_transfer
 from radist_ros.core.conventions import (
     camera_matrix,
     distort_points,
+    phi_omega_kappa_from_rotation,
     rotation_from_phi_omega_kappa,
 )
 from radist_ros.core.lens_models import Division, Hyperbolic, Kappa
 from radist_ros.core.params import make_params
-from radist_ros.core.records import Camera, PairData
+from radist_ros.core.records import Camera, PairData, SideMatch
 from radist_ros.core.refinement import orient_pair
 from radist_ros.core.window import adjustment_pairs, estimate_window, refine_window
 
@@ -67,6 +69,139 @@ def strip_pairs(pitch_rad=0.0, noise_px=0.0, cameras=6, base=0.35, seed=0, lens=
             pair.scale = pairs[-1].scale * scale_transfer(pairs[-1], pair)
         pairs.append(pair)
     return pairs
+
+
+def block_pairs(strips=3, cameras=5, base=0.35, spacing=0.5, assumed_focal_px=FOCAL_PX,
+                kappa1=KAPPA1, noise_px=0.0, tilt_rad=0.0, seed=0):
+    """
+    Orient the pairs of a lawnmower block, with its side matches, through a kappa1 lens.
+
+    Parallel level strips at height 1, ``spacing`` apart (43 % side overlap at 0.5), flown
+    back and forth (every other strip turned 180 deg about the vertical, as a lawnmower
+    flies it) over ground with 0.3 of relief (trees on a beach at 40 m). Every keyframe of
+    a later strip is matched with the two nearest of the strip before it (ground point ids
+    are the keypoints). The points are normalized with ``assumed_focal_px`` (the truth is
+    :data:`FOCAL_PX`), as a wrong focal from EXIF would give them.
+    """
+    rng = np.random.default_rng(seed)
+    n = 12000
+    length = base * (cameras - 1)
+    ground = np.column_stack([rng.uniform(-0.8, length + 0.8, n),
+                              rng.uniform(-0.7, spacing * (strips - 1) + 0.7, n),
+                              rng.uniform(-1.15, -0.85, n)])
+    turned = np.diag([-1.0, -1.0, 1.0])
+    seen_by, stamps, positions, tilts = [], [], [], []
+    for s in range(strips):
+        xs = np.arange(cameras) * base
+        for k in range(cameras):
+            tilts.append(rotation_from_phi_omega_kappa(*(tilt_rad * rng.standard_normal(2)),
+                                                       0.0))
+            rotation = (turned if s % 2 else np.eye(3)) @ tilts[-1]
+            centre = np.array([xs[::-1][k] if s % 2 else xs[k], s * spacing, 0.0])
+            local = (ground - centre) @ rotation  # R^T (X - C)
+            ideal = local[:, :2] / -local[:, 2:3]
+            seen = (np.abs(ideal[:, 0]) < 0.58) & (np.abs(ideal[:, 1]) < 0.44)
+            px = distort_points(ideal[seen], kappa1) * FOCAL_PX
+            px += rng.normal(0.0, noise_px, px.shape)
+            seen_by.append(dict(zip(np.flatnonzero(seen), px / assumed_focal_px)))
+            stamps.append(100 * s + k)
+            positions.append(centre)
+
+    def shared(a, b):
+        ids = np.array(sorted(set(seen_by[a]) & set(seen_by[b])))
+        return ids, np.array([seen_by[a][i] for i in ids]), np.array([seen_by[b][i] for i in ids])
+
+    pairs = []
+    for s in range(strips):
+        for k in range(cameras - 1):
+            a, b = s * cameras + k, s * cameras + k + 1
+            ids, left, right = shared(a, b)
+            pair = PairData(s + 1, stamps[a], stamps[b], left, right, ids, ids,
+                            phi_omega_kappa_from_rotation(tilts[a].T @ tilts[b]),
+                            index_in_strip=k + 1)
+            orient_pair(pair, 0.0, assumed_focal_px, 1.0)
+            if k:
+                pair.scale = pairs[-1].scale * scale_transfer(pairs[-1], pair)
+            side = []
+            for own in ([a, b] if k == 0 else [b]) if s else []:
+                before = range((s - 1) * cameras, s * cameras)
+                for other in sorted(before, key=lambda o: np.linalg.norm(
+                        positions[o] - positions[own]))[:2]:
+                    ids, mine, theirs = shared(own, other)
+                    side.append(SideMatch(stamps[own], stamps[other], ids, ids, mine, theirs))
+            pair.side = tuple(side)
+            pairs.append(pair)
+    return pairs
+
+
+def test_a_similarity_is_recovered_through_outliers():
+    """Umeyama's closed form with trimming: scale, rotation and shift of 200 points, 10 % off."""
+    rng = np.random.default_rng(2)
+    src = rng.normal(size=(200, 3))
+    rot = rotation_from_phi_omega_kappa(0.3, -0.2, 2.5)
+    dst = 1.7 * src @ rot.T + [1.0, -2.0, 0.5]
+    dst[:20] += rng.normal(0.0, 3.0, (20, 3))
+    scale, found, shift, inlier = _similarity(src, dst)
+    assert scale == pytest.approx(1.7, rel=1e-9) and np.allclose(found, rot, atol=1e-9)
+    assert np.allclose(shift, [1.0, -2.0, 0.5], atol=1e-9) and inlier[20:].all()
+    assert inlier[:20].sum() <= 2  # the odd outlier that landed near its place may stay
+
+
+def test_side_matches_join_parallel_strips_into_one_block():
+    """
+    Three strips flown back and forth, tied by side matches, are one frame and one gauge.
+
+    The chained poses of the later strips (a distortion-free lens: exact ones), brought into
+    the first strip's frame by the points they share, lie where the truth puts them (scale:
+    the first pair's base); only the first strip keeps a fixed camera and the scale gauge.
+    """
+    pairs = block_pairs(kappa1=0.0)
+    problem = _Problem(pairs, FOCAL_PX, 1e-3, False, 0.01, 'kappa1', 1500)
+    assert problem.root == [0, 0, 0] and problem.joined_strips == 3
+    assert np.sum(problem.camera_column < 0) == 1
+    assert list(problem.prior_group).count('gauge') == 1
+    truth = np.array([[x, s * 0.5, 0.0] for s in range(3)
+                      for x in (np.arange(5) * 0.35)[::(-1 if s % 2 else 1)]])
+    scale = problem.C0[1, 0] / 0.35
+    assert np.abs(problem.C0 / scale - truth).max() < 1e-6
+    assert np.allclose(problem.R0[5:10], np.diag([-1.0, -1.0, 1.0]), atol=1e-6)
+    chain_of = np.repeat([0, 1, 2], 5)
+    across = [len(set(chain_of[problem.cams[problem.track == t]])) > 1
+              for t in range(problem.n_tracks)]
+    assert np.mean(across) > 0.1  # tracks cross the strips
+
+
+@pytest.mark.slow
+def test_a_block_gives_the_focal_and_the_corner_that_its_strips_alone_cannot():
+    """
+    The block adjusts its focal: given 10 % short, it finds the truth, and the corner.
+
+    Exact points of three strips over relief, every photo tilted by its own 1.5 deg (1 sigma,
+    the pose topic publishing it), normalized with a focal 10 % short. The block (side
+    matches) adjusts the focal and gives it and the corner; the same strips without their
+    side matches keep the given focal, and their corner is off. (Exactly nadir photos leave
+    the focal free, a stretch of the scene along the vertical; the corner in pixels then
+    holds whatever the focal.)
+    """
+    focal = 0.9 * FOCAL_PX
+    radius = CORNER_NORM * FOCAL_PX / focal  # the image corner in the assumed focal
+    corner_px = KAPPA1 * CORNER_NORM**3 * FOCAL_PX  # paper model: (1 + k r^2) r - r
+
+    def adjusted(side: bool):
+        pairs = block_pairs(assumed_focal_px=focal, tilt_rad=np.radians(1.5))
+        for pair in pairs:
+            pair.side = pair.side if side else ()
+        return adjust_window(pairs, focal, 0.0, np.radians(0.1), True, 0.01,
+                             model='kappa1+kappa2')
+
+    block = adjusted(side=True)
+    assert block.converged and block.joined_strips == 3
+    assert block.focal_px == pytest.approx(FOCAL_PX, rel=TOL['adjustment_exact_rel'])
+    assert block.corner_px(radius, focal)[0] == pytest.approx(
+        corner_px, rel=TOL['adjustment_exact_rel'])
+    alone = adjusted(side=False)
+    assert alone.joined_strips == 0 and alone.focal_px == focal
+    assert abs(alone.corner_px(radius, focal)[0] - corner_px) > 0.05 * corner_px
 
 
 @pytest.mark.parametrize('pitch_deg', [0.0, 12.0])

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from conftest import SMALL, TOL
 
+from radist_ros.core.adjustment import _Problem, _similarity
 from radist_ros.core.conventions import (
     camera_matrix,
     corner_radius_norm,
@@ -249,6 +250,37 @@ def strips_and_last(events):
     records = [e for e in events if isinstance(e, PairRecord)]
     return len({r.strip_id for r in records}), len(records), \
         [e for e in events if isinstance(e, Estimate)][-1]
+
+
+@pytest.mark.slow
+def test_a_photo_lawnmower_matches_its_strips_side_by_side_into_one_block():
+    """
+    Three strips of photos flown back and forth are matched side by side and joined.
+
+    Every keyframe of a later strip is matched with keyframes of the strip beside it. Joined
+    by the points they share, the chained cameras of all three strips lie where the flight
+    put them, up to one similarity (within 5 % of the base between photos).
+    """
+    spec = FlightSpec(corner_px=0.0, seed=3, strips=3, frames=6, frame_overlap=0.65,
+                      frame_period_s=2.0, **{k: v for k, v in SMALL.items() if k != 'frames'})
+    pairs = []
+    pipes = []
+    flight, events = run_in_memory(spec, on_pair=pairs.append, pipes=pipes)
+    assert pipes[0].photo_rate and strips_and_last(events)[0] == 3
+    strip_of = {s: p.strip_id for p in pairs for s in (p.stamp_left_ns, p.stamp_right_ns)}
+    for pair in pairs:
+        assert bool(pair.side) == (pair.strip_id > 1)
+        assert all(strip_of[m.other_stamp_ns] < pair.strip_id and len(m.idx_own) >= 30
+                   for m in pair.side)
+    problem = _Problem(pairs, spec.K[0, 0], 1e-3, False, 0.01, 'kappa1', 1500)
+    assert problem.root == [0, 0, 0]
+    stamps = [s for chain, _ in problem.chains for s in chain.stamps]
+    truth = flight.position((np.array(stamps) - spec.start_ns) / 1e9)
+    _, _, _, inlier = _similarity(problem.C0, truth)
+    scale, rot, shift, _ = _similarity(problem.C0, truth, rounds=1)
+    base_m = np.median(np.linalg.norm(np.diff(truth[:6], axis=0), axis=1))
+    error_m = np.linalg.norm(scale * problem.C0 @ rot.T + shift - truth, axis=1)
+    assert inlier.all() and error_m.max() < 0.05 * base_m
 
 
 @pytest.mark.slow

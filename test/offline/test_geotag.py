@@ -234,10 +234,12 @@ def test_an_airframe_attitude_imports_with_its_sigma(tmp_path):
                     reason='../shared/data/brighton_beach absent')
 def test_brighton_beach_survey(tmp_path):
     """
-    18 real photos.
+    18 real photos in three parallel strips, imported and replayed with the defaults.
 
-    Three strips, pincushion, corner correction within 2 sigma of the COLMAP reference profile at
-    1600 px (-17.7 px at the corner in our sign).
+    Pincushion. The strips are matched side by side and adjusted as one block, with its focal:
+    the published correction at the corner is within max(3 px, 15 %) of the COLMAP reference
+    of the block at 1600 px (-17.7 px in our sign) and within 2 of its sigmas, and the flag is
+    raised. Strip by strip, the adjustment gave -5.5 +- 3.1 px (docs/benchmarks.md).
     """
     from radist_ros.core.conventions import polynomial_profile_px
 
@@ -249,14 +251,17 @@ def test_brighton_beach_survey(tmp_path):
     # the three flight lines, each a strip of several pairs (a pair across a turn may form a
     # strip of its own: the images showed it straight)
     assert len([e for e in summary['strip_estimates'] if e['pairs'] >= 3]) == 3
-    flight = summary['flight_estimate']
-    assert flight['kappa1'] < 0  # pincushion in the correction convention
     ref = json.loads((BRIGHTON / 'info.json').read_text())['colmap_reference']
     corner_px = np.hypot(1599, 899) / 2
     reference = polynomial_profile_px([ref['params']['k1'], ref['params']['k2']],
                                       np.array([corner_px]), ref['params']['f'])[0]
-    assert abs(flight['corner_distortion_px'] - reference) < 2 * flight[
-        'corner_distortion_std_px']
+    refined, published = summary['refined_estimate'], summary['published']
+    assert refined['reason'].startswith('3 strips adjusted as blocks')
+    assert published['source'] == 'adjustment'
+    error = abs(published['corner_distortion_px'] - reference)
+    assert error <= max(3.0, 0.15 * abs(reference))
+    assert error <= 2 * published['corner_distortion_std_px']
+    assert published['detected']
     assert (tmp_path / 'out' / 'report.html').exists()
 
 
