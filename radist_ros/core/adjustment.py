@@ -175,6 +175,19 @@ class AdjustmentResult:
         return value, float(np.sqrt(max(gradient @ self.covariance @ gradient, 0.0)))
 
 
+def coefficients_for_focal(coefficients: tuple[float, ...], focal_px: float,
+                           new_focal_px: float) -> tuple[float, ...]:
+    """
+    Re-express a model's coefficients for coordinates normalized by ``new_focal_px``.
+
+    Every model of :data:`MODELS` depends on the radius through ``r^2`` alone, its
+    coefficient i (from 1) multiplying ``r^(2i)``, so scaling coefficient i by
+    ``(new_focal_px / focal_px)^(2i)`` keeps the profile in pixels.
+    """
+    ratio = new_focal_px / focal_px
+    return tuple(float(c) * ratio**(2 * i) for i, c in enumerate(coefficients, start=1))
+
+
 @dataclass
 class _Chain:
     """Consecutive pairs of one strip: keyframe stamps, initial poses, the priors' inputs."""

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .adjustment import ModelFit, adjust_window, compare_models
+from .adjustment import ModelFit, adjust_window, coefficients_for_focal, compare_models
 from .conventions import (
     corner_distortion_px,
     corner_radius_norm,
@@ -131,8 +131,8 @@ class RefinedEstimate:
 
     ``model`` is the correction fitted (:data:`~radist_ros.core.adjustment.MODELS`) and
     ``coefficients`` its own, in coordinates normalized by CameraInfo's focal even when the
-    adjustment moved it to ``focal_px`` (every model's coefficient i multiplies r^(2i): scaled
-    by ``(f_camera / focal_px)^(2i)`` the profile in pixels is the same); ``kappa1`` is the
+    adjustment moved it to ``focal_px`` (the same profile in pixels,
+    :func:`~radist_ros.core.adjustment.coefficients_for_focal`); ``kappa1`` is the
     first of them and ``kappa1_std`` its sigma alone (with kappa2 beside it, the corner is the
     number to read). ``trusted``: converged,
     and the corner does not rest on a prior its residuals contradict (:func:`refine_window`);
@@ -235,7 +235,7 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
     holds at its final sigma, and the corner moves by less than its sigma with the phi prior
     :data:`PHI_TEST_FACTOR` times wider (on parallel nadir strips adjusted one by one the
     prior carries it: on Brighton Beach the corner, -10.1 px, moved 7.1 px; the reference is
-    -17.7. Adjusted as one block through their side matches, the images hold it: 0.2 px).
+    -17.7. Adjusted as one block through their side matches, the images hold it: 0.1 px).
     Strips joined into blocks are named in ``reason`` with the focal the block gave.
 
     Every solve after the first takes the first one's observations and sigmas (its
@@ -292,9 +292,8 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
                    f'{moved:.1f} px: ' + ('it rests on the prior' if rests
                                           else 'the images hold it'))
     trusted = result.converged and holds and not rests
-    to_camera = (f / result.focal_px)**(2 * np.arange(1, len(result.coefficients) + 1))
-    coefficients = tuple(float(c) for c in np.array(result.coefficients) * to_camera)
-    kappa1_std = float(np.sqrt(result.covariance[0, 0]) * to_camera[0])
+    coefficients = coefficients_for_focal(result.coefficients, result.focal_px, f)
+    kappa1_std = float(np.sqrt(result.covariance[0, 0])) * (f / result.focal_px)**2
     linear_std = abs(corner_distortion_px(linear.kappa1_std, cam.width, cam.height, cam.K))
     agrees = bool(abs(corner - linear.corner_distortion_px) <= AGREEMENT_SIGMAS
                   * np.hypot(std, linear_std))

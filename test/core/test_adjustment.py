@@ -15,6 +15,7 @@ from radist_ros.core.adjustment import (
     _Problem,
     _similarity,
     adjust_window,
+    coefficients_for_focal,
     compare_models,
 )
 from radist_ros.core.chaining import scale_transfer
@@ -132,6 +133,19 @@ def block_pairs(strips=3, cameras=5, base=0.35, spacing=0.5, assumed_focal_px=FO
             pair.side = tuple(side)
             pairs.append(pair)
     return pairs
+
+
+@pytest.mark.parametrize('model', sorted(MODELS))
+def test_coefficients_for_another_focal_keep_the_profile_in_pixels(model):
+    """A block's coefficients at its adjusted focal, given at CameraInfo's: the same pixels."""
+    cls, n = MODELS[model]
+    coefficients = (0.03, -0.01)[:n]
+    radius_px = np.linspace(1.0, 800.0, 50)
+    adjusted_px, camera_px = 1103.0, 936.0
+    given = coefficients_for_focal(coefficients, adjusted_px, camera_px)
+    before = cls(*coefficients).scale((radius_px / adjusted_px)**2)[0] * radius_px
+    after = cls(*given).scale((radius_px / camera_px)**2)[0] * radius_px
+    assert np.allclose(after, before, rtol=0.0, atol=1e-9)
 
 
 def test_a_similarity_is_recovered_through_outliers():

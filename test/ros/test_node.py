@@ -302,7 +302,12 @@ def test_overload_drops_oldest_and_counts(bags):
         assert wait_until(lambda: not node._images, 30)
         time.sleep(0.5)
         assert wait_until(lambda: int(probe.last_diag_values()['frames_dropped']) > 0, 10)
-        assert node._dropped + node._pipeline.frames_received >= 20  # nothing silently lost
+        # nothing silently lost: every frame published is processed, dropped by the worker's
+        # queue or, at 40x the camera's rate, lost before the callback (the image reader's
+        # history of IMAGE_DEPTH overflows while the executor waits) and counted from the
+        # gaps in the stamps; all three are on /diagnostics
+        lost = int(probe.last_diag_values()['frames_lost_upstream'])
+        assert node._dropped + node._pipeline.frames_received + lost >= 20
 
 
 def test_monitor_subprocess_takes_ros_args():
