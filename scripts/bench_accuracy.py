@@ -4,7 +4,10 @@ Accuracy benchmark: 60 seeded simulated strips, monitor estimate vs truth vs Dua
 Grid: corner distortion 0, 5, 10, 20, 40 px x heading 0, 45, 90 deg x attitude wander 0.1, 1 deg
 x published attitude error 0.05, 3 deg (default 25-frame strip, 1280x960, f = 1100 px).
 Each strip runs the same Pipeline as `radist replay`, fed in memory (no bag I/O). The paper's
-endpoint estimator is eq. (11) on the window's pairs re-oriented without correction.
+endpoint estimator is eq. (11) on the window's pairs re-oriented without correction. The
+self-calibrating adjustment refines the same window as a replay does (`refine_window`, default
+parameters: kappa1, or kappa1+kappa2 when BIC prefers it); its error is taken at the image corner
+(the correction there against the lens's), which for kappa1 alone is kappa1's relative error.
 Writes docs/benchmark_accuracy.json and the accuracy section of docs/benchmarks.md; with
 --seed-offset N, a fresh set of strips (seeds N..N+59) to docs/benchmark_accuracy_seedN.json.
 
@@ -12,6 +15,7 @@ Writes docs/benchmark_accuracy.json and the accuracy section of docs/benchmarks.
 """
 
 import argparse
+import copy
 import itertools
 import json
 import os
@@ -30,6 +34,7 @@ from radist_ros.core.params import make_params  # noqa: E402
 from radist_ros.core.pipeline import Pipeline  # noqa: E402
 from radist_ros.core.records import Camera  # noqa: E402
 from radist_ros.core.refinement import orient_pair  # noqa: E402
+from radist_ros.core.window import estimate_window, refine_window  # noqa: E402
 from radist_ros.offline.simulate import Flight, FlightSpec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -49,6 +54,9 @@ def run_strip(case):
     pipe = Pipeline(make_params(), Camera(spec.width, spec.height, spec.K))
     est = feed_flight(pipe, flight)
     pairs = list(pipe.window)
+    linear = estimate_window(pairs, pipe.camera, pipe.params, pairs[-1].stamp_right_ns)
+    refined = refine_window(copy.deepcopy(pairs), pipe.camera, pipe.params, linear.estimate,
+                            linear.attitude)
     for pair in pairs:  # the paper's estimator works on the uncorrected orientation
         orient_pair(pair, 0.0, spec.focal_px, pipe.params.robust_scale_px)
     rows = chain(pairs)
@@ -61,10 +69,19 @@ def run_strip(case):
             'kappa1_phi_std': est.kappa1_phi_std, 'kappa1_bz': est.kappa1_bz,
             'kappa1_bz_std': est.kappa1_bz_std,
             'detected': est.detected, 'method': est.method, 'pairs': est.pairs_in_window,
-            'endpoint_phi': end_phi, 'endpoint_bz': end_bz}
+            'endpoint_phi': end_phi, 'endpoint_bz': end_bz,
+            'truth_corner_px': flight.corner_distortion_px(),
+            'refined_corner_px': refined.corner_distortion_px if refined else float('nan'),
+            'refined_corner_std_px': refined.corner_distortion_std_px if refined else float('nan'),
+            'refined_model': refined.model if refined else '',
+            'refined_trusted': bool(refined and refined.trusted),
+            'refined_seconds': refined.seconds if refined else float('nan')}
 
 
 def rel_errors(rows, key):
+    if key == 'refined_corner_px':
+        return np.array([abs(r[key] - r['truth_corner_px']) / r['truth_corner_px']
+                         for r in rows])
     return np.array([abs(r[key] - r['truth']) / r['truth'] for r in rows])
 
 
@@ -92,17 +109,27 @@ def report(results, quick):
         '`docs/benchmark_accuracy.json`). Median / 90th percentile of |kappa1 error| / kappa1:',
         '',
         '| strips | n | monitor kappa1 (best) | monitor phi trend | monitor b_z trend | '
-        'Duan eq. 11 (phi)_n | Duan eq. 11 (b_z)_n |',
-        '|---|---|---|---|---|---|---|',
+        'self-calibrating adjustment (corner) | Duan eq. 11 (phi)_n | Duan eq. 11 (b_z)_n |',
+        '|---|---|---|---|---|---|---|---|',
     ]
     for name, rows in (('>= 10 px, attitude steady (0.1 deg) or published well (0.05 deg)',
                         good), ('>= 10 px, wander 1 deg and published error 3 deg', hard)):
         if rows:
             lines.append(f'| {name} | {len(rows)} | {describe(rows, "kappa1")} | '
                          f'{describe(rows, "kappa1_phi")} | {describe(rows, "kappa1_bz")} | '
+                         f'{describe(rows, "refined_corner_px")} | '
                          f'{describe(rows, "endpoint_phi")} | '
                          f'{describe(rows, "endpoint_bz")} |')
-    lines += ['', f'- 0 px strips without detection: {sum(not r["detected"] for r in zero)} of '
+    z_refined = np.array([abs(r['refined_corner_px'] - r['truth_corner_px'])
+                          / r['refined_corner_std_px'] for r in distorted])
+    lines += ['', f'- Self-calibrating adjustment, >= 10 px strips: |corner error| / sigma median '
+              f'{np.median(z_refined):.2f}, within 2 sigma {int(np.sum(z_refined < 2))} of '
+              f'{len(distorted)}; trusted {sum(r["refined_trusted"] for r in distorted)} of '
+              f'{len(distorted)}; models '
+              f'{", ".join(sorted({r["refined_model"] for r in distorted}))}; '
+              f'{np.median([r["refined_seconds"] for r in distorted]):.1f} s per strip '
+              '(median, with the other job beside it).']
+    lines += [f'- 0 px strips without detection: {sum(not r["detected"] for r in zero)} of '
               f'{len(zero)}.',
               f'- >= 5 px strips detected: {sum(r["detected"] for r in five_up)} of '
               f'{len(five_up)} (all regimes); {sum(r["detected"] for r in five_up_good)} of '

@@ -78,6 +78,10 @@ FTOL = 1e-5
 # its evaluations (each a finite-difference Jacobian of the poses) keeps it to seconds
 ROBUST_EVALUATIONS = 30
 MAX_EVALUATIONS = 100  # per unknown (Levenberg-Marquardt's finite differences count too)
+# no observation within this many robust scales (px) is trimmed, whatever sigma says; on
+# Brighton's block it lets in a few errors of 5-12 sigma that move the corner by pixels
+# (docs/benchmarks.md, eleventh session)
+TRIM_FLOOR_SCALES = 3.0
 TRIM_ROUNDS = 2  # solve, trim gross errors and reweight, twice; then the final solve
 # a track with an observation this far off at the start (the chained pairs) is trimmed before
 # the robust solve: on simulated tilted strips and the real ones 90 % of the observations start
@@ -286,27 +290,25 @@ def _tracks(edges: list[tuple]):
 
 def _intersect_rays(rotations: np.ndarray, centres: np.ndarray, cams: np.ndarray,
                     track: np.ndarray, ideal: np.ndarray, n_tracks: int
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Each track's point nearest (least squares) to the rays of all its observations.
 
     ``ideal`` are the observations after the distortion correction, in the photogrammetric
     frame (ray ``(x, y, -1)``); the point minimises the squared distances to the rays, a
     closed form of two or more views: ``X = (sum A_i)^-1 sum A_i C_i``, ``A_i = I - d_i d_i^T``.
-    Returns the points, the unit rays ``d_i`` (model frame), the norms of the rays before
-    normalising, and each track's ``sum A_i``.
+    Returns the points, the unit rays ``d_i`` (model frame) and each track's ``sum A_i``.
     """
     rays = np.einsum('nij,nj->ni', rotations[cams],
                      np.column_stack([ideal, -np.ones(len(ideal))]))
-    ray_norm = np.linalg.norm(rays, axis=1)
-    rays /= ray_norm[:, None]
+    rays /= np.linalg.norm(rays, axis=1)[:, None]
     projector = (np.eye(3) - rays[:, :, None] * rays[:, None, :]).reshape(-1, 9)
     weighted = np.einsum('nij,nj->ni', projector.reshape(-1, 3, 3), centres[cams])
     # per-track sums (bincount is far faster than np.add.at)
     normal = np.stack([np.bincount(track, projector[:, k], n_tracks) for k in range(9)], 1)
     rhs = np.stack([np.bincount(track, weighted[:, k], n_tracks) for k in range(3)], 1)
     return np.linalg.solve(normal.reshape(-1, 3, 3), rhs[:, :, None])[:, :, 0], \
-        rays, ray_norm, normal.reshape(-1, 3, 3)
+        rays, normal.reshape(-1, 3, 3)
 
 
 def _side_edges(pairs: list[PairData], chains: list, first_cam: np.ndarray) -> list[tuple]:
@@ -405,7 +407,7 @@ class _Problem:
         self.prior_group = np.concatenate([
             ['phi'] * (n - 1) + ['height'] * n + (['gauge'] if self.root[c] == c else [])
             for c, n in enumerate(sizes)] + [['focal'] * (self.n_intrinsic - self.n_dist)])
-        self._pairs_in_track = _pairs_in_track(self.track, self.n_tracks)
+        self._blocks = self._camera_blocks()
         # the last evaluation (x, weights, residuals, intermediates): least_squares asks for the
         # Jacobian at the point it just evaluated
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray, _Evaluation] | None = None
@@ -483,15 +485,16 @@ class _Problem:
     def _reprojection_jacobian(self, ev: '_Evaluation', jac: np.ndarray) -> None:
         """Fill the reprojection rows' camera columns (see :meth:`jacobian`)."""
         cams, eye = self.cams, np.eye(3)
+        right_per_camera = _right_jacobians(ev.rotvecs)
         rot = ev.rotations[cams]
         rot_t = np.swapaxes(rot, 1, 2)
-        right = _right_jacobians(ev.rotvecs)[cams]
+        right = right_per_camera[cams]
         d = ev.rays
         projector = eye - d[:, :, None] * d[:, None, :]
         # the unit ray's change with the camera's rotation, then the projector's applied to
-        # the camera's offset from its point
-        ray = np.column_stack([ev.ideal, -np.ones(len(d))])
-        d_ray = projector @ (-rot @ _hat(ray) @ right) / ev.ray_norm[:, None, None]
+        # the camera's offset from its point. The ray d = R r / |r| moves by
+        # -(I - d d^T) R [r]x J / |r| = -[d]x R J: R [r]x = [R r]x R, and (I - d d^T) [d]x = [d]x
+        d_ray = -_hat(d) @ (ev.rotations @ right_per_camera)[cams]
         offset = ev.centres[cams] - ev.points[self.track]
         along = np.sum(d * offset, axis=1)
         d_projected = -(along[:, None, None] * eye + d[:, :, None] * offset[:, None, :]) @ d_ray
@@ -507,15 +510,27 @@ class _Problem:
         to_residual = -ev.scale[:, None, None] * back @ d_pi  # d residual / d local
         through_point = to_residual @ rot_t @ np.linalg.inv(ev.normal)[self.track]
         own = to_residual @ np.concatenate([_hat(local) @ right, -rot_t], axis=2)
-        k, j = self._pairs_in_track
-        free = self.camera_column[cams[j]] >= 0
-        k, j = k[free], j[free]
+        k, j, same, flat = self._blocks
         values = through_point[k] @ point_of[j]
-        same = k == j
         values[same] += own[k[same]]
+        jac.reshape(-1)[flat] = values.reshape(-1)
+
+    def _camera_blocks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Lay out the reprojection rows' camera blocks: fixed by the tracks, so computed once.
+
+        Observation k's two rows depend on the camera of every observation j of its track
+        (:func:`_pairs_in_track`), a fixed camera's excepted. Returns k, j, the blocks where
+        k == j (the observation's own camera), and each block's 2 x 6 entries as indices into
+        the row-major Jacobian (one flat assignment: a third of the time of a 3-D index).
+        """
+        k, j = _pairs_in_track(self.track, self.n_tracks)
+        free = self.camera_column[self.cams[j]] >= 0
+        k, j = k[free], j[free]
         rows = 2 * k[:, None] + np.arange(2)
-        cols = self.camera_column[cams[j]][:, None] + np.arange(CAMERA_PARAMS)
-        jac[rows[:, :, None], cols[:, None, :]] = values
+        cols = self.camera_column[self.cams[j]][:, None] + np.arange(CAMERA_PARAMS)
+        flat = (rows[:, :, None] * self.n_params + cols[:, None, :]).ravel()
+        return k, j, np.flatnonzero(k == j), flat
 
     def _prior_jacobian(self, x: np.ndarray, ev: '_Evaluation', jac: np.ndarray) -> None:
         """Fill the priors' rows: phi of consecutive rotations, heights on a line, the gauge."""
@@ -575,8 +590,11 @@ class _Problem:
         starts = np.searchsorted(first[by_camera], first[by_camera], side='left')
         turn = np.empty(n, int)
         turn[by_camera] = np.arange(n) - starts  # a track's place at its first keyframe
-        keep = np.sort(np.lexsort((first, -length, turn))[:max_tracks])
-        new_id = np.full(n, -1)
+        self._retain_tracks(np.sort(np.lexsort((first, -length, turn))[:max_tracks]))
+
+    def _retain_tracks(self, keep: np.ndarray) -> None:
+        """Keep the tracks ``keep`` (sorted ids), numbered anew in that order."""
+        new_id = np.full(self.n_tracks, -1)
         new_id[keep] = np.arange(len(keep))
         mask = new_id[self.track] >= 0
         self.cams, self.obs = self.cams[mask], self.obs[mask]
@@ -642,8 +660,8 @@ class _Problem:
         r2 = np.sum(obs**2, axis=1)
         factor, stretch = self.model_class(*x[:self.n_dist]).scale(r2)
         ideal = obs * factor[:, None]
-        points, rays, ray_norm, normal = _intersect_rays(rotations, centres, self.cams,
-                                                         self.track, ideal, self.n_tracks)
+        points, rays, normal = _intersect_rays(rotations, centres, self.cams, self.track,
+                                               ideal, self.n_tracks)
         local = np.einsum('nji,nj->ni', rotations[self.cams],
                           points[self.track] - centres[self.cams])
         predicted = -local[:, :2] / local[:, 2:3]
@@ -678,8 +696,8 @@ class _Problem:
         if self.n_intrinsic > self.n_dist:
             priors.append(focal_log / self.focal_sigma)
         out = np.concatenate([reprojection, priors])
-        evaluation = _Evaluation(rotations, centres, rotvecs, ideal, points, rays, ray_norm,
-                                 normal, local, radial_dir, factor, stretch, scale)
+        evaluation = _Evaluation(rotations, centres, rotvecs, points, rays, normal, local,
+                                 radial_dir, factor, stretch, scale)
         return out, evaluation
 
 
@@ -690,10 +708,8 @@ class _Evaluation:
     rotations: np.ndarray
     centres: np.ndarray
     rotvecs: np.ndarray
-    ideal: np.ndarray  # corrected observations (normalized)
     points: np.ndarray
     rays: np.ndarray  # unit, model frame
-    ray_norm: np.ndarray  # of (ideal, -1) before normalising
     normal: np.ndarray  # per track, sum of I - d d^T
     local: np.ndarray  # the point in the camera frame
     radial_dir: np.ndarray
@@ -819,7 +835,8 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
         sigma_px = max(float(np.median(norm)) / RAYLEIGH_MEDIAN / np.sqrt(
             max(redundancy, 0.1)), 1e-3)
         keep = np.zeros_like(inlier)
-        keep[inlier] = norm <= max(3.0 * robust_scale_px, GROSS_ERROR_SIGMAS * sigma_px)
+        keep[inlier] = norm <= max(TRIM_FLOOR_SCALES * robust_scale_px,
+                                   GROSS_ERROR_SIGMAS * sigma_px)
         problem.weight = np.where(keep, 1.0 / sigma_px, 0.0)
     priors = result.fun[2 * n_obs:]
     prior_rms = {group: float(np.sqrt(np.mean(priors[problem.prior_group == group]**2)))

@@ -24,7 +24,6 @@ from datetime import datetime
 from pathlib import Path
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from ..core.conventions import CONVENTIONS
 
@@ -129,6 +128,8 @@ def fleet_plot(rows: list[dict], drifts: dict[str, dict]) -> bytes:
     Corner distortion (px, +-1 sigma) per camera against the flight's start time, the
     camera's drift in its label.
     """
+    from matplotlib.figure import Figure  # here: 0.7 s to import, and only a report needs it
+
     fig = Figure(figsize=(7.5, 4.2))
     fig.subplots_adjust(left=0.1, right=0.66, bottom=0.2, top=0.91)
     ax = fig.add_subplot()

@@ -14,7 +14,6 @@ import io
 from pathlib import Path
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from .analysis import ReportData
 
@@ -26,6 +25,8 @@ MARGINS = {'left': 0.12, 'right': 0.89, 'bottom': 0.13, 'top': 0.91}
 
 def _figure(height_in: float = 4.2):
     """Make a figure (Agg, no pyplot state: nothing to close, safe in any thread) and its axes."""
+    from matplotlib.figure import Figure  # here: 0.7 s to import, and only a report needs it
+
     fig = Figure(figsize=(7.5, height_in))
     fig.subplots_adjust(**MARGINS)
     return fig, fig.add_subplot()
