@@ -513,7 +513,7 @@ class _Problem:
         k, j, same, flat = self._blocks
         values = through_point[k] @ point_of[j]
         values[same] += own[k[same]]
-        jac.reshape(-1)[flat] = values.reshape(-1)
+        jac.reshape(-1)[flat] = values.reshape(-1)  # a view: jacobian()'s C-ordered zeros
 
     def _camera_blocks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """
@@ -522,7 +522,7 @@ class _Problem:
         Observation k's two rows depend on the camera of every observation j of its track
         (:func:`_pairs_in_track`), a fixed camera's excepted. Returns k, j, the blocks where
         k == j (the observation's own camera), and each block's 2 x 6 entries as indices into
-        the row-major Jacobian (one flat assignment: a third of the time of a 3-D index).
+        the row-major Jacobian (one flat assignment: a quarter of the time of a 3-D index).
         """
         k, j = _pairs_in_track(self.track, self.n_tracks)
         free = self.camera_column[self.cams[j]] >= 0
