@@ -31,6 +31,8 @@
     refine_adjustment: true
     refine_model: auto
     focal_sigma_rel: 0.0
+    flight_adjustment_max_tracks: 15000
+    focal_uncertainty_rel: 0.02
     compare_models: false
     attitude_check_factor: 3.0
     model_error_rel: 0.01

@@ -56,7 +56,7 @@ def run_strip(case):
     pairs = list(pipe.window)
     linear = estimate_window(pairs, pipe.camera, pipe.params, pairs[-1].stamp_right_ns)
     refined = refine_window(copy.deepcopy(pairs), pipe.camera, pipe.params, linear.estimate,
-                            linear.attitude)
+                            linear.attitude, pipe.params.flight_adjustment_max_tracks)
     for pair in pairs:  # the paper's estimator works on the uncorrected orientation
         orient_pair(pair, 0.0, spec.focal_px, pipe.params.robust_scale_px)
     rows = chain(pairs)

@@ -74,10 +74,10 @@ def replay_window(photos: Path, work: Path) -> dict:
     seen = {}
     refine = analysis.refine_window
 
-    def keep(pairs, camera, params, linear, attitude):  # the replay's own call, recorded
+    def keep(pairs, camera, params, linear, attitude, *rest):  # the replay's call, recorded
         seen.update(pairs=copy.deepcopy(pairs), camera=camera, linear=linear,
                     attitude=attitude)
-        return refine(pairs, camera, params, linear, attitude)
+        return refine(pairs, camera, params, linear, attitude, *rest)
 
     analysis.refine_window = keep
     try:

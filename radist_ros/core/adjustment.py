@@ -40,8 +40,11 @@ unknowns (trust-region reflective, sparse finite-difference Jacobian) did not co
 (docs/benchmarks.md); GTSAM with the points as unknowns was as accurate with the same tie
 points and no faster (docs/benchmarks.md, solvers). Tracks far off at the start are trimmed
 (:data:`START_GROSS_ERROR_PX`); a first robust solve (soft-L1) finds the other gross errors, then
-Levenberg-Marquardt on the trimmed, weighted observations; kappa1's standard deviation
-comes from the Jacobian at the solution, scaled by the reduced chi-square when above one.
+Levenberg-Marquardt on the trimmed, weighted observations, reweighted by the same loss
+(iteratively reweighted least squares, :data:`ROBUST_SIGMAS`); kappa1's standard deviation
+comes from the Jacobian at the solution, scaled by the reduced chi-square when above one. A
+fixed focal's uncertainty is carried into the corner's sigma by the solution's sensitivity to
+it (:meth:`AdjustmentResult.corner_px`).
 """
 
 from dataclasses import dataclass
@@ -83,6 +86,12 @@ MAX_EVALUATIONS = 100  # per unknown (Levenberg-Marquardt's finite differences c
 # (docs/benchmarks.md, eleventh session)
 TRIM_FLOOR_SCALES = 3.0
 TRIM_ROUNDS = 2  # solve, trim gross errors and reweight, twice; then the final solve
+# the first least-squares solve's errors also set weights of a soft-L1 loss at this many sigmas
+# for the final solve (one step of iteratively reweighted least squares): errors between 3
+# sigma and the trim count less. On the 9-keyframe windows of the realistic block the corner
+# error went from 3.9 to 3.1 % (median; worst 12.3 to 10.2 %) at the same time per window
+# (docs/benchmarks.md, twelfth session)
+ROBUST_SIGMAS = 3.0
 # a track with an observation this far off at the start (the chained pairs) is trimmed before
 # the robust solve: on simulated tilted strips and the real ones 90 % of the observations start
 # within 1 px and 1-2 % beyond 20 px, most beyond 100 px (tracks merged through a false
@@ -106,6 +115,7 @@ SCALE_GAUGE_SIGMA = 1e-3
 RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))
 CAMERA_PARAMS = 6  # rotation vector (rad) and centre (model units)
 FD_STEP = float(np.sqrt(np.finfo(float).eps))  # relative forward-difference step (scipy's)
+FOCAL_STEP = 1e-5  # ln(focal), central differences of the residuals (a focal sensitivity)
 # the correction models the adjustment fits (radial, ideal from distorted: they map each
 # observation in closed form), with the number of coefficients each frees
 MODELS = {'kappa1': (Kappa, 1), 'kappa1+kappa2': (Kappa, 2), 'hyperbolic': (Hyperbolic, 2),
@@ -143,10 +153,12 @@ class AdjustmentResult:
     phi_prior_rms: float
     height_prior_rms: float
     converged: bool
-    weight: np.ndarray  # per observation: 1 / sigma_px, 0 where trimmed
+    weight: np.ndarray  # per observation: 1 / sigma_px x the robust factor, 0 trimmed
     # of the coefficients and, when it was adjusted, ln(focal), scaled as kappa1_std is
     covariance: np.ndarray
     focal_px: float  # as adjusted (the given one when fixed)
+    # d coefficients / d ln(focal) of the solution with the focal fixed (empty when adjusted)
+    focal_sensitivity: np.ndarray
     x: np.ndarray  # the solution, laid out as :class:`_Problem` has it (a later solve's start)
     joined_strips: int = 0  # strips adjusted as blocks through side matches (0: none)
 
@@ -155,16 +167,24 @@ class AdjustmentResult:
         """Bayesian information criterion, ``chi2 + k ln N`` (N observation coordinates)."""
         return self.chi2 + len(self.coefficients) * float(np.log(max(2 * self.observations, 2)))
 
-    def corner_px(self, radius_norm: float, focal_px: float) -> tuple[float, float]:
+    def corner_px(self, radius_norm: float, focal_px: float, focal_sigma_rel: float = 0.0
+                  ) -> tuple[float, float]:
         """
         Return the correction at ``radius_norm`` and its sigma (px).
 
         The correction ``r_ideal - r_dist`` (px, + = barrel) at the distorted radius
         ``radius_norm`` and its standard deviation from the coefficients' covariance (the
         coefficients of a two-term model correlate strongly: their corner is far better
-        determined than either).
+        determined than either). With the focal fixed, ``focal_sigma_rel`` (its relative
+        sigma) is *considered*: the coefficients as they would move with the focal
+        (:attr:`focal_sensitivity`) and the pixels per normalized unit, in the sigma, not in
+        the value (a consider covariance; one strip hardly determines its focal).
         """
         model, n = MODELS[self.model][0], len(self.coefficients)
+        covariance = self.covariance
+        if focal_sigma_rel > 0 and len(self.focal_sensitivity):
+            moves = np.append(self.focal_sensitivity, 1.0)
+            covariance = np.pad(covariance, (0, 1)) + focal_sigma_rel**2 * np.outer(moves, moves)
         radius_px = radius_norm * focal_px  # the corner in pixels, whatever the focal
 
         def corner(values):
@@ -172,11 +192,11 @@ class AdjustmentResult:
             factor, _ = model(*values[:n]).scale(np.array((radius_px / focal)**2))
             return float((factor - 1.0) * radius_px)
 
-        values = np.concatenate([self.coefficients, np.zeros(len(self.covariance) - n)])
+        values = np.concatenate([self.coefficients, np.zeros(len(covariance) - n)])
         value = corner(values)
         gradient = np.array([(corner(values + step) - value) / step[i]
                              for i, step in enumerate(np.eye(len(values)) * 1e-7)])
-        return value, float(np.sqrt(max(gradient @ self.covariance @ gradient, 0.0)))
+        return value, float(np.sqrt(max(gradient @ covariance @ gradient, 0.0)))
 
 
 def coefficients_for_focal(coefficients: tuple[float, ...], focal_px: float,
@@ -482,6 +502,17 @@ class _Problem:
         self._prior_jacobian(x, ev, jac)
         return jac
 
+    def focal_sensitivity(self, x: np.ndarray, jac: np.ndarray) -> np.ndarray:
+        """
+        Return how the solution ``x`` moves per unit of ln(focal), the focal held fixed.
+
+        The least-squares solution of the linearized problem moves by ``-J^+ dr/d ln f``
+        (``jac`` at ``x``); ``dr/d ln f`` by central differences.
+        """
+        column = (self._evaluate(x, FOCAL_STEP)[0] - self._evaluate(x, -FOCAL_STEP)[0]) \
+            / (2.0 * FOCAL_STEP)
+        return -np.linalg.lstsq(jac, column, rcond=None)[0]
+
     def _reprojection_jacobian(self, ev: '_Evaluation', jac: np.ndarray) -> None:
         """Fill the reprojection rows' camera columns (see :meth:`jacobian`)."""
         cams, eye = self.cams, np.eye(3)
@@ -652,10 +683,16 @@ class _Problem:
         self._last = (x.copy(), self.weight, out, evaluation)
         return out
 
-    def _evaluate(self, x: np.ndarray) -> tuple[np.ndarray, '_Evaluation']:
-        """Return the residuals (reprojection, px x weight; then the priors) and intermediates."""
+    def _evaluate(self, x: np.ndarray, fixed_focal_log: float = 0.0
+                  ) -> tuple[np.ndarray, '_Evaluation']:
+        """
+        Return the residuals (reprojection, px x weight; then the priors) and intermediates.
+
+        ``fixed_focal_log`` moves a fixed focal (ln of its ratio to ``focal_px``) for
+        :meth:`focal_sensitivity`.
+        """
         rotations, centres, rotvecs = self.poses(x)
-        focal_log = x[self.n_dist] if self.n_intrinsic > self.n_dist else 0.0
+        focal_log = x[self.n_dist] if self.n_intrinsic > self.n_dist else fixed_focal_log
         obs = self.obs * np.exp(-focal_log)  # normalized by the adjusted focal
         r2 = np.sum(obs**2, axis=1)
         factor, stretch = self.model_class(*x[:self.n_dist]).scale(r2)
@@ -742,6 +779,23 @@ def _right_jacobians(rotvecs: np.ndarray) -> np.ndarray:
     return np.eye(3) - first[:, None, None] * hat + second[:, None, None] * hat @ hat
 
 
+def _error_norm_px(residuals: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Return each observation's reprojection error (px, unweighted; 0 where trimmed)."""
+    errors = residuals[:2 * len(weight)].reshape(-1, 2)
+    return np.hypot(errors[:, 0], errors[:, 1]) / np.where(weight > 0, weight, 1.0)
+
+
+def _soft_l1_factor(norm_px: np.ndarray, scale_px: float) -> np.ndarray:
+    """
+    Return the soft-L1 loss's weight factor for errors ``norm_px`` at ``scale_px``.
+
+    Reweighting the residuals by ``(1 + (e / s)^2)^(-1/4)`` (the square root of the loss's
+    derivative ``rho'(z) = 1 / sqrt(1 + z)``) makes plain least squares take the robust
+    loss's steps: iteratively reweighted least squares.
+    """
+    return (1.0 + (norm_px / scale_px)**2)**-0.25
+
+
 def _pairs_in_track(track: np.ndarray, n_tracks: int) -> tuple[np.ndarray, np.ndarray]:
     """
     Return every ordered pair of observations of one track (``track`` sorted).
@@ -772,13 +826,14 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
 
     A first solve (px, soft-L1 at ``robust_scale_px``) gives the observation sigma (robust)
     and trims gross errors (beyond ``max(3 robust_scale_px, 5 sigma)``); the next solves
-    weight the observations by it, trimming again once. The priors keep their stated
+    weight the observations by it, trimming again once and weighting the final solve by a
+    soft-L1 loss at :data:`ROBUST_SIGMAS` sigmas too. The priors keep their stated
     sigmas; their RMS residuals are reported, and a prior the residuals contradict is the
     caller's to judge (:func:`radist_ros.core.window.refine_window`).
 
     ``model`` is the correction fitted (:data:`MODELS`), started from ``kappa1_initial`` as
     its first coefficient (the kappa models; the others' first terms are kappa1 or -kappa1 to
-    first order). ``weight`` (1 / sigma_px per observation, 0 = trimmed, as
+    first order). ``weight`` (per observation 1 / sigma_px x its robust factor, 0 = trimmed, as
     :attr:`AdjustmentResult.weight` returns them) skips the robust solve and the trimming:
     the final solve alone, on those observations, so that models compare on the same data.
     ``focal_sigma_rel`` > 0 adjusts the focal too, with a prior of that relative sigma about
@@ -818,14 +873,13 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
                                    tr_solver='exact',
                                    loss='soft_l1', f_scale=robust_scale_px, x_scale='jac',
                                    ftol=FTOL, max_nfev=ROBUST_EVALUATIONS)
-        else:  # trimmed and weighted: plain least squares, Levenberg-Marquardt (MINPACK)
+        else:  # trimmed and weighted: Levenberg-Marquardt (MINPACK)
             result = least_squares(problem.residuals, x, jac=problem.jacobian, method='lm',
                                    x_scale='jac',
                                    ftol=FTOL, max_nfev=MAX_EVALUATIONS * len(x))
         x = result.x
         inlier = problem.weight > 0
-        errors = result.fun[:2 * n_obs].reshape(-1, 2)[inlier] / problem.weight[inlier, None]
-        norm = np.hypot(errors[:, 0], errors[:, 1])
+        norm = _error_norm_px(result.fun, problem.weight)[inlier]
         if round_ == TRIM_ROUNDS:
             break
         # the norm of a 2-D Gaussian error is Rayleigh: its median is 1.1774 sigma; the
@@ -837,7 +891,10 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
         keep = np.zeros_like(inlier)
         keep[inlier] = norm <= max(TRIM_FLOOR_SCALES * robust_scale_px,
                                    GROSS_ERROR_SIGMAS * sigma_px)
-        problem.weight = np.where(keep, 1.0 / sigma_px, 0.0)
+        factor = np.ones(n_obs)  # after the least-squares solve, the robust loss as weights
+        if round_ > 0:
+            factor[inlier] = _soft_l1_factor(norm, ROBUST_SIGMAS * sigma_px)
+        problem.weight = np.where(keep, factor / sigma_px, 0.0)
     priors = result.fun[2 * n_obs:]
     prior_rms = {group: float(np.sqrt(np.mean(priors[problem.prior_group == group]**2)))
                  if np.any(problem.prior_group == group) else 0.0
@@ -849,6 +906,8 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
     n = problem.n_intrinsic
     covariance = np.linalg.pinv(result.jac.T @ result.jac)[:n, :n] * max(1.0, chi2_red)
     variance = float(covariance[0, 0])
+    sensitivity = problem.focal_sensitivity(x, result.jac)[:n] if n == problem.n_dist \
+        else np.zeros(0)
     return AdjustmentResult(
         kappa1=float(x[0]), kappa1_std=float(np.sqrt(max(variance, 0.0))), model=model,
         coefficients=tuple(float(v) for v in x[:problem.n_dist]),
@@ -858,7 +917,8 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
         phi_prior_rms=prior_rms['phi'], height_prior_rms=prior_rms['height'],
         converged=bool(result.success), covariance=covariance,
         focal_px=float(focal_px * np.exp(x[problem.n_dist]) if n > problem.n_dist
-                       else focal_px), x=x.copy(), joined_strips=problem.joined_strips)
+                       else focal_px), focal_sensitivity=sensitivity, x=x.copy(),
+        joined_strips=problem.joined_strips)
 
 
 @dataclass(frozen=True)

@@ -108,6 +108,18 @@ SPECS: dict[str, ParamSpec] = {
     'focal_sigma_rel': ParamSpec(0.0, 'The adjustment also adjusts the focal length, with a '
                                  'prior of this relative sigma about CameraInfo\'s (0 = fixed '
                                  'at it).', 0.0, 1.0),
+    'flight_adjustment_max_tracks': ParamSpec(15000, 'Tie points the adjustment of a whole '
+                                              'flight after a replay keeps at most (the live '
+                                              'window keeps 1500 for its time budget). 1500 '
+                                              'replays a 301-frame video-rate flight about 3 '
+                                              'times faster; on real strips its corner is less '
+                                              'sure than its sigma says.', 30, 100000),
+    'focal_uncertainty_rel': ParamSpec(0.02, 'Relative sigma of CameraInfo\'s focal length, '
+                                       'carried into the sigma of the adjusted corner while '
+                                       'the focal stays fixed (considered, not adjusted: one '
+                                       'strip hardly determines it). 0.02 suits a focal from '
+                                       'EXIF and a sensor table, about 0.002 a lab '
+                                       'calibration.', 0.0, 1.0),
     'compare_models': ParamSpec(False, 'After a replay, adjust the longest strip (up to 9 '
                                 'keyframes) with every correction model (kappa1, kappa1+kappa2, '
                                 'hyperbolic, division) and choose one by BIC; seconds per bag.'),

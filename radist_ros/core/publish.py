@@ -87,24 +87,25 @@ def choose_published(trends: Estimate, refined, params: Params) -> Published:
     """
     Publish the adjustment ``refined`` when it is trusted and more precise than ``trends``.
 
-    More precise: its corner sigma is below the trends' from their data
-    (:func:`trends_data_std_px`). ``refined`` is a
+    More precise: its corner sigma from its data (without the fixed focal's part) is below
+    the trends' from theirs (:func:`trends_data_std_px`). ``refined`` is a
     :class:`~radist_ros.core.window.RefinedEstimate` or None (not run, or too few tie
     points); the reason says which rule decided.
     """
     trend_std = abs(trends.corner_distortion_std_px)
     data_std = trends_data_std_px(trends, params)
-    if refined is not None and refined.trusted and \
-            refined.corner_distortion_std_px < data_std:
+    refined_std = np.sqrt(max(refined.corner_distortion_std_px**2
+                              - refined.corner_focal_std_px**2, 0.0)) if refined else 0.0
+    if refined is not None and refined.trusted and refined_std < data_std:
         return Published(
             'adjustment', f'the adjustment is trusted and more precise at the corner '
-            f'({refined.corner_distortion_std_px:.2f} px against the trends\' '
-            f'{data_std:.2f} px from their data)', refined.method, refined.model,
+            f'({refined_std:.2f} px against the trends\' {data_std:.2f} px, both from their '
+            f'data)', refined.method, refined.model,
             tuple(float(c) for c in refined.coefficients), refined.corner_distortion_px,
             refined.corner_distortion_std_px, refined_detected(refined, params))
     why = 'no adjustment' if refined is None else \
         'the adjustment is not trusted' if not refined.trusted else \
-        (f'the trends are more precise at the corner ({data_std:.2f} px from their data '
-         f'against the adjustment\'s {refined.corner_distortion_std_px:.2f} px)')
+        (f'the trends are more precise at the corner ({data_std:.2f} px against the '
+         f'adjustment\'s {refined_std:.2f} px, both from their data)')
     return Published('trends', why, trends.method, 'kappa1', (float(trends.kappa1),),
                      trends.corner_distortion_px, trend_std, bool(trends.detected))

@@ -11,7 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .adjustment import ModelFit, adjust_window, coefficients_for_focal, compare_models
+from .adjustment import (
+    MAX_TRACKS,
+    ModelFit,
+    adjust_window,
+    coefficients_for_focal,
+    compare_models,
+)
 from .conventions import (
     corner_distortion_px,
     corner_radius_norm,
@@ -138,7 +144,9 @@ class RefinedEstimate:
     and the corner does not rest on a prior its residuals contradict (:func:`refine_window`);
     ``reason`` says why or why not. ``agrees``: within :data:`AGREEMENT_SIGMAS` combined
     sigmas of the linear estimate at the corner. Corner values in px, ``r_ideal - r_dist`` at
-    the image corner (+ = barrel), kappa1 in the paper's convention.
+    the image corner (+ = barrel), kappa1 in the paper's convention. The corner's sigma holds
+    the fixed focal's uncertainty (``focal_uncertainty_rel``, its part
+    ``corner_focal_std_px``); ``kappa1_std`` does not.
     """
 
     kappa1: float
@@ -147,6 +155,7 @@ class RefinedEstimate:
     coefficients: tuple[float, ...]
     corner_distortion_px: float
     corner_distortion_std_px: float
+    corner_focal_std_px: float  # the fixed focal's part of it (focal_uncertainty_rel)
     method: str
     tracks: int
     observations: int
@@ -213,7 +222,8 @@ def compare_window(pairs: list[PairData], camera: Camera, params: Params, linear
 
 
 def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear: Estimate,
-                  attitude: AttitudeDecision) -> RefinedEstimate | None:
+                  attitude: AttitudeDecision, max_tracks: int = MAX_TRACKS
+                  ) -> RefinedEstimate | None:
     """
     Adjust ``pairs`` from the ``linear`` estimate with the same phi reference it used.
 
@@ -238,6 +248,11 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
     -17.7. Adjusted as one block through their side matches, the images hold it: 0.1 px).
     Strips joined into blocks are named in ``reason`` with the focal the block gave.
 
+    ``max_tracks`` caps the tie points (a block keeps up to
+    :data:`~radist_ros.core.adjustment.MAX_BLOCK_TRACKS`): the live window keeps
+    :data:`~radist_ros.core.adjustment.MAX_TRACKS` for its time budget, a replay's flight
+    adjustment up to ``flight_adjustment_max_tracks``.
+
     Every solve after the first takes the first one's observations and sigmas (its
     ``weight``) and starts from the chained pairs: the re-solves then differ from the first in
     their priors alone, and skip the robust solve (its dense SVD per step was about half the
@@ -253,8 +268,8 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
 
     def adjust(sigmas, name=model, weight=None, start=None):
         return adjust_window(pairs, f, linear.kappa1, sigmas[0], attitude.used, sigmas[1],
-                             p.robust_scale_px, model=name, weight=weight,
-                             focal_sigma_rel=p.focal_sigma_rel, start=start)
+                             p.robust_scale_px, model=name, max_tracks=max_tracks,
+                             weight=weight, focal_sigma_rel=p.focal_sigma_rel, start=start)
 
     result = adjust(sigmas)
     if result is None:
@@ -272,7 +287,8 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
         widened = [name for name, r in zip(('phi reference', 'level flight'), rms)
                    if r > PRIOR_RMS_LIMIT or name in widened]
         result = adjust(sigmas, result.model, observed)
-    corner, std = result.corner_px(radius, f)
+    corner, data_std = result.corner_px(radius, f)
+    std = result.corner_px(radius, f, p.focal_uncertainty_rel)[1]
     holds = max(result.phi_prior_rms, result.height_prior_rms) <= PRIOR_RMS_LIMIT
     reason = 'did not converge' if not result.converged else \
         'priors hold' if not widened else \
@@ -287,7 +303,7 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
     if result.converged:  # the critical configuration: does the corner rest on the phi prior?
         loose = adjust((sigmas[0] * PHI_TEST_FACTOR, sigmas[1]), result.model, observed)
         moved = abs(loose.corner_px(radius, f)[0] - corner)
-        rests = not loose.converged or moved > std
+        rests = not loose.converged or moved > data_std
         reason += (f'; with the phi prior {PHI_TEST_FACTOR:g} x wider the corner moves '
                    f'{moved:.1f} px: ' + ('it rests on the prior' if rests
                                           else 'the images hold it'))
@@ -301,6 +317,7 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
         kappa1=coefficients[0], kappa1_std=kappa1_std, model=result.model,
         coefficients=coefficients, corner_distortion_px=corner,
         corner_distortion_std_px=std,
+        corner_focal_std_px=float(np.sqrt(max(std**2 - data_std**2, 0.0))),
         method=f'refined/{result.model}/' + ('attitude_reference' if attitude.used
                                              else 'straight_flight'),
         tracks=result.tracks, observations=result.observations, rms_px=result.rms_px,

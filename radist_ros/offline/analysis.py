@@ -263,7 +263,8 @@ class FlightAnalysis:
         estimate, refined = flight.estimate, None
         if self.params.refine_adjustment:
             refined = refine_window(adjustment_pairs(pairs_now), camera, self.params,
-                                    estimate, flight.attitude)
+                                    estimate, flight.attitude,
+                                    self.params.flight_adjustment_max_tracks)
         if self.params.compare_models:
             started = time.perf_counter()
             self.model_fits, self.model_chosen = compare_window(pairs_now, camera, self.params,

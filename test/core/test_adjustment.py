@@ -5,6 +5,8 @@ Exact geometry (vertical and tilted), noisy points with and without the priors t
 critical configuration, and the track selection and which strips of a long flight are adjusted.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from conftest import TOL
@@ -36,14 +38,15 @@ KAPPA1 = 0.03  # about 15 px at the corner of a 1280x960 image at f = 1000 px
 
 
 def strip_pairs(pitch_rad=0.0, noise_px=0.0, cameras=6, base=0.35, seed=0, lens=None,
-                pitch_wander_rad=0.0):
+                pitch_wander_rad=0.0, assumed_focal_px=FOCAL_PX):
     """
     Orient the pairs of a straight, level strip seen through a kappa1 lens.
 
     Oriented pairs of a straight, level strip at height 1 over gently rough ground, seen
     through a kappa1 lens (paper convention), or ``lens`` (a
     :mod:`~radist_ros.core.lens_models` model); every camera pitched by ``pitch_rad``, plus a
-    random pitch of ``pitch_wander_rad`` (1 sigma) of its own (a fixed wing's attitude).
+    random pitch of ``pitch_wander_rad`` (1 sigma) of its own (a fixed wing's attitude). The
+    keypoints are normalized with ``assumed_focal_px`` (the truth is :data:`FOCAL_PX`).
     """
     rng = np.random.default_rng(seed)
     n = 6000
@@ -58,14 +61,14 @@ def strip_pairs(pitch_rad=0.0, noise_px=0.0, cameras=6, base=0.35, seed=0, lens=
         seen = (np.abs(ideal[:, 0]) < 0.58) & (np.abs(ideal[:, 1]) < 0.44)
         distorted = lens.distort(ideal[seen]) if lens else distort_points(ideal[seen], KAPPA1)
         distorted += rng.normal(0.0, noise_px / FOCAL_PX, distorted.shape)
-        frames.append(dict(zip(np.flatnonzero(seen), distorted)))
+        frames.append(dict(zip(np.flatnonzero(seen), distorted * FOCAL_PX / assumed_focal_px)))
     pairs = []
     for k in range(cameras - 1):
         ids = np.array(sorted(set(frames[k]) & set(frames[k + 1])))
         pair = PairData(1, k, k + 1, np.array([frames[k][i] for i in ids]),
                         np.array([frames[k + 1][i] for i in ids]), ids, ids, None,
                         index_in_strip=k + 1)
-        orient_pair(pair, 0.0, FOCAL_PX, 1.0)
+        orient_pair(pair, 0.0, assumed_focal_px, 1.0)
         if pairs:
             pair.scale = pairs[-1].scale * scale_transfer(pairs[-1], pair)
         pairs.append(pair)
@@ -227,6 +230,37 @@ def test_an_exact_strip_gives_kappa1_vertical_or_tilted(pitch_deg):
     assert result.kappa1 == pytest.approx(KAPPA1, rel=TOL['adjustment_exact_rel'])
     assert result.rms_px < 0.01
     assert result.phi_prior_rms < 1.0 and result.height_prior_rms < 1.0
+
+
+def test_a_fixed_focal_that_is_wrong_moves_the_corner_within_its_considered_sigma():
+    """
+    A fixed wing's strip, exact points normalized with a focal 2 % long.
+
+    Pitched 12 deg, and 3 deg of its own per photo.
+
+    One strip hardly determines its focal, so the adjustment keeps it fixed and considers its
+    sigma: the corner is off by far more than the data's sigma, within the considered one;
+    and the focal sensitivity predicts the corner at the true focal. (With one pitch for
+    every photo a wrong focal costs nothing: the scene stretches in depth instead.)
+    """
+    corner_px = KAPPA1 * CORNER_NORM**3 * FOCAL_PX  # r_ideal - r_dist, the truth
+
+    def corner(focal, sigma_rel=0.0, moved=0.0):
+        pairs = strip_pairs(np.radians(12.0), pitch_wander_rad=np.radians(3.0),
+                            assumed_focal_px=focal)
+        result = adjust_window(pairs, focal, 0.0, np.radians(5.0), False, 0.01)
+        if moved:  # the linearized solution at focal * exp(moved), in its own normalization
+            coefficients = np.add(result.coefficients, moved * result.focal_sensitivity)
+            result = replace(result, coefficients=tuple(coefficients),
+                             focal_px=focal * np.exp(moved))
+        return result.corner_px(CORNER_NORM * FOCAL_PX / focal, focal, sigma_rel)
+
+    wrong, data_std = corner(1.02 * FOCAL_PX)
+    error = abs(wrong - corner_px)
+    assert error > 5 * data_std
+    assert error < TOL['sigma_cover'] * corner(1.02 * FOCAL_PX, 0.02)[1]
+    predicted = corner(1.02 * FOCAL_PX, moved=np.log(1.0 / 1.02))[0]
+    assert abs(predicted - corner_px) < 0.1 * error
 
 
 @pytest.mark.parametrize('seed', [1, 2, 3])
@@ -434,12 +468,13 @@ def test_a_contradicted_straight_flight_prior_is_widened_to_what_the_images_show
     truth = KAPPA1 * CORNER_NORM**3 * FOCAL_PX
     assert refined.trusted and refined.reason.startswith('phi reference widened')
     assert refined.phi_sigma_deg > 1.0
-    assert abs(refined.corner_distortion_px - truth) < TOL['sigma_cover'] * \
-        refined.corner_distortion_std_px
+    # the focal is exact here: the sigma from the data alone, without the focal's part
+    data_std = np.sqrt(refined.corner_distortion_std_px**2 - refined.corner_focal_std_px**2)
+    assert abs(refined.corner_distortion_px - truth) < TOL['sigma_cover'] * data_std
     stated = adjust_window(pairs, FOCAL_PX, KAPPA1, np.radians(0.2), False, 0.01)
     assert stated.phi_prior_rms > 3.0
     assert abs(stated.corner_px(CORNER_NORM, FOCAL_PX)[0] - truth) > \
-        TOL['sigma_cover'] * refined.corner_distortion_std_px
+        TOL['sigma_cover'] * data_std
 
 
 @pytest.mark.slow

@@ -19,7 +19,7 @@ TRENDS = Estimate(
     detected=False, prior_kappa1=0.0, kappa1_total=0.01)
 REFINED = RefinedEstimate(
     kappa1=0.05, kappa1_std=0.002, model='kappa1+kappa2', coefficients=(0.05, -0.01),
-    corner_distortion_px=19.8, corner_distortion_std_px=0.6,
+    corner_distortion_px=19.8, corner_distortion_std_px=0.6, corner_focal_std_px=0.0,
     method='refined/kappa1+kappa2/straight_flight', tracks=900, observations=2000, rms_px=0.8,
     phi_prior_rms=1.0, height_prior_rms=1.0, phi_sigma_deg=5.5, height_sigma_rel=0.01,
     focal_px=1150.0, trusted=True, reason='priors hold', agrees=True, seconds=3.0)
@@ -38,8 +38,8 @@ def test_otherwise_the_trends_are_published_and_the_reason_says_why():
     for refined, why in ((None, 'no adjustment'),
                          (replace(REFINED, trusted=False), 'the adjustment is not trusted'),
                          (replace(REFINED, corner_distortion_std_px=12.0),
-                          'the trends are more precise at the corner (11.90 px from their '
-                          "data against the adjustment's 12.00 px)")):
+                          'the trends are more precise at the corner (11.90 px against the '
+                          "adjustment's 12.00 px, both from their data)")):
         published = choose_published(TRENDS, refined, params)
         assert (published.source, published.reason) == ('trends', why)
         assert published.coefficients == (0.01,) and published.correction() == Kappa(0.01)
@@ -69,3 +69,15 @@ def test_the_trends_type_b_terms_do_not_count_as_imprecision():
     assert trends_data_std_px(trends, params) < 0.01
     published = choose_published(trends, replace(REFINED, corner_distortion_std_px=0.2), params)
     assert published.source == 'trends' and published.corner_distortion_std_px == stated
+
+
+def test_the_fixed_focals_part_of_the_adjusted_sigma_does_not_count_as_imprecision():
+    """Both are compared on their data: the focal's part is published, not compared."""
+    refined = replace(REFINED, corner_distortion_std_px=float(np.hypot(0.6, 12.0)),
+                      corner_focal_std_px=12.0)
+    published = choose_published(TRENDS, refined, make_params())
+    assert published.source == 'adjustment'
+    assert published.corner_distortion_std_px == refined.corner_distortion_std_px
+    assert '(0.60 px against' in published.reason
+    assert choose_published(TRENDS, replace(refined, corner_focal_std_px=0.0),
+                            make_params()).source == 'trends'
