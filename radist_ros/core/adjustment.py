@@ -502,16 +502,10 @@ class _Problem:
         self._prior_jacobian(x, ev, jac)
         return jac
 
-    def focal_sensitivity(self, x: np.ndarray, jac: np.ndarray) -> np.ndarray:
-        """
-        Return how the solution ``x`` moves per unit of ln(focal), the focal held fixed.
-
-        The least-squares solution of the linearized problem moves by ``-J^+ dr/d ln f``
-        (``jac`` at ``x``); ``dr/d ln f`` by central differences.
-        """
-        column = (self._evaluate(x, FOCAL_STEP)[0] - self._evaluate(x, -FOCAL_STEP)[0]) \
+    def focal_column(self, x: np.ndarray) -> np.ndarray:
+        """Return the residuals' derivative by ln(focal) at ``x``, the focal fixed (central)."""
+        return (self._evaluate(x, FOCAL_STEP)[0] - self._evaluate(x, -FOCAL_STEP)[0]) \
             / (2.0 * FOCAL_STEP)
-        return -np.linalg.lstsq(jac, column, rcond=None)[0]
 
     def _reprojection_jacobian(self, ev: '_Evaluation', jac: np.ndarray) -> None:
         """Fill the reprojection rows' camera columns (see :meth:`jacobian`)."""
@@ -689,7 +683,7 @@ class _Problem:
         Return the residuals (reprojection, px x weight; then the priors) and intermediates.
 
         ``fixed_focal_log`` moves a fixed focal (ln of its ratio to ``focal_px``) for
-        :meth:`focal_sensitivity`.
+        :meth:`focal_column`.
         """
         rotations, centres, rotvecs = self.poses(x)
         focal_log = x[self.n_dist] if self.n_intrinsic > self.n_dist else fixed_focal_log
@@ -904,10 +898,12 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
               1)
     chi2_red = 2.0 * result.cost / dof
     n = problem.n_intrinsic
-    covariance = np.linalg.pinv(result.jac.T @ result.jac)[:n, :n] * max(1.0, chi2_red)
+    normal_inverse = np.linalg.pinv(result.jac.T @ result.jac)
+    covariance = normal_inverse[:n, :n] * max(1.0, chi2_red)
     variance = float(covariance[0, 0])
-    sensitivity = problem.focal_sensitivity(x, result.jac)[:n] if n == problem.n_dist \
-        else np.zeros(0)
+    # with the focal fixed, the linearized solution moves by -(J^T J)^+ J^T dr/d ln f
+    sensitivity = -(normal_inverse @ (result.jac.T @ problem.focal_column(x)))[:n] \
+        if n == problem.n_dist else np.zeros(0)
     return AdjustmentResult(
         kappa1=float(x[0]), kappa1_std=float(np.sqrt(max(variance, 0.0))), model=model,
         coefficients=tuple(float(v) for v in x[:problem.n_dist]),
