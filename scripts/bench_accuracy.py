@@ -34,6 +34,7 @@ from radist_ros.core.params import make_params  # noqa: E402
 from radist_ros.core.pipeline import Pipeline  # noqa: E402
 from radist_ros.core.records import Camera  # noqa: E402
 from radist_ros.core.refinement import orient_pair  # noqa: E402
+from radist_ros.core.threads import use_one_thread  # noqa: E402
 from radist_ros.core.window import estimate_window, refine_window  # noqa: E402
 from radist_ros.offline.simulate import Flight, FlightSpec  # noqa: E402
 
@@ -45,8 +46,7 @@ ERRORS = (0.05, 3.0)
 
 
 def run_strip(case):
-    import cv2
-    cv2.setNumThreads(1)
+    use_one_thread()  # as a parallel replay's workers
     seed, corner, heading, noise, error = case
     spec = FlightSpec(corner_px=corner, heading_deg=heading, attitude_noise_deg=noise,
                       attitude_error_deg=error, seed=seed)

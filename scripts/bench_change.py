@@ -32,6 +32,7 @@ from radist_ros.core.conventions import corner_distortion_px  # noqa: E402
 from radist_ros.core.params import make_params  # noqa: E402
 from radist_ros.core.pipeline import Pipeline  # noqa: E402
 from radist_ros.core.records import Camera, Estimate, LensChangeRecord  # noqa: E402
+from radist_ros.core.threads import use_one_thread  # noqa: E402
 from radist_ros.offline.simulate import Flight, FlightSpec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -41,8 +42,7 @@ FRAMES, CHANGE_AT = 64, 24
 
 
 def run_flight(case):
-    import cv2
-    cv2.setNumThreads(1)
+    use_one_thread()  # as a parallel replay's workers
     seed, step = case
     change = dict(change_at_frame=CHANGE_AT, corner_px_after=BASE_PX + step) if step else {}
     spec = FlightSpec(frames=FRAMES, corner_px=BASE_PX, seed=seed, **change)

@@ -37,6 +37,7 @@ from radist_ros.core.params import make_params  # noqa: E402
 from radist_ros.core.pipeline import Pipeline  # noqa: E402
 from radist_ros.core.publish import choose_published  # noqa: E402
 from radist_ros.core.records import Camera  # noqa: E402
+from radist_ros.core.threads import use_one_thread  # noqa: E402
 from radist_ros.offline.analysis import FlightAnalysis  # noqa: E402
 from radist_ros.offline.simulate import Flight, FlightSpec  # noqa: E402
 
@@ -59,8 +60,7 @@ def realistic_spec(seed: int, corner_px: float) -> FlightSpec:
 
 
 def run_strip(case):
-    import cv2
-    cv2.setNumThreads(1)
+    use_one_thread()  # as a parallel replay's workers
     seed, corner = case
     spec = realistic_spec(seed, corner)
     flight = Flight(spec)

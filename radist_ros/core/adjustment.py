@@ -34,14 +34,16 @@ at other image radii from other strips, which a single strip cannot.
 Solved with scipy's ``least_squares`` on the poses and kappa1 alone (variable projection):
 each evaluation places every tie point where its rays meet best (a closed form), so the
 unknowns are six per keyframe, not three more per point; its Jacobian is in closed form
-through the intersection (:meth:`_Problem.jacobian`). The full problem with the points as
+through the intersection (:meth:`_Problem.linearize`). The full problem with the points as
 unknowns (trust-region reflective, sparse finite-difference Jacobian) did not converge in
 3000 evaluations on a six-keyframe strip; this one converges in seconds
 (docs/benchmarks.md); GTSAM with the points as unknowns was as accurate with the same tie
 points and no faster (docs/benchmarks.md, solvers). Tracks far off at the start are trimmed
 (:data:`START_GROSS_ERROR_PX`); a first robust solve (soft-L1) finds the other gross errors, then
 Levenberg-Marquardt on the trimmed, weighted observations, reweighted by the same loss
-(iteratively reweighted least squares, :data:`ROBUST_SIGMAS`); kappa1's standard deviation
+(iteratively reweighted least squares, :data:`ROBUST_SIGMAS`), each Levenberg-Marquardt
+solve on the problem's normal form (:class:`_NormalForm`: the same steps from ``J^T J``,
+not a QR of the tall Jacobian); kappa1's standard deviation
 comes from the Jacobian at the solution, scaled by the reduced chi-square when above one. A
 fixed focal's uncertainty is carried into the corner's sigma by the solution's sensitivity to
 it (:meth:`AdjustmentResult.corner_px`).
@@ -78,9 +80,9 @@ MAX_TRACKS = 1500
 # a relative cost change of 1e-5 moves kappa1 by less than 1e-3 of itself (simulated strip)
 FTOL = 1e-5
 # the robust first solve only has to get near enough to tell the gross errors: a limit on
-# its evaluations (each a finite-difference Jacobian of the poses) keeps it to seconds
+# its evaluations (a step takes an SVD of the whole Jacobian) keeps it to seconds
 ROBUST_EVALUATIONS = 30
-MAX_EVALUATIONS = 100  # per unknown (Levenberg-Marquardt's finite differences count too)
+MAX_EVALUATIONS = 100  # per unknown
 # no observation within this many robust scales (px) is trimmed, whatever sigma says; on
 # Brighton's block it lets in a few errors of 5-12 sigma that move the corner by pixels
 # (docs/benchmarks.md, eleventh session)
@@ -476,8 +478,12 @@ class _Problem:
             self.C0[cameras] = scale * self.C0[cameras] @ rot.T + shift
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
+        """Differentiate :meth:`residuals` at ``x`` (see :meth:`linearize`)."""
+        return self.linearize(x)[0]
+
+    def linearize(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """
-        Differentiate :meth:`residuals`: in closed form, forward differences for the intrinsics.
+        Return the Jacobian of :meth:`residuals` at ``x`` and the residuals themselves.
 
         The camera columns in closed form, through the tie points' intersection (each point
         moves with every ray of its track, ``dX = N^-1 sum (dA_i (C_i - X) + A_i dC_i)``) and
@@ -500,7 +506,7 @@ class _Problem:
             jac[:, col] = (self._evaluate(moved)[0] - f0) / step
         self._reprojection_jacobian(ev, jac)
         self._prior_jacobian(x, ev, jac)
-        return jac
+        return jac, f0
 
     def focal_column(self, x: np.ndarray) -> np.ndarray:
         """Return the residuals' derivative by ln(focal) at ``x``, the focal fixed (central)."""
@@ -732,9 +738,45 @@ class _Problem:
         return out, evaluation
 
 
+class _NormalForm:
+    """
+    A problem's least squares in ``n + 1`` rows: the same cost, gradient and ``J^T J``.
+
+    MINPACK's Levenberg-Marquardt factors the Jacobian (QR, unblocked) at every iteration:
+    for a 40-keyframe flight with all its tie points a matrix of 60000 x 229, 30 of the 40 s
+    its adjustment took (docs/benchmarks.md, thirteenth session). Its steps depend on the
+    Jacobian and the residuals only through ``J^T J``, ``g = J^T f``, ``|f|`` and ``J``'s
+    column norms. This problem's residuals are ``(|f|, 0, ..., 0)`` and its Jacobian
+    ``[g^T / |f|; B]`` with ``B^T B = J^T J - g g^T / |f|^2`` (positive semi-definite:
+    ``g^T (J^T J)^+ g`` is the squared norm of ``f``'s projection on ``J``'s columns): the four
+    are the same, and so is the linear model ``|f + J d|^2`` of every step ``d``. The same
+    iterations on a small matrix (``J^T J`` is one BLAS product). Not for a robust loss,
+    which scipy applies to each residual: the robust first solve keeps the full problem (a
+    Gauss-Newton on the loss's square roots, the same cost compressed, found another minimum
+    on Brighton Beach's block).
+    """
+
+    def __init__(self, problem: _Problem):
+        self.problem = problem
+
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        out = np.zeros(len(x) + 1)
+        out[0] = np.linalg.norm(self.problem.residuals(x))
+        return out
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        jac, f = self.problem.linearize(x)
+        norm = max(float(np.linalg.norm(f)), np.finfo(float).tiny)
+        gradient = jac.T @ f
+        rest = jac.T @ jac - np.outer(gradient, gradient) / norm**2
+        eigenvalues, eigenvectors = np.linalg.eigh(rest)
+        return np.vstack([gradient / norm,
+                          np.sqrt(np.clip(eigenvalues, 0.0, None))[:, None] * eigenvectors.T])
+
+
 @dataclass(frozen=True)
 class _Evaluation:
-    """What :meth:`_Problem.jacobian` needs of an evaluation (per camera, track, observation)."""
+    """What :meth:`_Problem.linearize` needs of an evaluation (per camera, track, point)."""
 
     rotations: np.ndarray
     centres: np.ndarray
@@ -867,13 +909,15 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
                                    tr_solver='exact',
                                    loss='soft_l1', f_scale=robust_scale_px, x_scale='jac',
                                    ftol=FTOL, max_nfev=ROBUST_EVALUATIONS)
-        else:  # trimmed and weighted: Levenberg-Marquardt (MINPACK)
-            result = least_squares(problem.residuals, x, jac=problem.jacobian, method='lm',
-                                   x_scale='jac',
+        else:  # trimmed and weighted: Levenberg-Marquardt (MINPACK) on the normal form
+            normal_form = _NormalForm(problem)
+            result = least_squares(normal_form.residuals, x, jac=normal_form.jacobian,
+                                   method='lm', x_scale='jac',
                                    ftol=FTOL, max_nfev=MAX_EVALUATIONS * len(x))
         x = result.x
+        residuals = problem.residuals(x)  # all of them (the normal form holds their norm)
         inlier = problem.weight > 0
-        norm = _error_norm_px(result.fun, problem.weight)[inlier]
+        norm = _error_norm_px(residuals, problem.weight)[inlier]
         if round_ == TRIM_ROUNDS:
             break
         # the norm of a 2-D Gaussian error is Rayleigh: its median is 1.1774 sigma; the
@@ -889,20 +933,21 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
         if round_ > 0:
             factor[inlier] = _soft_l1_factor(norm, ROBUST_SIGMAS * sigma_px)
         problem.weight = np.where(keep, factor / sigma_px, 0.0)
-    priors = result.fun[2 * n_obs:]
+    priors = residuals[2 * n_obs:]
     prior_rms = {group: float(np.sqrt(np.mean(priors[problem.prior_group == group]**2)))
                  if np.any(problem.prior_group == group) else 0.0
                  for group in ('phi', 'height')}
     used = int(np.sum(problem.weight > 0))
-    dof = max(2 * used + len(result.fun) - 2 * n_obs - problem.n_params - 3 * problem.n_tracks,
+    dof = max(2 * used + len(residuals) - 2 * n_obs - problem.n_params - 3 * problem.n_tracks,
               1)
     chi2_red = 2.0 * result.cost / dof
     n = problem.n_intrinsic
-    normal_inverse = np.linalg.pinv(result.jac.T @ result.jac)
+    jac = problem.jacobian(x)
+    normal_inverse = np.linalg.pinv(jac.T @ jac)
     covariance = normal_inverse[:n, :n] * max(1.0, chi2_red)
     variance = float(covariance[0, 0])
     # with the focal fixed, the linearized solution moves by -(J^T J)^+ J^T dr/d ln f
-    sensitivity = -(normal_inverse @ (result.jac.T @ problem.focal_column(x)))[:n] \
+    sensitivity = -(normal_inverse @ (jac.T @ problem.focal_column(x)))[:n] \
         if n == problem.n_dist else np.zeros(0)
     return AdjustmentResult(
         kappa1=float(x[0]), kappa1_std=float(np.sqrt(max(variance, 0.0))), model=model,

@@ -38,6 +38,7 @@ from ..core.params import Params
 from ..core.pipeline import Pipeline
 from ..core.publish import Published, choose_published, refined_detected
 from ..core.records import Estimate, PairRecord
+from ..core.threads import use_one_thread
 from ..core.window import RefinedEstimate
 from .analysis import KEYFRAME, SKIPPED, FlightAnalysis, ReportData
 from .calibration import calibration_files
@@ -374,21 +375,6 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
     return summary
 
 
-def _one_thread_per_worker() -> None:
-    """
-    Run a parallel replay worker on one thread.
-
-    The BLAS and OpenCV thread pools are sized for the whole machine, and two workers each running
-    two threads on two cores took 1.7 times as long as the same two bags replayed one after the
-    other (docs/benchmarks.md).
-    """
-    import cv2
-    from threadpoolctl import threadpool_limits
-
-    cv2.setNumThreads(1)
-    threadpool_limits(1)
-
-
 def index_entry(summary: dict, out_dir: Path) -> dict:
     """Make a bag's line of ``index.json`` from its summary: success, kappa1 or the failure."""
     failure = summary.get('error') or summary.get('failure') or ''
@@ -417,7 +403,7 @@ def _replay_job(job: dict) -> dict:
 
     Skipped, with the entry of its earlier summary, when that summary has the same input (resume).
     """
-    _one_thread_per_worker()
+    use_one_thread()
     entry = {'bag': str(job['bag']), 'out': str(job['out_dir'])}
     started = time.perf_counter()
     try:

@@ -69,6 +69,7 @@ from ..core.params import SPECS, ParamsError, ParamSpec, check_value, make_param
 from ..core.pipeline import Pipeline
 from ..core.publish import Published, choose_published, refined_detected
 from ..core.records import Estimate, LensChangeRecord, PairRecord, Rejection
+from ..core.threads import use_one_thread
 from ..core.window import RefinedEstimate, refine_live_window
 from .qos import MODES, FollowingSubscription
 
@@ -175,9 +176,9 @@ class MonitorNode(Node):
         self._published_detected: bool | None = None
         self._running = True
         # the refiner: one spawned process (not forked: rclpy's threads and DDS must not be
-        # copied), the window adjustment in flight, and the last result
+        # copied) on one thread, the window adjustment in flight, and the last result
         self._refiner = ProcessPoolExecutor(
-            1, mp_context=multiprocessing.get_context('spawn')) \
+            1, mp_context=multiprocessing.get_context('spawn'), initializer=use_one_thread) \
             if node_values['refine_live'] else None
         self._refining: Future | None = None
         self._refined: RefinedEstimate | None = None

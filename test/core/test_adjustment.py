@@ -488,3 +488,48 @@ def test_the_refinement_frees_kappa2_only_when_the_lens_needs_it(lens, model):
     assert len(refined.coefficients) == MODELS[model][1]
     assert abs(refined.corner_distortion_px - truth) < TOL['sigma_cover'] * \
         refined.corner_distortion_std_px
+
+
+def test_the_normal_form_keeps_the_cost_the_gradient_and_the_gauss_newton_matrix():
+    """
+    The normal form's n + 1 rows hold the problem's cost, gradient, J^T J and column norms.
+
+    Away from the solution (as the Jacobian test above), with unequal and zero weights.
+    """
+    from radist_ros.core.adjustment import _NormalForm
+
+    problem = _Problem(strip_pairs(noise_px=0.3, cameras=8), FOCAL_PX, 1e-3, False, 1e-3,
+                       'kappa1+kappa2', 1500)
+    rng = np.random.default_rng(2)
+    x = problem.initial(KAPPA1) + 1e-2 * rng.standard_normal(problem.n_params)
+    problem.weight = rng.uniform(0.5, 2.0, len(problem.obs))
+    problem.weight[::5] = 0.0
+    form = _NormalForm(problem)
+    f, jac = problem.residuals(x), problem.jacobian(x)
+    small, small_jac = form.residuals(x), form.jacobian(x)
+    assert small.shape == (len(x) + 1,) and small_jac.shape == (len(x) + 1, len(x))
+    assert small @ small == pytest.approx(f @ f, rel=1e-12)
+    gradient = jac.T @ f
+    assert np.abs(small_jac.T @ small - gradient).max() <= 1e-9 * np.abs(gradient).max()
+    normal = jac.T @ jac
+    assert np.abs(small_jac.T @ small_jac - normal).max() <= 1e-9 * np.abs(normal).max()
+
+
+def test_levenberg_marquardt_on_the_normal_form_takes_the_full_problems_steps():
+    """MINPACK from one start on the full problem and on its normal form: the same path."""
+    from scipy.optimize import least_squares
+
+    from radist_ros.core.adjustment import _NormalForm
+
+    problem = _Problem(strip_pairs(noise_px=0.3, cameras=8), FOCAL_PX, 1e-3, False, 1e-3,
+                       'kappa1', 1500)
+    x0 = problem.initial(0.0)
+    full = least_squares(problem.residuals, x0, jac=problem.jacobian, method='lm',
+                         x_scale='jac', ftol=1e-10)
+    form = _NormalForm(problem)
+    small = least_squares(form.residuals, x0, jac=form.jacobian, method='lm', x_scale='jac',
+                          ftol=1e-10)
+    assert small.nfev == full.nfev and small.njev == full.njev
+    assert small.cost == pytest.approx(full.cost, rel=1e-10)
+    assert small.x[0] == pytest.approx(full.x[0], rel=1e-7)
+    assert abs(full.x[0] - KAPPA1) < 0.01 * KAPPA1  # from zero to the lens: a real path
