@@ -758,6 +758,7 @@ class _NormalForm:
 
     def __init__(self, problem: _Problem):
         self.problem = problem
+        self.linearized: tuple[np.ndarray, np.ndarray] | None = None  # last x, its Jacobian
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         out = np.zeros(len(x) + 1)
@@ -766,6 +767,7 @@ class _NormalForm:
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         jac, f = self.problem.linearize(x)
+        self.linearized = (x.copy(), jac)
         norm = max(float(np.linalg.norm(f)), np.finfo(float).tiny)
         gradient = jac.T @ f
         rest = jac.T @ jac - np.outer(gradient, gradient) / norm**2
@@ -942,7 +944,9 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
               1)
     chi2_red = 2.0 * result.cost / dof
     n = problem.n_intrinsic
-    jac = problem.jacobian(x)
+    at, jac = normal_form.linearized or (None, None)  # the final solve's, when at x
+    if at is None or not np.array_equal(at, x):
+        jac = problem.jacobian(x)
     normal_inverse = np.linalg.pinv(jac.T @ jac)
     covariance = normal_inverse[:n, :n] * max(1.0, chi2_red)
     variance = float(covariance[0, 0])
