@@ -1,11 +1,13 @@
 """
 Latency benchmark: time per keyframe at 1280x960 on one core (decode -> estimate).
 
-Rows: the default (KLT tracks) and each option tried for it. Frames are rendered first,
-wrapped in real sensor_msgs/Image (mono8) or CompressedImage (jpeg) rosbags messages, then
-decoded and fed to the Pipeline like the replay does. Per keyframe it times decode, feature
-extraction (KLT: tracking included), matching and the rest (orientation, chaining, estimate,
-refinement). Writes the latency section of docs/benchmarks.md.
+Rows: the default (KLT tracks) and each option tried for it, on a video-rate strip (every other
+frame a keyframe) and on 20 seeded strips of photos a second apart (every frame a keyframe, as
+the live test's 1 Hz camera). Frames are rendered first, wrapped in real sensor_msgs/Image
+(mono8) or CompressedImage (jpeg) rosbags messages, then decoded and fed to the Pipeline like
+the replay does. Per keyframe it times decode, feature extraction (KLT: tracking included),
+matching and the rest (orientation, chaining, estimate, refinement). Writes the latency section
+of docs/benchmarks.md.
 
     python scripts/bench_latency.py
 """
@@ -83,18 +85,60 @@ OPTIONS = (
 )
 
 
-def main():
-    cv2.setNumThreads(1)
-    spec = FlightSpec(corner_px=15.0, frames=41, seed=21)
+# 1 Hz photos at 70 % overlap: the live test's strip (seeds 1-10) and with the attitude and GPS
+# noise of test_pipeline's REALISTIC strips (seeds 1-10)
+PHOTO_SPECS = tuple(FlightSpec(frames=12, frame_overlap=0.7, corner_px=15.0, seed=seed, **extra)
+                    for extra in ({}, {'attitude_noise_deg': 0.3, 'gps_noise_m': 1.0})
+                    for seed in range(1, 11))
+PHOTO_OPTIONS = (
+    ('**klt (default): 800 corners at 0.5 scale, tracked**', {}),
+    ('sift, 3000 keypoints at 0.35 scale (the photo regime klt switched to before)',
+     {'feature_method': 'sift'}),
+)
+
+
+def rendered(spec: FlightSpec) -> dict:
+    """Render the flight: its frames as Image and CompressedImage messages, poses, truth."""
     flight = Flight(spec)
     images = list(flight.images())
-    frames = {'spec': spec, 'poses': list(flight.poses()), 'truth': flight.kappa1,
-              'raw': [(s, bagio.image_msg(s, g)) for s, g in images],
-              'compressed': [(s, bagio.compressed_msg(s, g)) for s, g in images]}
+    return {'spec': spec, 'poses': list(flight.poses()), 'truth': flight.kappa1,
+            'raw': [(s, bagio.image_msg(s, g)) for s, g in images],
+            'compressed': [(s, bagio.compressed_msg(s, g)) for s, g in images]}
+
+
+def photo_rate_lines() -> list[str]:
+    """Time and score the 1 Hz photo strips: times over all their keyframes, errors per strip."""
+    lines = ['', '#### Photos a second apart (every frame a keyframe)', '',
+             f'{len(PHOTO_SPECS)} simulated strips of 12 frames 1 s apart at 70 % overlap '
+             "(15 px at the corner): seeds 1-10 as the loaded-CPU live test's strip, seeds "
+             '1-10 with 0.3 deg attitude noise and 1 m GPS noise. Times over all their '
+             'keyframes that made a pair, median (90th percentile); the absolute kappa1 error '
+             "of each strip's last estimate, median and worst.", '',
+             '| features | decode | features | matching | orientation + estimate | total | '
+             'kappa1 error, absolute: median (worst) |', '|---|---|---|---|---|---|---|']
+    for label, overrides in PHOTO_OPTIONS:
+        rows, errors = [], []
+        for spec in PHOTO_SPECS:
+            r = run(overrides, False, rendered(spec))
+            rows.append(r['rows'])
+            errors.append(abs(r['kappa1'] - r['truth']) / r['truth'])
+        rows = np.concatenate(rows)
+        med, p90 = 1000 * np.median(rows, axis=0), 1000 * np.percentile(rows, 90, axis=0)
+        cells = ' | '.join(f'{m:.0f} ({p:.0f})' for m, p in zip(med, p90, strict=True))
+        lines.append(f'| {label} | {cells} | {100 * np.median(errors):.2f} % '
+                     f'({100 * max(errors):.2f} %) |')
+        print(lines[-1], flush=True)
+    return lines
+
+
+def main():
+    cv2.setNumThreads(1)
+    frames = rendered(FlightSpec(corner_px=15.0, frames=41, seed=21))
     lines = ['### Latency per keyframe (1280x960, one core)', '',
              f'Machine: {machine()}; `cv2.setNumThreads(1)`, OMP/OpenBLAS 1 thread.', '',
              'Command: `python scripts/bench_latency.py`. A 41-frame simulated strip (15 px '
-             'at the corner), 20 keyframe pairs per row; times in ms, median (90th '
+             'at the corner, frames 1 s apart at 85 % overlap: every other frame a keyframe), '
+             '20 keyframe pairs per row; times in ms, median (90th '
              'percentile); kappa1 error of the strip\'s last estimate. For klt the '
              'features column holds the tracking (the matching is the epipolar RANSAC).', '',
              '| features | image | decode | features | matching | orientation + estimate | '
@@ -108,6 +152,7 @@ def main():
             error = 100 * (r['kappa1'] - r['truth']) / r['truth']
             lines.append(f'| {label} | {image} | {cells} | {error:+.2f} % |')
             print(lines[-1], flush=True)
+    lines += photo_rate_lines()
     section = '\n'.join(lines) + '\n'
     update_benchmarks_md(section, 'latency')
     print(section)

@@ -48,7 +48,8 @@ SPECS: dict[str, ParamSpec] = {
     # features
     'feature_method': ParamSpec('klt', 'How keyframes are matched at video rate: corners '
                                 'tracked by pyramidal Lucas-Kanade (klt), or keypoint '
-                                'descriptors (sift, orb, akaze). At photo rate klt uses sift.',
+                                'descriptors (sift, orb, akaze). klt uses sift for photos 2 s '
+                                'apart or more.',
                                 choices=('klt', 'sift', 'orb', 'akaze')),
     'max_features': ParamSpec(800, 'Keypoints per keyframe.', 100, 20000),
     'max_features_photo': ParamSpec(16000, 'Keypoints per keyframe once frames come at photo '
@@ -56,7 +57,8 @@ SPECS: dict[str, ParamSpec] = {
                                     'overlap) 2 s apart or more, detected at full resolution '
                                     'up to 1600 px wide: fewer fall in the shared area, the '
                                     'corners carry kappa1, and there is time for more '
-                                    '(frames closer in time: 3000 at feature_scale).', 100,
+                                    '(frames closer in time: tracked with klt, else 3000 at '
+                                    'feature_scale).', 100,
                                     20000),
     'contrast_clip': ParamSpec(3.0, 'CLAHE clip limit (0 = off) for a faint image, one giving '
                                'under half its keypoint budget: detected again after '

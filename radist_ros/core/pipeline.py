@@ -149,8 +149,9 @@ class Pipeline:
                  on_pair: Callable[[PairData], None] | None = None):
         self.params = params
         self._on_pair = on_pair
-        # video rate: KLT tracks ('klt'), or descriptors; photo rate: always descriptors (SIFT
-        # for 'klt'), as tracks do not bridge photos seconds apart at 60-70 % overlap
+        # video rate, and photos less than FULL_RESOLUTION_INTERVAL_S apart: KLT tracks ('klt'),
+        # or descriptors; photos seconds apart: always descriptors (SIFT for 'klt'), as tracks
+        # do not bridge their changes of light and attitude
         klt = params.feature_method == 'klt'
         self.tracker = KltTracker(params.max_features, params.feature_scale,
                                   params.ransac_threshold_px, params.min_matches) if klt else None
@@ -158,7 +159,8 @@ class Pipeline:
                                       params.max_features, 0.0 if klt else params.feature_scale,
                                       params.ratio_test, params.ransac_threshold_px,
                                       params.min_matches, params.contrast_clip)
-        self.photo_rate = False  # two frames in a row were keyframes: max_features_photo
+        self.regime_chosen = False  # two frames in a row were keyframes (_choose_photo_regime)
+        self.photo_rate = False  # ... and are described: max_features_photo
         self.photo_seconds_apart = False  # ... and seconds apart: time for full resolution
         self.poses = PoseBuffer(POSE_SPAN_S, params.max_pose_gap_s, params.mount_xyzw,
                                 params.mount_xyz_m)
@@ -340,19 +342,12 @@ class Pipeline:
             self.frames_skipped -= 1
             events = self._keyframe(candidate, new_strip=False)
             return events + self._process(stamp_ns, gray)
-        if not self.photo_rate and self._previous is not None and \
+        if not self.regime_chosen and self._previous is not None and \
                 self._previous.stamp_ns == frame_before_ns:
-            # two frames in a row are keyframes: photos seconds apart at 60-70 % overlap, with
-            # fewer keypoints in the shared area and time for more of them, and for the
-            # contrast normalisation of every photo (survey fields are faint in places). The
-            # frame before must have been taken: a video strip's last keyframe before a turn,
-            # then the refused frames of the turn, then the next strip's first one, is not it
-            self.photo_rate = True
-            interval_s = (stamp_ns - self._previous.stamp_ns) / 1e9
-            self.matcher.use_photo_regime(p.max_features_photo, self.camera.width, interval_s)
-            self.photo_seconds_apart = interval_s >= FULL_RESOLUTION_INTERVAL_S
-            if self._previous_gray is not None:  # the first photo, as the rest are detected
-                self._previous.features = self.matcher.extract(self._previous_gray)
+            # the frame before must have been taken: a video strip's last keyframe before a
+            # turn, then the refused frames of the turn, then the next strip's first one, is not
+            # two keyframes in a row
+            self._choose_photo_regime((stamp_ns - self._previous.stamp_ns) / 1e9)
         # a gap or a yaw turn predicted from the pose attitude is checked on the images: the
         # strip ends only if this frame does not pair with the last keyframe as a straight,
         # overlapping continuation
@@ -360,6 +355,30 @@ class Pipeline:
         return self._keyframe(_Candidate(stamp_ns, gray, pose), decision.new_strip and not verify,
                               measure_overlap=decision.reason == 'unknown_height',
                               verify_strip=verify)
+
+    def _choose_photo_regime(self, interval_s: float) -> None:
+        """
+        Choose how photos are matched, once: two frames in a row are keyframes, interval_s apart.
+
+        Photos less than :data:`FULL_RESOLUTION_INTERVAL_S` apart keep the KLT tracker ('klt'):
+        their keyframes are as far apart in the image as video-rate ones, which it follows; on
+        20 seeded strips of 1 Hz photos at 70 % overlap it took 54 ms per keyframe where SIFT
+        took 326, and erred 0.07 % (median) where SIFT erred 0.20 % (docs/benchmarks.md).
+        Otherwise descriptors, with the photo-rate budget ``max_features_photo`` (fewer
+        keypoints fall in the shared area of photos at 60-70 % overlap), the contrast
+        normalisation of every photo (survey fields are faint in places) and, for photos
+        seconds apart, time for full resolution. Chosen once, so that a frame lost later does
+        not switch a 1 Hz stream to full-resolution SIFT.
+        """
+        self.regime_chosen = True
+        if self.tracker is not None and interval_s < FULL_RESOLUTION_INTERVAL_S:
+            return
+        self.photo_rate = True
+        self.matcher.use_photo_regime(self.params.max_features_photo, self.camera.width,
+                                      interval_s)
+        self.photo_seconds_apart = interval_s >= FULL_RESOLUTION_INTERVAL_S
+        if self._previous_gray is not None:  # the first photo, as the rest are detected
+            self._previous.features = self.matcher.extract(self._previous_gray)
 
     def _keyframe(self, frame: _Candidate, new_strip: bool, measure_overlap: bool = False,
                   verify_strip: str = '') -> list:

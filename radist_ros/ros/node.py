@@ -18,9 +18,9 @@ Topics (relative to the node, remappable): subscribes ``image`` (sensor_msgs/Ima
 ``~/refined_estimate`` and ``/diagnostics``; serves ``~/reset`` (std_srvs/Trigger).
 
 With ``refine_live`` the self-calibrating adjustment of the window runs in a process of its own
-(a copy of the window, whenever it is full and the last adjustment has finished: the newest
-window wins), so the per-keyframe estimates never wait for it; its results go to
-``~/refined_estimate``.
+at background priority (a copy of the window, whenever it is full and the last adjustment has
+finished: the newest window wins), so the per-keyframe estimates never wait for it, nor share
+their core with it on equal terms; its results go to ``~/refined_estimate``.
 """
 
 import copy
@@ -69,7 +69,7 @@ from ..core.params import SPECS, ParamsError, ParamSpec, check_value, make_param
 from ..core.pipeline import Pipeline
 from ..core.publish import Published, choose_published, refined_detected
 from ..core.records import Estimate, LensChangeRecord, PairRecord, Rejection
-from ..core.threads import use_one_thread
+from ..core.threads import run_in_background
 from ..core.window import RefinedEstimate, refine_live_window
 from .qos import MODES, FollowingSubscription
 
@@ -107,9 +107,10 @@ NODE_SPECS: dict[str, ParamSpec] = {
     'diagnostics_period_s': ParamSpec(1.0, 'Period of /diagnostics and of ~/detected (s).',
                                       0.05, 60.0),
     'refine_live': ParamSpec(True, 'Adjust the window (self-calibrating, refine_model) in a '
-                             'process of its own whenever it is full and the last adjustment '
-                             'has finished; results on ~/refined_estimate. The per-keyframe '
-                             'estimates never wait for it.'),
+                             'background process of its own (niceness 10) whenever it is full '
+                             'and the last adjustment has finished; results on '
+                             '~/refined_estimate. The per-keyframe estimates never wait for '
+                             'it.'),
     'stale_input_s': ParamSpec(5.0, 'No image, pose or camera_info for this long is an ERROR '
                                'on /diagnostics (s).', 0.1, 3600.0),
 }
@@ -176,9 +177,9 @@ class MonitorNode(Node):
         self._published_detected: bool | None = None
         self._running = True
         # the refiner: one spawned process (not forked: rclpy's threads and DDS must not be
-        # copied) on one thread, the window adjustment in flight, and the last result
+        # copied) on one thread in background, the window adjustment in flight, the last result
         self._refiner = ProcessPoolExecutor(
-            1, mp_context=multiprocessing.get_context('spawn'), initializer=use_one_thread) \
+            1, mp_context=multiprocessing.get_context('spawn'), initializer=run_in_background) \
             if node_values['refine_live'] else None
         self._refining: Future | None = None
         self._refined: RefinedEstimate | None = None

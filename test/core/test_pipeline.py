@@ -100,13 +100,14 @@ def test_a_new_calibration_restarts_the_window(small_flight):
 
 
 def run_in_memory(spec, params=None, on_pair=None, published_rotation=None, pipes=None,
-                  attitude_known=True):
+                  attitude_known=True, lost_frames=()):
     """
     Feed a simulated flight to a Pipeline without a bag: (flight, events).
 
     ``published_rotation(t_s, map_from_optical)`` replaces the published attitude; the
     pipeline is appended to ``pipes`` when given; ``attitude_known`` false publishes
-    positions only (the attitude marked unknown, a nadir placeholder in its place).
+    positions only (the attitude marked unknown, a nadir placeholder in its place); the
+    images of ``lost_frames`` (indices) are not fed, as if lost before the pipeline.
     """
     flight = Flight(spec)
     pipe = Pipeline(params or make_params(), Camera(spec.width, spec.height, spec.K),
@@ -123,7 +124,8 @@ def run_in_memory(spec, params=None, on_pair=None, published_rotation=None, pipe
             yield stamp, 0, (position, NADIR_NORTH_UP if not attitude_known else rot)
 
     # in stamp order, as a bag plays them (the pose buffer spans POSE_SPAN_S)
-    images = ((stamp, 1, gray) for stamp, gray in flight.images())
+    images = ((stamp, 1, gray) for i, (stamp, gray) in enumerate(flight.images())
+              if i not in lost_frames)
     for stamp, kind, item in heapq.merge(poses(), images, key=lambda e: e[:2]):
         if kind == 0:
             events += pipe.add_pose(stamp, item[0], quaternion_xyzw_from_matrix(item[1]),
@@ -315,9 +317,29 @@ def test_a_strip_at_the_target_overlap_with_gps_noise_stays_one_strip(seed):
     spec = FlightSpec(frames=12, seed=seed, **REALISTIC)
     pipes = []
     flight, events = run_in_memory(spec, pipes=pipes)
-    assert pipes[0].photo_rate  # every frame a keyframe: the photo-rate keypoint budget
+    assert pipes[0].regime_chosen  # every frame a keyframe: photos, a second apart
     strips, pairs, last = strips_and_last(events)
     assert strips == 1 and pairs >= spec.frames - 2
+    assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
+
+
+@pytest.mark.slow
+def test_photos_a_second_apart_stay_tracked_after_a_lost_frame():
+    """
+    12 photos a second apart at 70 % overlap are tracked (KLT), not described (SIFT).
+
+    Their keyframes are as far apart in the image as video-rate ones. A frame lost upstream
+    later leaves two keyframes 2 s apart: that must not switch the rest of the flight to
+    full-resolution SIFT (0.9 s per keyframe); the strip goes on across the loss.
+    """
+    spec = FlightSpec(frames=12, seed=1, **REALISTIC)
+    pipes = []
+    flight, events = run_in_memory(spec, pipes=pipes, lost_frames=(8,))
+    pipe = pipes[0]
+    assert pipe.regime_chosen and not pipe.photo_rate and not pipe.photo_seconds_apart
+    assert pipe.tracker is not None and pipe.matcher.max_features == make_params().max_features
+    strips, pairs, last = strips_and_last(events)  # the 40 % overlap across the loss pairs
+    assert (strips, pairs) == (1, spec.frames - 2) and not reasons(events)
     assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
 
 

@@ -6,6 +6,8 @@ import sys
 
 import pytest
 
+from radist_ros.core.threads import BACKGROUND_NICENESS
+
 CHECK = '''
 import cv2
 import numpy
@@ -28,3 +30,13 @@ def test_use_one_thread_leaves_blas_and_opencv_one_thread_each():
     cv_before, blas_before, cv_after, blas_after = map(int, out)
     assert blas_before > 1 and cv_before > 1  # the pools start at the machine's cores
     assert (cv_after, blas_after) == (1, 1)
+
+
+def test_run_in_background_lowers_the_priority_and_keeps_one_thread():
+    """The refiner's initializer: niceness up by ten, one thread each for BLAS and OpenCV."""
+    check = CHECK.replace('use_one_thread', 'run_in_background').replace(
+        'print(*before, *after)', 'import os\nprint(*after, os.nice(0))')
+    before = os.nice(0)
+    out = subprocess.run([sys.executable, '-c', check], check=True, capture_output=True,
+                         text=True).stdout.split()
+    assert list(map(int, out)) == [1, 1, min(before + BACKGROUND_NICENESS, 19)]

@@ -87,7 +87,8 @@ def test_every_frame_of_a_full_size_strip_arrives_on_a_loaded_cpu(tmp_path):
                 assert spin_until(lambda: player.poll() is not None, 120)
                 assert player.returncode == 0
                 assert spin_until(lambda: diag().get('frames_received') == str(FRAMES) and
-                                  len(estimates) >= len(replayed) - 1, 60), diag()
+                                  len(estimates) >= len(replayed) - 1, 60), \
+                    f'{len(estimates)} of {len(replayed)} estimates; diagnostics {diag()}'
                 spin_until(lambda: False, 2.0)  # nothing more should come
                 values = diag()
                 assert values['frames_lost_upstream'] == '0'
