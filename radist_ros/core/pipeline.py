@@ -160,7 +160,9 @@ class Pipeline:
                                       params.ratio_test, params.ransac_threshold_px,
                                       params.min_matches, params.contrast_clip)
         self.regime_chosen = False  # two frames in a row were keyframes (_choose_photo_regime)
-        self.photo_rate = False  # ... and are described: max_features_photo
+        self.photos_tracked = False  # ... less than 2 s apart, and tracked (until they fail)
+        self.photo_rate = False  # ... or described: max_features_photo
+        self._photo_interval_s = 0.0
         self.photo_seconds_apart = False  # ... and seconds apart: time for full resolution
         self.poses = PoseBuffer(POSE_SPAN_S, params.max_pose_gap_s, params.mount_xyzw,
                                 params.mount_xyz_m)
@@ -364,21 +366,32 @@ class Pipeline:
         their keyframes are as far apart in the image as video-rate ones, which it follows; on
         20 seeded strips of 1 Hz photos at 70 % overlap it took 54 ms per keyframe where SIFT
         took 326, and erred 0.07 % (median) where SIFT erred 0.20 % (docs/benchmarks.md).
-        Otherwise descriptors, with the photo-rate budget ``max_features_photo`` (fewer
-        keypoints fall in the shared area of photos at 60-70 % overlap), the contrast
-        normalisation of every photo (survey fields are faint in places) and, for photos
-        seconds apart, time for full resolution. Chosen once, so that a frame lost later does
-        not switch a 1 Hz stream to full-resolution SIFT.
+        Otherwise, or once tracks fail to bridge two such photos (:meth:`_describe_photos`),
+        descriptors. Chosen once, so that a frame lost later does not switch a 1 Hz stream to
+        full-resolution SIFT.
         """
-        self.regime_chosen = True
+        self.regime_chosen, self._photo_interval_s = True, interval_s
         if self.tracker is not None and interval_s < FULL_RESOLUTION_INTERVAL_S:
+            self.photos_tracked = True
             return
-        self.photo_rate = True
-        self.matcher.use_photo_regime(self.params.max_features_photo, self.camera.width,
-                                      interval_s)
-        self.photo_seconds_apart = interval_s >= FULL_RESOLUTION_INTERVAL_S
+        self._describe_photos()
         if self._previous_gray is not None:  # the first photo, as the rest are detected
             self._previous.features = self.matcher.extract(self._previous_gray)
+
+    def _describe_photos(self) -> None:
+        """
+        Match photos by descriptors from now on.
+
+        With the photo-rate budget ``max_features_photo`` (fewer keypoints fall in the shared
+        area of photos at 60-70 % overlap), the contrast normalisation of every photo (survey
+        fields are faint in places) and, for photos seconds apart, time for full resolution.
+        Tracked photos switch here when a pair's tracks fail: real photos of a fixed wing
+        (Seneca, re-timed a second apart) kept 0-18 tracks per pair where 30 are needed.
+        """
+        self.photos_tracked, self.photo_rate = False, True
+        self.matcher.use_photo_regime(self.params.max_features_photo, self.camera.width,
+                                      self._photo_interval_s)
+        self.photo_seconds_apart = self._photo_interval_s >= FULL_RESOLUTION_INTERVAL_S
 
     def _keyframe(self, frame: _Candidate, new_strip: bool, measure_overlap: bool = False,
                   verify_strip: str = '') -> list:
@@ -465,6 +478,9 @@ class Pipeline:
             return [self._reject(keyframe.stamp_ns, reason)]
 
         matches = self._match(prev, keyframe)
+        if not matches.ok and self.photos_tracked:  # the tracks do not bridge these photos
+            self._describe_photos()
+            matches = self._match(prev, keyframe)
         if not matches.ok:
             return fail('textureless' if matches.reason.startswith('textureless')
                         else 'few_matches')

@@ -299,3 +299,49 @@ def test_a_seneca_fixed_wing_strip_publishes_the_reference_lens(strip, tmp_path)
     assert error <= max(3.0, 0.15 * abs(reference))
     assert error <= 2 * published['corner_distortion_std_px']
     assert published['detected']
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (SENECA / 'images').is_dir(), reason='../shared/data/seneca absent')
+def test_real_photos_a_second_apart_fall_back_from_tracks_to_descriptors(tmp_path, monkeypatch):
+    """
+    Seneca strip A re-timed a second apart: tracked first, then described, every pair made.
+
+    Photos less than 2 s apart are tracked (KLT), which these fixed-wing photos defeat (0-18
+    tracks per pair where 30 are needed); the pipeline then matches them by descriptors. Without
+    the fallback one pair of seven was made and nothing was estimated. The published corner
+    (SIFT at the fast photo budget: 25.1 +- 3.9 px) holds the reference within 2 sigma.
+    """
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'scripts'))
+    import dataclasses
+
+    from bench_real import reference_px, seneca_strips
+
+    from radist_ros.offline import geotag
+
+    strip_photos = seneca_strips(SENECA)['Seneca A']
+    names = [p.name for p in strip_photos]
+    first_ns = read_tags(strip_photos[0]).stamp_ns
+
+    def a_second_apart(path):
+        return dataclasses.replace(read_tags(path), stamp_ns=first_ns + names.index(
+            Path(path).name) * 1_000_000_000)
+
+    monkeypatch.setattr(geotag, 'read_tags', a_second_apart)  # the photos' times only
+    photos = tmp_path / 'photos'
+    photos.mkdir()
+    for photo in strip_photos:
+        (photos / photo.name).symlink_to(photo.resolve())
+    bag = tmp_path / 'bag'
+    assert main(['import-images', str(photos), '--out', str(bag), '--width', '1600']) == 0
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out'), '--quiet']) == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    assert summary['duration_s'] == len(strip_photos) - 1
+    assert summary['pairs'] == len(strip_photos) - 1 and summary['strips'] == 1
+    published = summary['published']
+    with Image.open(strip_photos[0]) as image:
+        height = round(image.height * 1600 / image.width)
+    reference = reference_px(SENECA, np.array([np.hypot(1599, height - 1) / 2]))[0]
+    assert published['method'].startswith('refined/')
+    assert abs(published['corner_distortion_px'] - reference) <= \
+        2 * published['corner_distortion_std_px']
