@@ -5,6 +5,7 @@ ENU and attitude against closed forms, tags of real JPEGs written by Pillow, the
 bag, and the Brighton Beach survey when its data is present.
 """
 
+import dataclasses
 import json
 import sys
 import zlib
@@ -19,6 +20,7 @@ from rosbags.highlevel import AnyReader
 
 from radist_ros.bags.messages import POSE_TYPES, attitude_unknown, pose_from_msg
 from radist_ros.cli import main
+from radist_ros.offline import geotag
 from radist_ros.offline.geotag import (
     GeotagError,
     enu_from_geodetic,
@@ -268,6 +270,29 @@ def test_brighton_beach_survey(tmp_path):
 SENECA = DATA / 'seneca'
 
 
+def seneca_strip(name: str) -> tuple[list[Path], float]:
+    """Return a Seneca strip's photos and the COLMAP reference at its 1600 px corner (px)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'scripts'))
+    from bench_real import reference_px, seneca_strips  # the real panel's own protocol
+
+    photos = seneca_strips(SENECA)[f'Seneca {name}']
+    with Image.open(photos[0]) as image:
+        height = round(image.height * 1600 / image.width)
+    return photos, float(reference_px(SENECA, np.array([np.hypot(1599, height - 1) / 2]))[0])
+
+
+def import_and_replay(photos: list[Path], tmp_path: Path) -> dict:
+    """Import the photos at 1600 px, replay them with the defaults; return the summary."""
+    folder = tmp_path / 'photos'
+    folder.mkdir()
+    for photo in photos:
+        (folder / photo.name).symlink_to(photo.resolve())
+    bag = tmp_path / 'bag'
+    assert main(['import-images', str(folder), '--out', str(bag), '--width', '1600']) == 0
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'out'), '--quiet']) == 0
+    return json.loads((tmp_path / 'out' / 'summary.json').read_text())
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not (SENECA / 'images').is_dir(), reason='../shared/data/seneca absent')
 @pytest.mark.parametrize('strip', ['A', 'B', 'C'])
@@ -280,21 +305,8 @@ def test_a_seneca_fixed_wing_strip_publishes_the_reference_lens(strip, tmp_path)
     adjustment kept an equal share of tie points per keyframe and trimmed the false merges
     at its start, strips B and C missed the first or the second (docs/benchmarks.md).
     """
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'scripts'))
-    from bench_real import reference_px, seneca_strips  # the real panel's own protocol
-
-    strip_photos = seneca_strips(SENECA)[f'Seneca {strip}']
-    photos = tmp_path / 'photos'
-    photos.mkdir()
-    for photo in strip_photos:
-        (photos / photo.name).symlink_to(photo.resolve())
-    bag = tmp_path / 'bag'
-    assert main(['import-images', str(photos), '--out', str(bag), '--width', '1600']) == 0
-    assert main(['replay', str(bag), '--out', str(tmp_path / 'out'), '--quiet']) == 0
-    published = json.loads((tmp_path / 'out' / 'summary.json').read_text())['published']
-    with Image.open(strip_photos[0]) as image:
-        height = round(image.height * 1600 / image.width)
-    reference = reference_px(SENECA, np.array([np.hypot(1599, height - 1) / 2]))[0]
+    photos, reference = seneca_strip(strip)
+    published = import_and_replay(photos, tmp_path)['published']
     error = abs(published['corner_distortion_px'] - reference)
     assert error <= max(3.0, 0.15 * abs(reference))
     assert error <= 2 * published['corner_distortion_std_px']
@@ -312,36 +324,19 @@ def test_real_photos_a_second_apart_fall_back_from_tracks_to_descriptors(tmp_pat
     the fallback one pair of seven was made and nothing was estimated. The published corner
     (SIFT at the fast photo budget: 25.1 +- 3.9 px) holds the reference within 2 sigma.
     """
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'scripts'))
-    import dataclasses
-
-    from bench_real import reference_px, seneca_strips
-
-    from radist_ros.offline import geotag
-
-    strip_photos = seneca_strips(SENECA)['Seneca A']
-    names = [p.name for p in strip_photos]
-    first_ns = read_tags(strip_photos[0]).stamp_ns
+    photos, reference = seneca_strip('A')
+    names = [p.name for p in photos]
+    first_ns = read_tags(photos[0]).stamp_ns
 
     def a_second_apart(path):
         return dataclasses.replace(read_tags(path), stamp_ns=first_ns + names.index(
             Path(path).name) * 1_000_000_000)
 
     monkeypatch.setattr(geotag, 'read_tags', a_second_apart)  # the photos' times only
-    photos = tmp_path / 'photos'
-    photos.mkdir()
-    for photo in strip_photos:
-        (photos / photo.name).symlink_to(photo.resolve())
-    bag = tmp_path / 'bag'
-    assert main(['import-images', str(photos), '--out', str(bag), '--width', '1600']) == 0
-    assert main(['replay', str(bag), '--out', str(tmp_path / 'out'), '--quiet']) == 0
-    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
-    assert summary['duration_s'] == len(strip_photos) - 1
-    assert summary['pairs'] == len(strip_photos) - 1 and summary['strips'] == 1
+    summary = import_and_replay(photos, tmp_path)
+    assert summary['duration_s'] == len(photos) - 1
+    assert summary['pairs'] == len(photos) - 1 and summary['strips'] == 1
     published = summary['published']
-    with Image.open(strip_photos[0]) as image:
-        height = round(image.height * 1600 / image.width)
-    reference = reference_px(SENECA, np.array([np.hypot(1599, height - 1) / 2]))[0]
     assert published['method'].startswith('refined/')
     assert abs(published['corner_distortion_px'] - reference) <= \
         2 * published['corner_distortion_std_px']
