@@ -41,9 +41,9 @@ unknowns (trust-region reflective, sparse finite-difference Jacobian) did not co
 points and no faster (docs/benchmarks.md, solvers). Tracks far off at the start are trimmed
 (:data:`START_GROSS_ERROR_PX`); a first robust solve (soft-L1) finds the other gross errors, then
 Levenberg-Marquardt on the trimmed, weighted observations, reweighted by the same loss
-(iteratively reweighted least squares, :data:`ROBUST_SIGMAS`), each Levenberg-Marquardt
-solve on the problem's normal form (:class:`_NormalForm`: the same steps from ``J^T J``,
-not a QR of the tall Jacobian); kappa1's standard deviation
+(iteratively reweighted least squares, :data:`ROBUST_SIGMAS`), every solve on the problem's
+normal form (:class:`_NormalForm`, :class:`_RobustNormalForm`: the same steps from ``J^T J``,
+not a QR or an SVD of the tall Jacobian); kappa1's standard deviation
 comes from the Jacobian at the solution, scaled by the reduced chi-square when above one. A
 fixed focal's uncertainty is carried into the corner's sigma by the solution's sensitivity to
 it (:meth:`AdjustmentResult.corner_px`).
@@ -80,9 +80,12 @@ MAX_TRACKS = 1500
 # a relative cost change of 1e-5 moves kappa1 by less than 1e-3 of itself (simulated strip)
 FTOL = 1e-5
 # the robust first solve only has to get near enough to tell the gross errors: a limit on
-# its evaluations (a step takes an SVD of the whole Jacobian) keeps it to seconds
+# its evaluations keeps it to seconds
 ROBUST_EVALUATIONS = 30
 MAX_EVALUATIONS = 100  # per unknown
+# a normal form's B^T B may be this negative (relative to its largest eigenvalue: the rounding
+# of J^T J - g g^T / c^2) and still be clipped to semi-definite (_RobustNormalForm)
+INDEFINITE_TOLERANCE = 1e-9
 # no observation within this many robust scales (px) is trimmed, whatever sigma says; on
 # Brighton's block it lets in a few errors of 5-12 sigma that move the corner by pixels
 # (docs/benchmarks.md, eleventh session)
@@ -738,6 +741,27 @@ class _Problem:
         return out, evaluation
 
 
+def _compressed_rows(normal: np.ndarray, gradient: np.ndarray, cost_x2: float,
+                     strict: bool) -> np.ndarray:
+    """
+    Return the ``n + 1`` rows ``[g^T / c; B]`` whose cost, gradient and ``J^T J`` are given.
+
+    With the residuals ``(c, 0, ..., 0)``, ``c^2 = cost_x2``: ``B^T B = H - g g^T / c^2``.
+    Its rounding leaves tiny negative eigenvalues, clipped; ``strict`` raises
+    :class:`_NotCompressible` when one is beyond that (:data:`INDEFINITE_TOLERANCE`).
+    """
+    norm = max(float(np.sqrt(cost_x2)), np.finfo(float).tiny)
+    eigenvalues, eigenvectors = np.linalg.eigh(normal - np.outer(gradient, gradient) / norm**2)
+    if strict and eigenvalues[0] < -INDEFINITE_TOLERANCE * abs(eigenvalues[-1]):
+        raise _NotCompressible
+    return np.vstack([gradient / norm,
+                      np.sqrt(np.clip(eigenvalues, 0.0, None))[:, None] * eigenvectors.T])
+
+
+class _NotCompressible(Exception):
+    """Raised when no ``n + 1`` rows of the given cost hold a Gauss-Newton matrix and gradient."""
+
+
 class _NormalForm:
     """
     A problem's least squares in ``n + 1`` rows: the same cost, gradient and ``J^T J``.
@@ -750,10 +774,8 @@ class _NormalForm:
     ``[g^T / |f|; B]`` with ``B^T B = J^T J - g g^T / |f|^2`` (positive semi-definite:
     ``g^T (J^T J)^+ g`` is the squared norm of ``f``'s projection on ``J``'s columns): the four
     are the same, and so is the linear model ``|f + J d|^2`` of every step ``d``. The same
-    iterations on a small matrix (``J^T J`` is one BLAS product). Not for a robust loss,
-    which scipy applies to each residual: the robust first solve keeps the full problem (a
-    Gauss-Newton on the loss's square roots, the same cost compressed, found another minimum
-    on Brighton Beach's block).
+    iterations on a small matrix (``J^T J`` is one BLAS product). The robust first solve has
+    its own form (:class:`_RobustNormalForm`).
     """
 
     def __init__(self, problem: _Problem):
@@ -768,12 +790,79 @@ class _NormalForm:
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         jac, f = self.problem.linearize(x)
         self.linearized = (x.copy(), jac)
-        norm = max(float(np.linalg.norm(f)), np.finfo(float).tiny)
-        gradient = jac.T @ f
-        rest = jac.T @ jac - np.outer(gradient, gradient) / norm**2
-        eigenvalues, eigenvectors = np.linalg.eigh(rest)
-        return np.vstack([gradient / norm,
-                          np.sqrt(np.clip(eigenvalues, 0.0, None))[:, None] * eigenvectors.T])
+        return _compressed_rows(jac.T @ jac, jac.T @ f, float(f @ f), strict=False)
+
+
+class _RobustNormalForm:
+    """
+    The robust first solve in ``n + 1`` rows: scipy's trust region with soft-L1, its steps.
+
+    scipy's trust region (``trf``, exact) steps from the loss's cost and from the Jacobian
+    and residuals as it scales them for the loss (``H = J_s^T J_s``, ``g = J_s^T f_s``, and
+    ``J_s``'s column norms), through an SVD of the tall ``J_s``: 6.6 of the 8.9 s of a
+    40-keyframe flight's first adjustment. :class:`_NormalForm`'s rows hold ``H`` and ``g``
+    only when twice the cost is at least ``g^T H^-1 g``, twice the decrease the loss's
+    quadratic model predicts, and that model falls below zero while gross errors are in (on
+    the real Seneca strips its decrease was 1.1 and 5.9 times the cost at the start). So the
+    cost is shifted by a constant, the start's predicted decrease: the steps depend on cost
+    differences only. scipy's ``ftol`` test, relative to the cost, is switched off and made
+    on the unshifted cost by :meth:`stop`, as scipy makes it (``dF < ftol F`` and the step's
+    actual to predicted decrease above 0.25). A later step the shift does not cover raises
+    :class:`_NotCompressible` (the caller then solves the full problem). A Levenberg-Marquardt
+    on the loss's square roots, the same cost compressed, takes other steps: on Brighton
+    Beach's block it ended in another minimum (docs/benchmarks.md, thirteenth session).
+    """
+
+    def __init__(self, problem: _Problem, robust_scale_px: float, ftol: float):
+        self.problem, self.robust_scale_px, self.ftol = problem, robust_scale_px, ftol
+        self.shift: float | None = None
+        self.models: list[tuple] = []  # (x, cost, H, g) at the last two Jacobians
+        self._tested = True  # the newest step's ftol test made
+
+    def _costs(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return scipy's soft-L1 ``rho`` of residuals ``f`` and its derivatives by ``f^2``."""
+        scale = self.robust_scale_px
+        t = 1.0 + (f / scale)**2
+        return 2.0 * scale**2 * (np.sqrt(t) - 1.0), t**-0.5, -0.5 * t**-1.5 / scale**2
+
+    def _model(self, x: np.ndarray) -> tuple:
+        """Return ``(x, cost, H, g)``, scaled for the loss as scipy scales them (in place)."""
+        jac, f = self.problem.linearize(x)
+        rho, first, second = self._costs(f)
+        jac_scale = np.sqrt(np.maximum(first + 2.0 * second * f**2, np.finfo(float).eps))
+        jac *= jac_scale[:, None]
+        return x.copy(), 0.5 * float(np.sum(rho)), jac.T @ jac, jac.T @ (f * first / jac_scale)
+
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        cost = 0.5 * float(np.sum(self._costs(self.problem.residuals(x))[0]))
+        if self.shift is None:  # the start, whose Jacobian scipy asks for next
+            self.models = [self._model(x)]
+            _, _, normal, gradient = self.models[0]
+            self.shift = 0.5 * float(gradient @ np.linalg.pinv(normal, hermitian=True)
+                                     @ gradient)
+        out = np.zeros(len(x) + 1)
+        out[0] = np.sqrt(2.0 * (cost + self.shift))
+        return out
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        if not np.array_equal(self.models[-1][0], x):
+            self.models = [self.models[-1], self._model(x)]
+            self._tested = False
+        _, cost, normal, gradient = self.models[-1]
+        return _compressed_rows(normal, gradient, 2.0 * (cost + self.shift), strict=True)
+
+    def stop(self, intermediate_result) -> None:
+        """Stop where scipy's ``ftol`` test would on the unshifted cost (a callback)."""
+        if self._tested or not np.array_equal(self.models[-1][0], intermediate_result.x):
+            return
+        self._tested = True
+        (x0, cost0, normal, gradient), (x1, cost1, _, _) = self.models
+        step = x1 - x0
+        predicted = -(gradient @ step + 0.5 * step @ normal @ step)
+        actual = cost0 - cost1
+        ratio = actual / predicted if predicted > 0 else float(predicted == actual == 0)
+        if actual < self.ftol * cost0 and ratio > 0.25:
+            raise StopIteration
 
 
 @dataclass(frozen=True)
@@ -849,6 +938,24 @@ def _pairs_in_track(track: np.ndarray, n_tracks: int) -> tuple[np.ndarray, np.nd
     return k, start[track[k]] + within
 
 
+def _robust_solve(problem: _Problem, x: np.ndarray, robust_scale_px: float):
+    """
+    Solve ``problem`` from ``x`` with scipy's trust region and a soft-L1 loss (px).
+
+    On the normal form (:class:`_RobustNormalForm`), the same steps as on the full problem;
+    the full problem when the normal form cannot hold the loss's model at some step.
+    """
+    form = _RobustNormalForm(problem, robust_scale_px, FTOL)
+    try:
+        return least_squares(form.residuals, x, jac=form.jacobian, method='trf',
+                             tr_solver='exact', x_scale='jac', ftol=None,
+                             max_nfev=ROBUST_EVALUATIONS, callback=form.stop)
+    except _NotCompressible:
+        return least_squares(problem.residuals, x, jac=problem.jacobian, method='trf',
+                             tr_solver='exact', loss='soft_l1', f_scale=robust_scale_px,
+                             x_scale='jac', ftol=FTOL, max_nfev=ROBUST_EVALUATIONS)
+
+
 def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
                   phi_sigma_rad: float, use_pose_phi: bool, height_sigma_rel: float,
                   robust_scale_px: float = 1.0, model: str = 'kappa1',
@@ -907,10 +1014,7 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
         problem.weight = np.where(merged[problem.track], 0.0, 1.0)
     for round_ in range(first_round, TRIM_ROUNDS + 1):
         if round_ == 0:  # gross errors are still in: a robust loss
-            result = least_squares(problem.residuals, x, jac=problem.jacobian, method='trf',
-                                   tr_solver='exact',
-                                   loss='soft_l1', f_scale=robust_scale_px, x_scale='jac',
-                                   ftol=FTOL, max_nfev=ROBUST_EVALUATIONS)
+            result = _robust_solve(problem, x, robust_scale_px)
         else:  # trimmed and weighted: Levenberg-Marquardt (MINPACK) on the normal form
             normal_form = _NormalForm(problem)
             result = least_squares(normal_form.residuals, x, jac=normal_form.jacobian,

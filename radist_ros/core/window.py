@@ -255,8 +255,8 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
 
     Every solve after the first takes the first one's observations and sigmas (its
     ``weight``) and starts from the chained pairs: the re-solves then differ from the first in
-    their priors alone, and skip the robust solve (its dense SVD per step was about half the
-    refinement's time; on the real panel and seven realistic strips the corners moved by at
+    their priors alone, and skip the robust solve (then about half the refinement's time, a
+    dense SVD per step; on the real panel and seven realistic strips the corners moved by at
     most 0.43 px, within a fifth of their sigmas, docs/benchmarks.md).
     """
     p, cam = params, camera

@@ -533,3 +533,67 @@ def test_levenberg_marquardt_on_the_normal_form_takes_the_full_problems_steps():
     assert small.cost == pytest.approx(full.cost, rel=1e-10)
     assert small.x[0] == pytest.approx(full.x[0], rel=1e-7)
     assert abs(full.x[0] - KAPPA1) < 0.01 * KAPPA1  # from zero to the lens: a real path
+
+
+def _strip_with_gross_errors() -> _Problem:
+    """Build a noisy strip's problem with 5 % of its matches 8 px off (inside the start's trim)."""
+    pairs = strip_pairs(noise_px=0.3, cameras=8)
+    rng = np.random.default_rng(1)
+    for pair in pairs:
+        bad = rng.random(len(pair.right)) < 0.05
+        pair.right = pair.right.copy()
+        pair.right[bad] += rng.normal(0.0, 8.0 / FOCAL_PX, (bad.sum(), 2))
+    return _Problem(pairs, FOCAL_PX, 1e-3, False, 1e-3, 'kappa1', 1500)
+
+
+def _full_robust_solve(problem, x0):
+    """Solve robustly as scipy does on the full problem (the reference)."""
+    from scipy.optimize import least_squares
+
+    from radist_ros.core.adjustment import FTOL, ROBUST_EVALUATIONS
+
+    return least_squares(problem.residuals, x0, jac=problem.jacobian, method='trf',
+                         tr_solver='exact', loss='soft_l1', f_scale=1.0, x_scale='jac',
+                         ftol=FTOL, max_nfev=ROBUST_EVALUATIONS)
+
+
+def test_the_robust_normal_form_takes_the_full_problems_steps(monkeypatch):
+    """
+    The soft-L1 trust region (scipy's) on the full problem and on the shifted normal form.
+
+    From kappa1 = 0 with gross errors in, where the loss's quadratic model predicts more
+    decrease than the cost (the shift is needed): the same evaluations, the same stop by
+    ``ftol`` before the evaluation limit, the same solution, the full Jacobian never formed.
+    """
+    from radist_ros.core.adjustment import ROBUST_EVALUATIONS, _robust_solve, _RobustNormalForm
+
+    problem = _strip_with_gross_errors()
+    x0 = problem.initial(0.0)
+    full = _full_robust_solve(problem, x0)
+    assert full.status == 2 and full.nfev < ROBUST_EVALUATIONS  # stopped by ftol
+    form = _RobustNormalForm(problem, 1.0, 1e-5)
+    form.residuals(x0)
+    assert form.shift > 0.5 * np.sum(form._costs(problem.residuals(x0))[0])
+
+    def no_full_jacobian(x):
+        raise AssertionError('fell back to the full problem')
+
+    monkeypatch.setattr(problem, 'jacobian', no_full_jacobian)
+    small = _robust_solve(problem, x0, 1.0)
+    assert small.nfev == full.nfev and small.njev == full.njev
+    assert np.abs(small.x - full.x).max() <= 1e-7 * np.abs(full.x).max()
+    assert abs(full.x[0] - KAPPA1) < 0.01 * KAPPA1  # from zero to the lens: a real path
+
+
+def test_the_robust_solve_falls_back_to_the_full_problem_when_the_shift_falls_short(
+        monkeypatch):
+    """A step whose model the shifted cost cannot hold: scipy on the full problem, exactly."""
+    from radist_ros.core import adjustment
+
+    problem = _strip_with_gross_errors()
+    x0 = problem.initial(0.0)
+    full = _full_robust_solve(problem, x0)
+    monkeypatch.setattr(adjustment, 'INDEFINITE_TOLERANCE', -2.0)  # every step refused
+    fallen_back = adjustment._robust_solve(problem, x0, 1.0)
+    assert fallen_back.status == full.status and fallen_back.nfev == full.nfev
+    assert np.array_equal(fallen_back.x, full.x)
