@@ -41,7 +41,7 @@ def _simulate(args) -> int:
                       pose_origin=args.pose_origin,
                       frame_overlap=args.frame_overlap,
                       frame_period_s=args.frame_period_s,
-                      texture_contrast=args.texture_contrast,
+                      texture_contrast=args.texture_contrast, terrain=args.terrain,
                       line_delay_us=args.line_delay_us, change_at_frame=args.change_at_frame,
                       corner_px_after=args.corner_px_after or 0.0,
                       camera_frame=args.camera_frame,
@@ -384,6 +384,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--texture-contrast', type=_within(0.05, 5),
                      default=1.0, help='terrain contrast '
                      'factor (below 1: low-texture fields)')
+    sim.add_argument('--terrain', choices=('mixed', 'fields'), default='mixed',
+                     help="ground texture: 'mixed' (rich at every scale) or 'fields' "
+                     '(farmland: fields with faint stripes between dark tracks; default mixed)')
     sim.add_argument('--line-delay-us', type=_within(0, 1000),
                      default=0.0, help='rolling shutter: '
                      'readout delay per image row, microseconds (0: global shutter; about '

@@ -95,6 +95,9 @@ PHOTO_OPTIONS = (
     ('sift, 3000 keypoints at 0.35 scale (the photo regime klt switched to before)',
      {'feature_method': 'sift'}),
 )
+# the same 1 Hz photos over farmland (terrain='fields', seeds 1-10), where few corners stand out
+FARMLAND_SPECS = tuple(FlightSpec(frames=12, frame_overlap=0.7, corner_px=15.0, seed=seed,
+                                  terrain='fields') for seed in range(1, 11))
 
 
 def rendered(spec: FlightSpec) -> dict:
@@ -106,19 +109,18 @@ def rendered(spec: FlightSpec) -> dict:
             'compressed': [(s, bagio.compressed_msg(s, g)) for s, g in images]}
 
 
-def photo_rate_lines() -> list[str]:
-    """Time and score the 1 Hz photo strips: times over all their keyframes, errors per strip."""
-    lines = ['', '#### Photos a second apart (every frame a keyframe)', '',
-             f'{len(PHOTO_SPECS)} simulated strips of 12 frames 1 s apart at 70 % overlap '
-             "(15 px at the corner): seeds 1-10 as the loaded-CPU live test's strip, seeds "
-             '1-10 with 0.3 deg attitude noise and 1 m GPS noise. Times over all their '
+def photo_rate_lines(specs: tuple[FlightSpec, ...], title: str, strips: str) -> list[str]:
+    """Time and score 1 Hz photo strips: times over all their keyframes, errors per strip."""
+    lines = ['', f'#### {title}', '',
+             f'{len(specs)} simulated strips of 12 frames 1 s apart at 70 % overlap '
+             f'(15 px at the corner): {strips}. Times over all their '
              'keyframes that made a pair, median (90th percentile); the absolute kappa1 error '
              "of each strip's last estimate, median and worst.", '',
              '| features | decode | features | matching | orientation + estimate | total | '
              'kappa1 error, absolute: median (worst) |', '|---|---|---|---|---|---|---|']
     for label, overrides in PHOTO_OPTIONS:
         rows, errors = [], []
-        for spec in PHOTO_SPECS:
+        for spec in specs:
             r = run(overrides, False, rendered(spec))
             rows.append(r['rows'])
             errors.append(abs(r['kappa1'] - r['truth']) / r['truth'])
@@ -152,7 +154,12 @@ def main():
             error = 100 * (r['kappa1'] - r['truth']) / r['truth']
             lines.append(f'| {label} | {image} | {cells} | {error:+.2f} % |')
             print(lines[-1], flush=True)
-    lines += photo_rate_lines()
+    lines += photo_rate_lines(PHOTO_SPECS, 'Photos a second apart (every frame a keyframe)',
+                              "seeds 1-10 as the loaded-CPU live test's strip, seeds 1-10 "
+                              'with 0.3 deg attitude noise and 1 m GPS noise')
+    lines += photo_rate_lines(FARMLAND_SPECS, 'The same over farmland',
+                              "seeds 1-10 over terrain='fields' (fields with faint stripes "
+                              'between dark tracks, few strong corners)')
     section = '\n'.join(lines) + '\n'
     update_benchmarks_md(section, 'latency')
     print(section)

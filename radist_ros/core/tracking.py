@@ -38,6 +38,14 @@ BORDER_PX = WINDOW_PX // 2 + 1
 # a prediction that keeps fewer of the points it puts inside the image has lost the motion
 TRACKED_FRACTION = 0.5
 QUALITY = 0.01           # Shi-Tomasi quality, relative to the strongest corner of the image
+# ... unless the corners above that bar fill less than POOR_SHARE of the budget: on farmland
+# one car or field corner sets the bar, a tilled field kept 50-220 of 800 corners and the
+# strips' kappa1 erred up to 21 % (simulated, terrain='fields': 21-25 % of the budget above
+# the bar; the rich terrain 73 % on a small crop, all of it on a frame); such an image's
+# corners are taken down to POOR_QUALITY (not every image's: on a shifted crop of the rich
+# terrain they took the worst tracking error from 0.06 to 0.07 px)
+POOR_SHARE = 0.5
+POOR_QUALITY = 0.001
 PREDICTION_SIDE_PX = 320  # the ORB prediction's image: its longer side
 PREDICTION_FEATURES = 300
 PREDICTION_RANSAC_PX = 3.0  # at the prediction's scale
@@ -186,7 +194,8 @@ class KltTracker:
         Detect up to ``budget`` new corners, away from the points already taken.
 
         Up to ``budget`` new corners, spaced as ``max_features`` evenly spread would be,
-        none near a point already taken (full-resolution pixels).
+        none near a point already taken (full-resolution pixels); on a poor image weaker
+        ones too (:data:`POOR_SHARE`).
         """
         if budget <= 0:
             return np.empty((0, 2))
@@ -201,6 +210,8 @@ class KltTracker:
         for x, y in np.rint((taken_px + 0.5) * s - 0.5).astype(int).tolist():
             cv2.circle(mask, (x, y), radius, 0, -1)
         corners = cv2.goodFeaturesToTrack(small, budget, QUALITY, spacing, mask=mask)
+        if corners is None or len(corners) < POOR_SHARE * budget:  # a poor image: all it has
+            corners = cv2.goodFeaturesToTrack(small, budget, POOR_QUALITY, spacing, mask=mask)
         if corners is None:
             return np.empty((0, 2))
         # pixel-centre convention: a downscaled pixel centre p maps to (p + 0.5) / s - 0.5

@@ -23,7 +23,9 @@ that swings (``altitude_wander_m`` amplitude over ``altitude_wander_period_s``, 
 altitude hold hunting, in the images and the poses alike); a pose origin at
 the first camera (``pose_origin='first_camera'``, as VIO odometry starts) instead of on the
 ground below it; photo-rate capture (``frame_overlap`` 0.6-0.7, ``frame_period_s`` 1-3 s); and a
-low-contrast texture (``texture_contrast`` < 1, early-season NIR fields); and a rolling shutter
+low-contrast texture (``texture_contrast`` < 1, early-season NIR fields); farmland
+(``terrain='fields'``: few corners but at the fields' edges, faint stripes within them, on
+which the KLT tracker holds few points, as on the real Seneca photos); and a rolling shutter
 (``line_delay_us`` per image row: row ``v`` is exposed ``(v - cy) line_delay`` after the stamp,
 which is the centre row's time, while the camera moves on; its attitude is held at the
 stamp's).
@@ -64,6 +66,11 @@ from ..core.lens_models import Division, Hyperbolic, Kappa
 
 NADIR_NORTH_UP = np.diag([1.0, -1.0, -1.0])  # map_from_optical: x east, y south, z down
 T0_NS = 1_700_000_000 * 10**9
+FIELD_M = 70.0  # the size of a field of terrain='fields'
+STRIPE_PERIOD_M = (1.0, 3.0)  # the range of its tilled stripes' periods
+STRIPE_DEPTH = 6.0  # their amplitude, grey levels
+TRACK_M = 2.0  # the width of the dark tracks between fields
+TERRAINS = ('mixed', 'fields')
 
 
 @dataclass(frozen=True)
@@ -105,6 +112,10 @@ class FlightSpec:
     altitude_wander_period_s: float = 20.0
     pose_origin: str = 'ground'
     texture_contrast: float = 1.0
+    # the ground's texture: 'mixed' (value noise at four scales with fields, roofs and bushes,
+    # rich at every scale) or 'fields' (farmland: fields of about FIELD_M, each one grey with
+    # faint tilled stripes, between dark tracks: the Seneca survey's ground)
+    terrain: str = 'mixed'
     # straight roads (dark bands ``road_width_m`` wide) at seeded angles across the ground the
     # strip sees: the straight lines of the line-based estimator (set relief_m 0 for them to
     # stay straight in the image)
@@ -188,10 +199,57 @@ def _texture(rng: np.random.Generator, shape: tuple[int, int], texel_m: float) -
     return np.clip((tex - lo) / (hi - lo) * 215 + 20, 0, 255).astype(np.uint8)
 
 
+def _fields_texture(rng: np.random.Generator, shape: tuple[int, int],
+                    texel_m: float) -> np.ndarray:
+    """
+    uint8 farmland: fields of about :data:`FIELD_M` with faint stripes, between dark tracks.
+
+    Each field (a cell of a jittered grid's Voronoi diagram) is one grey with tilled stripes
+    of its own direction and period (:data:`STRIPE_PERIOD_M`) a few grey levels deep, and a
+    faint grain; the tracks between fields are darker, :data:`TRACK_M` wide.
+    """
+    h, w = shape
+    cell = FIELD_M / texel_m
+    grid_h, grid_w = int(h / cell) + 2, int(w / cell) + 2
+    seeds = (np.stack(np.meshgrid(np.arange(grid_w), np.arange(grid_h)), -1).reshape(-1, 2)
+             + rng.uniform(-0.4, 0.4, (grid_h * grid_w, 2))) * cell
+    # the nearest seed, among the nine grid cells around, on a grid 8 texels apart
+    ys, xs = np.mgrid[0:h:8, 0:w:8]
+    points = np.stack([xs.ravel(), ys.ravel()], 1).astype(float)
+    home = np.minimum((points / cell).astype(int), [grid_w - 1, grid_h - 1])
+    best, label = np.full(len(points), np.inf), np.zeros(len(points), int)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            k = np.clip(home[:, 1] + dy, 0, grid_h - 1) * grid_w + \
+                np.clip(home[:, 0] + dx, 0, grid_w - 1)
+            d2 = np.sum((points - seeds[k])**2, axis=1)
+            closer = d2 < best
+            best[closer], label[closer] = d2[closer], k[closer]
+    labels = cv2.resize(label.reshape(ys.shape).astype(np.float32), (w, h),
+                        interpolation=cv2.INTER_NEAREST).astype(np.int32)
+    n = grid_h * grid_w
+    angle = rng.uniform(0.0, np.pi, n)
+    period_px = rng.uniform(*STRIPE_PERIOD_M, n) / texel_m
+    rows, cols = np.mgrid[0:h, 0:w].astype(np.float32)
+    phase = (cols * np.cos(angle)[labels] + rows * np.sin(angle)[labels]) / period_px[labels]
+    tex = rng.uniform(70.0, 190.0, n).astype(np.float32)[labels] + \
+        STRIPE_DEPTH * np.sin(2.0 * np.pi * phase).astype(np.float32)
+    for cell_m, amp in ((20.0, 8.0), (0.5, 4.0)):  # a faint slope of moisture, and grain
+        step = max(cell_m / texel_m, 1.0)
+        noise = rng.random((int(h / step) + 2, int(w / step) + 2)).astype(np.float32)
+        tex += amp * cv2.resize(noise, (w, h), interpolation=cv2.INTER_CUBIC)
+    edge = (cv2.Laplacian(labels.astype(np.float32), cv2.CV_32F) != 0).astype(np.uint8)
+    track = cv2.dilate(edge, np.ones((int(TRACK_M / texel_m) + 1,) * 2, np.uint8)) > 0
+    tex[track] *= 0.5
+    return np.clip(cv2.GaussianBlur(tex, (0, 0), 0.7), 0, 255).astype(np.uint8)
+
+
 class Flight:
     """A rendered strip: ``poses()`` at the pose rate and ``images()`` one frame at a time."""
 
     def __init__(self, spec: FlightSpec):
+        if spec.terrain not in TERRAINS:
+            raise ValueError(f'terrain {spec.terrain!r}: one of {", ".join(TERRAINS)}')
         self.spec = spec
         self.kappa1 = spec.true_kappa1()
         rng = np.random.default_rng(spec.seed)
@@ -292,7 +350,8 @@ class Flight:
         self.x0, self.y1 = ends[:, 0].min() - margin, ends[:, 1].max() + margin
         x1, y0 = ends[:, 0].max() + margin, ends[:, 1].min() - margin
         shape = (int((self.y1 - y0) / self.texel_m) + 1, int((x1 - self.x0) / self.texel_m) + 1)
-        self.texture = _texture(rng, shape, self.texel_m)
+        self.texture = (_fields_texture if spec.terrain == 'fields' else _texture)(
+            rng, shape, self.texel_m)
         if spec.texture_contrast != 1.0:
             mid = np.float32(128.0)
             self.texture = np.clip(mid + spec.texture_contrast * (self.texture - mid), 0,

@@ -344,6 +344,24 @@ def test_photos_a_second_apart_stay_tracked_after_a_lost_frame():
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize('frames,overlap,period_s,seed', [(12, 0.7, 1.0, 4), (60, 0.95, 0.2, 3)])
+def test_farmland_is_tracked_to_the_strip_tolerance(frames, overlap, period_s, seed):
+    """
+    Fields with faint stripes (``terrain='fields'``): photos a second apart, and 5 Hz video.
+
+    With the corners' bar at 1 % of the strongest corner (a field's corner), a tilled field
+    kept few corners to track: these strips gave one pair, and kappa1 21 % off. Every pair is
+    oriented now, on one strip, kappa1 within the strip tolerance.
+    """
+    spec = FlightSpec(frames=frames, frame_overlap=overlap, frame_period_s=period_s,
+                      corner_px=15.0, seed=seed, terrain='fields')
+    flight, events = run_in_memory(spec)
+    strips, pairs, last = strips_and_last(events)
+    assert strips == 1 and not reasons(events)
+    assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel'])
+
+
+@pytest.mark.slow
 def test_a_pose_origin_at_the_camera_loses_no_frame():
     """
     Poses relative to the first camera (z = 0 there, as VIO starts).

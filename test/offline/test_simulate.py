@@ -1,5 +1,6 @@
 """The simulator's realism switches each do what they say, and are off by default."""
 
+import cv2
 import numpy as np
 import pytest
 from conftest import SMALL, TOL
@@ -85,6 +86,25 @@ def test_the_lens_can_follow_another_correction_model(lens, correction):
         plain = Flight(spec(kappa1=kappa1, corner_px=None, kappa2=kappa2))
         rng_a, rng_b = np.random.default_rng(0), np.random.default_rng(0)
         assert not np.array_equal(plain.render(0, rng_a), flight.render(0, rng_b))
+
+
+def test_farmland_holds_few_strong_corners():
+    """
+    ``terrain='fields'``: few corners that stand out, as on the Seneca survey's fields.
+
+    Shi-Tomasi corners of one frame at a tenth of a percent and at one percent of the
+    strongest: the mixed terrain fills the budget at either, farmland at the first only.
+    """
+    def corners(flight, quality):
+        frame = next(iter(flight.images()))[1]
+        found = cv2.goodFeaturesToTrack(frame, 800, quality, 10)
+        return 0 if found is None else len(found)
+
+    mixed, farmland = Flight(spec()), Flight(spec(terrain='fields'))
+    assert corners(mixed, 0.01) == corners(mixed, 0.001) == 800
+    assert corners(farmland, 0.01) < 0.3 * corners(farmland, 0.001)
+    with pytest.raises(ValueError, match='moon'):
+        Flight(spec(terrain='moon'))
 
 
 def test_an_unknown_lens_model_is_refused():
