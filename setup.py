@@ -22,7 +22,8 @@ setup(
         # the interface definitions, for rosbags to register when writing result bags
         ('share/' + PACKAGE + '/msg_defs/msg', glob('msg_defs/msg/*.msg')),
     ],
-    install_requires=['setuptools', 'numpy', 'opencv-python-headless', 'scipy', 'rosbags',
+    # scipy 1.16: least_squares' callback (the adjustment's robust normal form stops by it)
+    install_requires=['setuptools', 'numpy', 'opencv-python-headless', 'scipy>=1.16', 'rosbags',
                       'PyYAML', 'matplotlib', 'pillow', 'tqdm', 'mcap', 'threadpoolctl'],
     # radist replay --engine dask: an optional extra, never needed by the node
     extras_require={'dask': ['dask[distributed]>=2024.1']},

@@ -11,10 +11,12 @@ does after the flight (`FlightAnalysis`): the linear trends over all of them, th
 self-calibrating adjustment (`refined`), and the one a replay publishes (`published`: the
 adjustment when it is trusted and more precise, `radist_ros/core/publish.py`).
 
-    python scripts/bench_realistic.py [--jobs 2] [--first-seed 600 --seeds 3]
+    python scripts/bench_realistic.py [--jobs 2] [--first-seed 600 --seeds 3] [--terrain fields]
 
 Writes docs/benchmark_realistic.json and the realistic section of docs/benchmarks.md; with
 another ``--first-seed``, a check block out of sample: docs/benchmark_realistic_seedN.json
+and the section printed only; with ``--terrain fields`` the same strips over farmland (few
+strong corners, faint stripes: the Seneca survey's ground), docs/benchmark_realistic_fields.json
 and the section printed only.
 """
 
@@ -46,8 +48,8 @@ CORNERS = (0.0, 5.0, 10.0, 20.0)
 SEEDS = range(500, 506)
 
 
-def realistic_spec(seed: int, corner_px: float) -> FlightSpec:
-    """Draw the realism of one strip from its seed (the same for every corner)."""
+def realistic_spec(seed: int, corner_px: float, terrain: str = 'mixed') -> FlightSpec:
+    """Draw the realism of one strip from its seed (the same for every corner and terrain)."""
     rng = np.random.default_rng(seed)
     return FlightSpec(
         corner_px=corner_px, seed=seed, frames=14, frame_period_s=2.0,
@@ -56,13 +58,13 @@ def realistic_spec(seed: int, corner_px: float) -> FlightSpec:
         gps_alt_drift_m=float(rng.uniform(0, 30)),
         pose_origin='first_camera' if seed % 2 else 'ground',
         texture_contrast=float(rng.uniform(0.4, 1.0)), attitude_noise_deg=0.3,
-        attitude_error_deg=1.0, heading_deg=float(rng.uniform(0, 180)))
+        attitude_error_deg=1.0, heading_deg=float(rng.uniform(0, 180)), terrain=terrain)
 
 
 def run_strip(case):
     use_one_thread()  # as a parallel replay's workers
-    seed, corner = case
-    spec = realistic_spec(seed, corner)
+    seed, corner, terrain = case
+    spec = realistic_spec(seed, corner, terrain)
     flight = Flight(spec)
     params = make_params()
     analysis = FlightAnalysis(params)
@@ -74,7 +76,7 @@ def run_strip(case):
            'spec': {k: getattr(spec, k) for k in ('pitch_deg', 'roll_amplitude_deg',
                                                   'gps_alt_drift_m', 'pose_origin',
                                                   'frame_overlap', 'texture_contrast',
-                                                  'heading_deg')},
+                                                  'heading_deg', 'terrain')},
            'frames_rejected': dict(pipe.frames_rejected), 'keyframes': pipe.keyframes,
            'refined': refined.as_dict() if refined else None,
            'flight': {'kappa1': published.kappa1, 'kappa1_std': published.kappa1_std,
@@ -98,7 +100,9 @@ def report(results) -> str:
     five_up = [r for r in results if r['corner_px'] >= 5]
     z = np.array([abs(r['kappa1'] - r['truth']) / r['kappa1_std'] for r in results])
     lines = [
-        f'### Realistic block ({len(results)} strips)', '', f'Machine: {machine()}.', '',
+        f'### Realistic block ({len(results)} strips'
+        f'{", over farmland" if results[0]["spec"]["terrain"] == "fields" else ""})', '',
+        f'Machine: {machine()}.', '',
         'Command: `python scripts/bench_realistic.py` (raw numbers in '
         '`docs/benchmark_realistic.json`; what each strip draws: the script\'s docstring). '
         'Targets of the real-flights issue in brackets.', '',
@@ -163,14 +167,18 @@ def main():
     parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
     parser.add_argument('--first-seed', type=int, default=SEEDS[0])
     parser.add_argument('--seeds', type=int, default=len(SEEDS), help='seeds from the first')
+    parser.add_argument('--terrain', choices=('mixed', 'fields'), default='mixed')
     args = parser.parse_args()
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    cases = list(itertools.product(seeds, CORNERS))
+    cases = list(itertools.product(seeds, CORNERS, [args.terrain]))
     with Pool(args.jobs) as pool:
         results = sorted(pool.imap_unordered(run_strip, cases),
                          key=lambda r: (r['seed'], r['corner_px']))
     section = report(results)
-    if seeds == SEEDS:
+    if args.terrain != 'mixed':
+        (ROOT / 'docs' / f'benchmark_realistic_{args.terrain}.json').write_text(
+            json.dumps(results, indent=1, default=float))
+    elif seeds == SEEDS:
         (ROOT / 'docs' / 'benchmark_realistic.json').write_text(
             json.dumps(results, indent=1, default=float))
         update_benchmarks_md(section, 'realistic')

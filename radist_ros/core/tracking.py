@@ -39,7 +39,7 @@ BORDER_PX = WINDOW_PX // 2 + 1
 TRACKED_FRACTION = 0.5
 QUALITY = 0.01           # Shi-Tomasi quality, relative to the strongest corner of the image
 # ... unless the corners above that bar fill less than POOR_SHARE of the budget: on farmland
-# one car or field corner sets the bar, a tilled field kept 50-220 of 800 corners and the
+# one car or field corner sets the bar, a tilled field kept 50-220 tracks of 800 and the
 # strips' kappa1 erred up to 21 % (simulated, terrain='fields': 21-25 % of the budget above
 # the bar; the rich terrain 73 % on a small crop, all of it on a frame); such an image's
 # corners are taken down to POOR_QUALITY (not every image's: on a shifted crop of the rich

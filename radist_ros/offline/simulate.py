@@ -230,7 +230,7 @@ def _fields_texture(rng: np.random.Generator, shape: tuple[int, int],
     n = grid_h * grid_w
     angle = rng.uniform(0.0, np.pi, n)
     period_px = rng.uniform(*STRIPE_PERIOD_M, n) / texel_m
-    rows, cols = np.mgrid[0:h, 0:w].astype(np.float32)
+    cols, rows = np.arange(w, dtype=float)[None, :], np.arange(h, dtype=float)[:, None]
     phase = (cols * np.cos(angle)[labels] + rows * np.sin(angle)[labels]) / period_px[labels]
     tex = rng.uniform(70.0, 190.0, n).astype(np.float32)[labels] + \
         STRIPE_DEPTH * np.sin(2.0 * np.pi * phase).astype(np.float32)
