@@ -221,12 +221,17 @@ def rotation_about_z(angle_rad: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def checked_quaternion_xyzw(q_xyzw) -> np.ndarray:
+    """Return a ROS quaternion (x, y, z, w) as 4 floats; ValueError unless finite and not 0."""
+    q = np.asarray(q_xyzw, dtype=float)
+    if q.shape != (4,) or not np.all(np.isfinite(q)) or q @ q < 1e-18:
+        raise ValueError(f'quaternion must be 4 finite numbers, not all zero, got {q_xyzw!r}')
+    return q
+
+
 def matrix_from_quaternion_xyzw(q_xyzw) -> np.ndarray:
     """Rotation matrix from a ROS quaternion in (x, y, z, w) order: the one place it is read."""
-    q = np.asarray(q_xyzw, dtype=float)
-    if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
-        raise ValueError(f'quaternion must be 4 finite numbers, not all zero, got {q_xyzw!r}')
-    return Rotation.from_quat(q).as_matrix()
+    return Rotation.from_quat(checked_quaternion_xyzw(q_xyzw)).as_matrix()
 
 
 def quaternion_xyzw_from_matrix(R: np.ndarray) -> np.ndarray:

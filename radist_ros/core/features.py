@@ -7,7 +7,8 @@ the KLT tracker of :mod:`radist_ros.core.tracking`: the records and the epipolar
 Keypoints are detected on an optionally downscaled image (speed) and returned in full-resolution
 pixels. Matching keeps Lowe's ratio test, then a *loose* fundamental-matrix RANSAC that only
 removes gross outliers: a tight epipolar threshold would throw away the distorted corner points
-that carry the kappa1 signal and bias it towards zero (docs/facts.md). Remaining mild outliers are
+that carry the kappa1 signal and bias it towards zero (docs/facts.md), and then drops what slid
+along its epipolar line beyond any relief (:func:`within_relief`). Remaining mild outliers are
 handled by the robust loss of the relative orientation.
 """
 
@@ -16,7 +17,17 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .orientation import GROSS_ERROR_SIGMAS, mad_sigma
+
 RNG_SEED = 12345
+# A false match slid along its epipolar line satisfies the fundamental matrix: over farmland
+# another field's corner 370-800 px along the flight line passed it (5-11 % of a photo pair's
+# matches), and a 5 px strip came out at 2.5 px from the trends and 37 px from the adjustment
+# (simulated, terrain='fields'; docs/benchmarks.md). Seen from above, a true point departs
+# from the ground's homography by its relief parallax: its height above the ground's plane
+# over the camera's, times the pair's shift. A match departing by more than this share of the
+# shift (a point halfway up to the camera) is taken for a false one
+RELIEF_SHARE = 0.5
 # photos seconds apart are detected at full resolution up to this width (px): at 0.35 of a
 # 1600 px NIR survey photo, SIFT kept 70-180 epipolar inliers per pair; at full resolution
 # with 16000 keypoints, 1200-1700 (scripts/bench_real.py, docs/benchmarks.md)
@@ -139,7 +150,14 @@ class FeatureMatcher:
         return Features(points_px, descriptors)
 
     def match(self, left: Features, right: Features) -> Matches:
-        """Ratio-test matches that survive a loose epipolar RANSAC."""
+        """
+        Ratio-test matches that survive a loose epipolar RANSAC and the relief bound.
+
+        The relief bound (:func:`within_relief`) is the descriptor matcher's own: it compares
+        a keypoint with every keypoint of the other image, and takes another field's corner
+        far along the flight line; the KLT tracker searches around a prediction, within its
+        pyramid's reach.
+        """
         empty = np.empty(0, dtype=int)
         n_min = self.min_matches
         if left.descriptors is None or right.descriptors is None or \
@@ -157,8 +175,15 @@ class FeatureMatcher:
         # one keypoint of the right image may be claimed twice: keep the first claim
         _, first = np.unique(idx_right, return_index=True)
         idx_left, idx_right = idx_left[np.sort(first)], idx_right[np.sort(first)]
-        return epipolar_inliers(left.points_px, right.points_px, idx_left, idx_right,
-                                self.ransac_threshold_px, n_min)
+        matches = epipolar_inliers(left.points_px, right.points_px, idx_left, idx_right,
+                                   self.ransac_threshold_px, n_min)
+        if not matches.ok:
+            return matches
+        keep = within_relief(left.points_px[matches.idx_left], right.points_px[matches.idx_right])
+        if keep.sum() < n_min:
+            return Matches(empty, empty, f'too few matches within the relief bound: '
+                                         f'{keep.sum()} < {n_min}')
+        return Matches(matches.idx_left[keep], matches.idx_right[keep])
 
 
 def epipolar_inliers(left_px: np.ndarray, right_px: np.ndarray, idx_left: np.ndarray,
@@ -178,3 +203,28 @@ def epipolar_inliers(left_px: np.ndarray, right_px: np.ndarray, idx_left: np.nda
     if keep.sum() < min_matches:
         return Matches(empty, empty, f'too few epipolar inliers: {keep.sum()} < {min_matches}')
     return Matches(idx_left[keep], idx_right[keep])
+
+
+def within_relief(left_px: np.ndarray, right_px: np.ndarray) -> np.ndarray:
+    """
+    Tell which matches lie within the relief parallax of the ground's homography (bool mask).
+
+    The homography is the least-median fit of all the matches (the ground's plane when most of
+    them are on it); the shift is what it does to their centroid (px). A match is kept when
+    its transfer error is within :data:`RELIEF_SHARE` of the shift, or within the errors' own
+    spread (median + :data:`~radist_ros.core.orientation.GROSS_ERROR_SIGMAS` robust sigmas:
+    rugged ground). All are kept when no homography is found.
+    """
+    keep = np.ones(len(left_px), bool)
+    if len(left_px) < 8:
+        return keep
+    homography, _ = cv2.findHomography(left_px, right_px, cv2.LMEDS)
+    if homography is None:
+        return keep
+    moved = cv2.perspectiveTransform(left_px.reshape(-1, 1, 2).astype(np.float64), homography)
+    error_px = np.linalg.norm(moved.reshape(-1, 2) - right_px, axis=1)
+    centroid = left_px.mean(axis=0).reshape(1, 1, 2).astype(np.float64)
+    shift_px = np.linalg.norm(cv2.perspectiveTransform(centroid, homography) - centroid)
+    bound_px = max(RELIEF_SHARE * shift_px,
+                   float(np.median(error_px)) + GROSS_ERROR_SIGMAS * mad_sigma(error_px))
+    return error_px <= bound_px

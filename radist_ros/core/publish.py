@@ -6,11 +6,15 @@ the self-calibrating adjustment (:func:`~radist_ros.core.window.refine_window`) 
 tilted frames and fits a lens with kappa2, but on near-vertical simulated strips it is the less
 accurate of the two (corner error 1.7 % median against the trends' 0.3 % on the realistic
 block, ``docs/benchmarks.md``). So the adjustment is published when it is **trusted** (it
-converged, its priors hold, its corner does not rest on the phi prior) **and more precise** at
-the corner than the trends from their data (their stated type-B terms aside); otherwise the
-trends are, and the adjustment stays their cross-check. Both are residuals to CameraInfo's
-calibration, in the paper's convention; corner values in px (``r_ideal - r_dist`` at the image
-corner, + = barrel).
+converged, its priors hold, its corner does not rest on the phi prior), **agrees** with the
+trends (its initial value: within three combined sigmas at the corner) **and is more
+precise** at the corner than the trends from their data (their stated type-B terms aside);
+otherwise the trends are, and the adjustment stays their cross-check. An adjustment that left
+its initial value that far has found what the trends did not see, or a false minimum; over
+farmland with few matches (33-223 a pair) it was the latter, trusted, at 19.7 px on a lens
+without distortion (simulated, ``docs/benchmarks.md``): the images do not tell which. Both
+are residuals to CameraInfo's calibration, in the paper's convention; corner values in px
+(``r_ideal - r_dist`` at the image corner, + = barrel).
 """
 
 import math
@@ -85,27 +89,36 @@ def trends_data_std_px(trends: Estimate, params: Params) -> float:
 
 def choose_published(trends: Estimate, refined, params: Params) -> Published:
     """
-    Publish the adjustment ``refined`` when it is trusted and more precise than ``trends``.
+    Publish the adjustment ``refined`` when it is trusted, agrees and is more precise.
 
-    More precise: its corner sigma from its data (without the fixed focal's part) is below
-    the trends' from theirs (:func:`trends_data_std_px`). ``refined`` is a
-    :class:`~radist_ros.core.window.RefinedEstimate` or None (not run, or too few tie
+    Agrees: with ``trends``, within
+    :data:`~radist_ros.core.window.AGREEMENT_SIGMAS` combined sigmas at the corner
+    (``refined.agrees``). More precise: its corner sigma from its data (without the fixed
+    focal's part) is below the trends' from theirs (:func:`trends_data_std_px`). ``refined``
+    is a :class:`~radist_ros.core.window.RefinedEstimate` or None (not run, or too few tie
     points); the reason says which rule decided.
     """
     trend_std = abs(trends.corner_distortion_std_px)
     data_std = trends_data_std_px(trends, params)
     refined_std = np.sqrt(max(refined.corner_distortion_std_px**2
                               - refined.corner_focal_std_px**2, 0.0)) if refined else 0.0
-    if refined is not None and refined.trusted and refined_std < data_std:
+    if refined is not None and refined.trusted and refined.agrees and refined_std < data_std:
         return Published(
-            'adjustment', f'the adjustment is trusted and more precise at the corner '
-            f'({refined_std:.2f} px against the trends\' {data_std:.2f} px, both from their '
-            f'data)', refined.method, refined.model,
+            'adjustment', f'the adjustment is trusted, agrees and is more precise at the '
+            f'corner ({refined_std:.2f} px against the trends\' {data_std:.2f} px, both from '
+            f'their data)', refined.method, refined.model,
             tuple(float(c) for c in refined.coefficients), refined.corner_distortion_px,
             refined.corner_distortion_std_px, refined_detected(refined, params))
-    why = 'no adjustment' if refined is None else \
-        'the adjustment is not trusted' if not refined.trusted else \
-        (f'the trends are more precise at the corner ({data_std:.2f} px against the '
-         f'adjustment\'s {refined_std:.2f} px, both from their data)')
+    if refined is None:
+        why = 'no adjustment'
+    elif not refined.trusted:
+        why = 'the adjustment is not trusted'
+    elif not refined.agrees:
+        why = (f'the adjustment disagrees with the trends at the corner '
+               f'({refined.corner_distortion_px:.2f} +- {refined.corner_distortion_std_px:.2f} '
+               f'px against {trends.corner_distortion_px:.2f} +- {trend_std:.2f} px)')
+    else:
+        why = (f'the trends are more precise at the corner ({data_std:.2f} px against the '
+               f'adjustment\'s {refined_std:.2f} px, both from their data)')
     return Published('trends', why, trends.method, 'kappa1', (float(trends.kappa1),),
                      trends.corner_distortion_px, trend_std, bool(trends.detected))

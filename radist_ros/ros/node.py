@@ -466,8 +466,8 @@ class MonitorNode(Node):
         """
         Return the estimate ``~/camera_info`` carries: ``est`` or the last refinement.
 
-        The refinement when it is trusted and more precise (:func:`choose_published`) and its
-        window is of the current lens (it ended after the last lens change).
+        The refinement when it is trusted, agrees and is more precise (:func:`choose_published`)
+        and its window is of the current lens (it ended after the last lens change).
         """
         with self._stats_lock:
             refined, stamp, change = self._refined, self._refined_stamp, self._last_change

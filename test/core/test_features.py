@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 from conftest import SMALL
 
-from radist_ros.core.features import FeatureMatcher
+from radist_ros.core.features import FeatureMatcher, within_relief
 from radist_ros.offline.simulate import Flight, FlightSpec
 
 
@@ -69,3 +69,31 @@ def test_photos_are_detected_at_full_resolution_up_to_1600_px(small_flight):
     assert len(photo.points_px) > 2 * len(video.points_px)
     matcher.use_photo_regime(16000, 4000, interval_s=4.0)
     assert matcher.scale == 0.4
+
+
+def test_a_match_slid_along_its_epipolar_line_is_told_from_relief():
+    """
+    Two nadir views 100 m above a sloping field, 35 m apart (the shift: 350 px).
+
+    Points raised by a fifth of the height (a tree line) are kept; matches slid 0.8 of the
+    shift along the flight line (another field's corner) satisfy the fundamental matrix and
+    are dropped; so are those slid back by the same amount.
+    """
+    rng = np.random.default_rng(7)
+    focal_px, height_m, base_m = 1000.0, 100.0, 35.0
+    east, north = rng.uniform(-20, 55, 500), rng.uniform(-45, 45, 500)
+    up = 0.1 * east + rng.normal(0.0, 0.3, 500)
+    up[:50] += 0.2 * height_m
+
+    def view(camera_east_m):
+        depth = height_m - up
+        return np.column_stack([focal_px * (east - camera_east_m) / depth + 640.0,
+                                focal_px * -north / depth + 480.0])
+
+    left, right = view(0.0), view(base_m)
+    right += rng.normal(0.0, 0.3, right.shape)
+    slid = np.arange(450, 500)
+    right[slid[:25], 0] += 0.8 * focal_px * base_m / height_m
+    right[slid[25:], 0] -= 0.8 * focal_px * base_m / height_m
+    keep = within_relief(left, right)
+    assert keep[:450].all() and not keep[slid].any()

@@ -362,6 +362,25 @@ def test_farmland_is_tracked_to_the_strip_tolerance(frames, overlap, period_s, s
 
 
 @pytest.mark.slow
+def test_farmland_photos_lose_their_false_matches_along_the_flight_line():
+    """
+    A fixed wing's photos over farmland, 2 s apart at 62 % overlap, 5 px at the corner.
+
+    Another field's corner along the flight line passes the epipolar RANSAC (SIFT, 5-11 % of
+    a pair's matches); with them the strip came out at 2.2 px. The relief bound
+    drops them: every pair kept, kappa1 within the strip tolerance and detected.
+    """
+    spec = FlightSpec(frames=14, frame_period_s=2.0, frame_overlap=0.62, pitch_deg=5.2,
+                      roll_amplitude_deg=4.75, gps_noise_m=1.0, gps_alt_drift_m=21.5,
+                      texture_contrast=0.94, attitude_noise_deg=0.3, attitude_error_deg=1.0,
+                      heading_deg=172.0, corner_px=5.0, seed=504, terrain='fields')
+    flight, events = run_in_memory(spec)
+    strips, pairs, last = strips_and_last(events)
+    assert (strips, pairs) == (1, spec.frames - 1) and not reasons(events)
+    assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel']) and last.detected
+
+
+@pytest.mark.slow
 def test_a_pose_origin_at_the_camera_loses_no_frame():
     """
     Poses relative to the first camera (z = 0 there, as VIO starts).

@@ -1,4 +1,4 @@
-"""Which estimate a flight publishes: the trends, or a trusted and more precise adjustment."""
+"""Which estimate a flight publishes: the trends, or an adjustment trusted, agreeing, precise."""
 
 from dataclasses import replace
 
@@ -30,13 +30,17 @@ def test_a_trusted_adjustment_more_precise_than_the_trends_is_published():
     assert published.source == 'adjustment' and published.model == 'kappa1+kappa2'
     assert published.coefficients == (0.05, -0.01) and published.corner_distortion_px == 19.8
     assert published.correction() == Kappa(0.05, -0.01)
-    assert published.detected and published.reason.startswith('the adjustment is trusted')
+    assert published.detected and published.reason.startswith(
+        'the adjustment is trusted, agrees and is more precise')
 
 
 def test_otherwise_the_trends_are_published_and_the_reason_says_why():
     params = make_params()
     for refined, why in ((None, 'no adjustment'),
                          (replace(REFINED, trusted=False), 'the adjustment is not trusted'),
+                         (replace(REFINED, agrees=False),
+                          'the adjustment disagrees with the trends at the corner (19.80 +- '
+                          '0.60 px against 6.30 +- 11.90 px)'),
                          (replace(REFINED, corner_distortion_std_px=12.0),
                           'the trends are more precise at the corner (11.90 px against the '
                           "adjustment's 12.00 px, both from their data)")):
