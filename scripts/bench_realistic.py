@@ -41,7 +41,7 @@ from radist_ros.core.publish import choose_published  # noqa: E402
 from radist_ros.core.records import Camera  # noqa: E402
 from radist_ros.core.threads import use_one_thread  # noqa: E402
 from radist_ros.offline.analysis import FlightAnalysis  # noqa: E402
-from radist_ros.offline.simulate import Flight, FlightSpec  # noqa: E402
+from radist_ros.offline.simulate import TERRAINS, Flight, FlightSpec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CORNERS = (0.0, 5.0, 10.0, 20.0)
@@ -93,7 +93,7 @@ def run_strip(case):
             'detected': est.detected, 'pairs': est.pairs_in_window, 'method': est.method}
 
 
-def report(results) -> str:
+def report(results, raw_name: str, options: str) -> str:
     distorted = [r for r in results if r['corner_px'] >= 10]
     err = np.array([abs(r['kappa1'] - r['truth']) / r['truth'] for r in distorted])
     zero = [r for r in results if r['corner_px'] == 0]
@@ -103,8 +103,8 @@ def report(results) -> str:
         f'### Realistic block ({len(results)} strips'
         f'{", over farmland" if results[0]["spec"]["terrain"] == "fields" else ""})', '',
         f'Machine: {machine()}.', '',
-        'Command: `python scripts/bench_realistic.py` (raw numbers in '
-        '`docs/benchmark_realistic.json`; what each strip draws: the script\'s docstring). '
+        f'Command: `python scripts/bench_realistic.py{options}` (raw numbers in '
+        f'`docs/{raw_name}`; what each strip draws: the script\'s docstring). '
         'Targets of the real-flights issue in brackets.', '',
         f'- >= 10 px: median |kappa1 error| {100 * np.nanmedian(err):.1f} %, 90th percentile '
         f'{100 * np.nanpercentile(err, 90):.1f} %, worst {100 * np.nanmax(err):.1f} % '
@@ -167,24 +167,24 @@ def main():
     parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
     parser.add_argument('--first-seed', type=int, default=SEEDS[0])
     parser.add_argument('--seeds', type=int, default=len(SEEDS), help='seeds from the first')
-    parser.add_argument('--terrain', choices=('mixed', 'fields'), default='mixed')
+    parser.add_argument('--terrain', choices=TERRAINS, default='mixed')
     args = parser.parse_args()
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     cases = list(itertools.product(seeds, CORNERS, [args.terrain]))
     with Pool(args.jobs) as pool:
         results = sorted(pool.imap_unordered(run_strip, cases),
                          key=lambda r: (r['seed'], r['corner_px']))
-    section = report(results)
-    if args.terrain != 'mixed':
-        (ROOT / 'docs' / f'benchmark_realistic_{args.terrain}.json').write_text(
-            json.dumps(results, indent=1, default=float))
-    elif seeds == SEEDS:
-        (ROOT / 'docs' / 'benchmark_realistic.json').write_text(
-            json.dumps(results, indent=1, default=float))
+    the_block = seeds == SEEDS and args.terrain == 'mixed'
+    raw_name = 'benchmark_realistic.json' if the_block else \
+        f'benchmark_realistic_{args.terrain}.json' if args.terrain != 'mixed' else \
+        f'benchmark_realistic_seed{args.first_seed}.json'
+    options = ''.join(f' --{name} {value}' for name, value, default in (
+        ('first-seed', args.first_seed, SEEDS[0]), ('seeds', args.seeds, len(SEEDS)),
+        ('terrain', args.terrain, 'mixed')) if value != default)
+    section = report(results, raw_name, options)
+    (ROOT / 'docs' / raw_name).write_text(json.dumps(results, indent=1, default=float))
+    if the_block:
         update_benchmarks_md(section, 'realistic')
-    else:
-        (ROOT / 'docs' / f'benchmark_realistic_seed{args.first_seed}.json').write_text(
-            json.dumps(results, indent=1, default=float))
     print(section)
 
 
