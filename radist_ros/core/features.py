@@ -8,14 +8,16 @@ Keypoints are detected on an optionally downscaled image (speed) and returned in
 pixels. Matching keeps Lowe's ratio test, then a *loose* fundamental-matrix RANSAC that only
 removes gross outliers: a tight epipolar threshold would throw away the distorted corner points
 that carry the kappa1 signal and bias it towards zero (docs/facts.md), and then drops what slid
-along its epipolar line beyond any relief (:func:`within_relief`). Remaining mild outliers are
-handled by the robust loss of the relative orientation.
+along its epipolar line beyond any relief (:func:`within_relief`) or unlike the matches around
+it (:func:`agree_with_neighbours`). Remaining mild outliers are handled by the robust loss of
+the relative orientation.
 """
 
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .orientation import GROSS_ERROR_SIGMAS, mad_sigma
 
@@ -28,6 +30,23 @@ RNG_SEED = 12345
 # over the camera's, times the pair's shift. A match departing by more than this share of the
 # shift (a point halfway up to the camera) is taken for a false one
 RELIEF_SHARE = 0.5
+# ... and one slid less than that still moves unlike the matches around it: the ground's
+# relief changes little between neighbours. Over simulated farmland 1-6 % of a photo pair's
+# matches after the relief bound were false by 10-300 px; against the rendered truth, the
+# trends of a 10 px strip came out at 4.7 +- 2.1 px with them and 10.1 +- 0.3 without
+# (docs/benchmarks.md). A match is compared with this many of its nearest matches ...
+NEIGHBOURS = 8
+# ... not nearer than this (px): SIFT puts several keypoints (orientations, scales) on one
+# corner, and a false match of that corner comes with its twins, which would vouch for it
+NEIGHBOUR_MIN_PX = 8.0
+# ... and dropped when its transfer error departs from theirs by more than their spread
+# (median + GROSS_ERROR_SIGMAS robust sigmas), and by more than this (px): the distortion's
+# gradient between a corner match and its neighbours, all inwards of it, is not a false
+# match. At 2 px the test dropped 7-10 % of the Seneca photos' corner matches and 3-5 % of
+# their centre ones (the strips' corner moved 1 px, its sigma shrank by a third: the
+# reference fell outside 2 sigma); at 10 px 1.1-1.2 % and 0.2-0.8 %, and over farmland it
+# still took 314 of the 375 false by over 10 px (317 at 2 px)
+NEIGHBOUR_TOLERANCE_PX = 10.0
 # photos seconds apart are detected at full resolution up to this width (px): at 0.35 of a
 # 1600 px NIR survey photo, SIFT kept 70-180 epipolar inliers per pair; at full resolution
 # with 16000 keypoints, 1200-1700 (scripts/bench_real.py, docs/benchmarks.md)
@@ -37,6 +56,12 @@ PHOTO_DETECTION_WIDTH_PX = 1600
 # the detection scale with this budget
 FULL_RESOLUTION_INTERVAL_S = 2.0
 FAST_PHOTO_FEATURES = 3000
+# SIFT keeps the strongest keypoints of its budget, so its contrast threshold only decides on
+# faint images, which it leaves short of the budget: at OpenCV's 0.04 a simulated farmland
+# photo (contrast 0.7, after CLAHE) gave 1100-1400 keypoints of 16000 and its pairs 95-216
+# matches; at this threshold 6000-9800 and 270-720, and its strip was detected
+# (docs/benchmarks.md)
+SIFT_CONTRAST_THRESHOLD = 0.02
 # an image giving fewer keypoints than this fraction of the budget is faint: CLAHE, again
 FAINT_FRACTION = 0.5
 
@@ -94,7 +119,8 @@ class FeatureMatcher:
         self._clahe = cv2.createCLAHE(clipLimit=contrast_clip, tileGridSize=(8, 8)) \
             if contrast_clip > 0 else None
         if method == 'sift':
-            self._detector = cv2.SIFT_create(nfeatures=max_features)
+            self._detector = cv2.SIFT_create(nfeatures=max_features,
+                                             contrastThreshold=SIFT_CONTRAST_THRESHOLD)
             self._matcher = cv2.FlannBasedMatcher({'algorithm': 1, 'trees': 4}, {'checks': 32})
         elif method == 'orb':
             self._detector = cv2.ORB_create(nfeatures=max_features, fastThreshold=10)
@@ -151,12 +177,13 @@ class FeatureMatcher:
 
     def match(self, left: Features, right: Features) -> Matches:
         """
-        Ratio-test matches that survive a loose epipolar RANSAC and the relief bound.
+        Ratio-test matches kept by a loose epipolar RANSAC, the relief bound and their neighbours.
 
-        The relief bound (:func:`within_relief`) is the descriptor matcher's own: it compares
-        a keypoint with every keypoint of the other image, and takes another field's corner
-        far along the flight line; the KLT tracker searches around a prediction, within its
-        pyramid's reach.
+        The relief bound (:func:`within_relief`) and the neighbours' test
+        (:func:`agree_with_neighbours`) are the descriptor matcher's own: it compares a
+        keypoint with every keypoint of the other image, and takes another field's corner along
+        the flight line; the KLT tracker searches around a prediction, within its pyramid's
+        reach.
         """
         empty = np.empty(0, dtype=int)
         n_min = self.min_matches
@@ -179,11 +206,17 @@ class FeatureMatcher:
                                    self.ransac_threshold_px, n_min)
         if not matches.ok:
             return matches
-        keep = within_relief(left.points_px[matches.idx_left], right.points_px[matches.idx_right])
+        left_px, right_px = left.points_px[matches.idx_left], right.points_px[matches.idx_right]
+        keep = within_relief(left_px, right_px)
         if keep.sum() < n_min:
             return Matches(empty, empty, f'too few matches within the relief bound: '
                                          f'{keep.sum()} < {n_min}')
-        return Matches(matches.idx_left[keep], matches.idx_right[keep])
+        kept = np.flatnonzero(keep)
+        kept = kept[agree_with_neighbours(left_px[kept], right_px[kept])]
+        if len(kept) < n_min:
+            return Matches(empty, empty, f'too few matches agreeing with their neighbours: '
+                                         f'{len(kept)} < {n_min}')
+        return Matches(matches.idx_left[kept], matches.idx_right[kept])
 
 
 def epipolar_inliers(left_px: np.ndarray, right_px: np.ndarray, idx_left: np.ndarray,
@@ -205,6 +238,23 @@ def epipolar_inliers(left_px: np.ndarray, right_px: np.ndarray, idx_left: np.nda
     return Matches(idx_left[keep], idx_right[keep])
 
 
+def _ground_transfer(left_px: np.ndarray, right_px: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray] | None:
+    """
+    Fit the matches' least-median homography; return its transfer errors (N, 2 px) and matrix.
+
+    The ground's plane when most of the matches are on it; None when there are too few
+    matches (under 8) or no homography is found.
+    """
+    if len(left_px) < 8:
+        return None
+    homography, _ = cv2.findHomography(left_px, right_px, cv2.LMEDS)
+    if homography is None:
+        return None
+    moved = cv2.perspectiveTransform(left_px.reshape(-1, 1, 2).astype(np.float64), homography)
+    return right_px - moved.reshape(-1, 2), homography
+
+
 def within_relief(left_px: np.ndarray, right_px: np.ndarray) -> np.ndarray:
     """
     Tell which matches lie within the relief parallax of the ground's homography (bool mask).
@@ -215,16 +265,49 @@ def within_relief(left_px: np.ndarray, right_px: np.ndarray) -> np.ndarray:
     spread (median + :data:`~radist_ros.core.orientation.GROSS_ERROR_SIGMAS` robust sigmas:
     rugged ground). All are kept when no homography is found.
     """
-    keep = np.ones(len(left_px), bool)
-    if len(left_px) < 8:
-        return keep
-    homography, _ = cv2.findHomography(left_px, right_px, cv2.LMEDS)
-    if homography is None:
-        return keep
-    moved = cv2.perspectiveTransform(left_px.reshape(-1, 1, 2).astype(np.float64), homography)
-    error_px = np.linalg.norm(moved.reshape(-1, 2) - right_px, axis=1)
+    transfer = _ground_transfer(left_px, right_px)
+    if transfer is None:
+        return np.ones(len(left_px), bool)
+    error_px, homography = np.linalg.norm(transfer[0], axis=1), transfer[1]
     centroid = left_px.mean(axis=0).reshape(1, 1, 2).astype(np.float64)
     shift_px = np.linalg.norm(cv2.perspectiveTransform(centroid, homography) - centroid)
     bound_px = max(RELIEF_SHARE * shift_px,
                    float(np.median(error_px)) + GROSS_ERROR_SIGMAS * mad_sigma(error_px))
     return error_px <= bound_px
+
+
+def agree_with_neighbours(left_px: np.ndarray, right_px: np.ndarray) -> np.ndarray:
+    """
+    Tell which matches move like the matches around them (bool mask).
+
+    Each match's transfer error from the ground's homography (:func:`_ground_transfer`, a
+    vector: relief parallax, distortion, noise) is compared with the median of its
+    :data:`NEIGHBOURS` nearest places of matches in the left image (twins at one keypoint
+    count once), none nearer than :data:`NEIGHBOUR_MIN_PX` (nor itself); the ground's relief
+    changes little between neighbours, a false match's error is its own. A match departing by
+    more than the departures' spread (median +
+    :data:`~radist_ros.core.orientation.GROSS_ERROR_SIGMAS` robust sigmas) and by more than
+    :data:`NEIGHBOUR_TOLERANCE_PX` is dropped; one with fewer than three such neighbours, and
+    all when no homography is found, are kept.
+    """
+    keep = np.ones(len(left_px), bool)
+    transfer = _ground_transfer(left_px, right_px)
+    if transfer is None:
+        return keep
+    error_px = transfer[0]
+    # twins (one keypoint, several orientations) are one neighbour: the first of each place
+    _, first = np.unique(np.round(left_px, 1), axis=0, return_index=True)
+    n = len(first)
+    distance_px, near = cKDTree(left_px[first]).query(left_px, k=min(n, 4 * NEIGHBOURS))
+    usable = (distance_px > NEIGHBOUR_MIN_PX) & (near < n)
+    usable &= np.cumsum(usable, axis=1) <= NEIGHBOURS
+    around = np.where(usable[..., None], error_px[first][np.minimum(near, n - 1)], np.nan)
+    judged = usable.sum(axis=1) >= 3
+    departure_px = np.linalg.norm(error_px[judged] - np.nanmedian(around[judged], axis=1),
+                                  axis=1)
+    if len(departure_px) == 0:
+        return keep
+    bound_px = max(NEIGHBOUR_TOLERANCE_PX, float(np.median(departure_px))
+                   + GROSS_ERROR_SIGMAS * mad_sigma(departure_px))
+    keep[judged] = departure_px <= bound_px
+    return keep

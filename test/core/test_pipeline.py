@@ -361,19 +361,33 @@ def test_farmland_is_tracked_to_the_strip_tolerance(frames, overlap, period_s, s
     assert last.kappa1 == pytest.approx(flight.kappa1, rel=TOL['strip_rel'])
 
 
-@pytest.mark.slow
-def test_farmland_photos_lose_their_false_matches_along_the_flight_line():
-    """
-    A fixed wing's photos over farmland, 2 s apart at 62 % overlap, 5 px at the corner.
+FARMLAND = {  # a fixed wing's photos 2 s apart over farmland (seeds of the farmland block)
+    'seed 504, 5 px': dict(frame_overlap=0.62, pitch_deg=5.2, roll_amplitude_deg=4.75,
+                           gps_alt_drift_m=21.5, texture_contrast=0.94, heading_deg=172.0,
+                           corner_px=5.0, seed=504),
+    'seed 502, 10 px, fainter': dict(frame_overlap=0.634, pitch_deg=7.65,
+                                     roll_amplitude_deg=6.52, gps_alt_drift_m=14.0,
+                                     texture_contrast=0.699, heading_deg=12.05,
+                                     corner_px=10.0, seed=502),
+}
 
-    Another field's corner along the flight line passes the epipolar RANSAC (SIFT, 5-11 % of
-    a pair's matches); with them the strip came out at 2.2 px. The relief bound
-    drops them: every pair kept, kappa1 within the strip tolerance and detected.
+
+@pytest.mark.slow
+@pytest.mark.parametrize('strip', FARMLAND)
+def test_farmland_photos_keep_their_keypoints_and_lose_their_false_matches(strip):
     """
-    spec = FlightSpec(frames=14, frame_period_s=2.0, frame_overlap=0.62, pitch_deg=5.2,
-                      roll_amplitude_deg=4.75, gps_noise_m=1.0, gps_alt_drift_m=21.5,
-                      texture_contrast=0.94, attitude_noise_deg=0.3, attitude_error_deg=1.0,
-                      heading_deg=172.0, corner_px=5.0, seed=504, terrain='fields')
+    14 photos over farmland, 62-63 % overlap, the camera pitched 5-8 deg and rolling 5-6.5.
+
+    Seed 504: another field's corner along the flight line passes the epipolar RANSAC (SIFT,
+    5-11 % of a pair's matches); with them the strip came out at 2.2 px; the relief bound
+    drops them. Seed 502, fainter (contrast 0.7): at OpenCV's SIFT contrast threshold a photo
+    gave 1100-1400 keypoints of its 16000, and the neighbours' test alone left the strip at
+    12.2 px; with more keypoints, the false matches that slid less than the relief bound
+    (10-300 px, 1-6 % of a pair) took it to 5.1 px, undetected. Now both: every pair kept,
+    kappa1 within the strip tolerance (502: 3 %) and detected.
+    """
+    spec = FlightSpec(frames=14, frame_period_s=2.0, gps_noise_m=1.0, attitude_noise_deg=0.3,
+                      attitude_error_deg=1.0, terrain='fields', **FARMLAND[strip])
     flight, events = run_in_memory(spec)
     strips, pairs, last = strips_and_last(events)
     assert (strips, pairs) == (1, spec.frames - 1) and not reasons(events)
