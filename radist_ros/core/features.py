@@ -31,7 +31,7 @@ RNG_SEED = 12345
 # shift (a point halfway up to the camera) is taken for a false one
 RELIEF_SHARE = 0.5
 # ... and one slid less than that still moves unlike the matches around it: the ground's
-# relief changes little between neighbours. Over simulated farmland 1-6 % of a photo pair's
+# relief changes little between neighbours. Over simulated farmland 0.2-7 % of a photo pair's
 # matches after the relief bound were false by 10-300 px; against the rendered truth, the
 # trends of a 10 px strip came out at 4.7 +- 2.1 px with them and 10.1 +- 0.3 without
 # (docs/benchmarks.md). A match is compared with this many of its nearest matches ...
@@ -43,9 +43,8 @@ NEIGHBOUR_MIN_PX = 8.0
 # (median + GROSS_ERROR_SIGMAS robust sigmas), and by more than this (px): the distortion's
 # gradient between a corner match and its neighbours, all inwards of it, is not a false
 # match. At 2 px the test dropped 7-10 % of the Seneca photos' corner matches and 3-5 % of
-# their centre ones (the strips' corner moved 1 px, its sigma shrank by a third: the
-# reference fell outside 2 sigma); at 10 px 1.1-1.2 % and 0.2-0.8 %, and over farmland it
-# still took 314 of the 375 false by over 10 px (317 at 2 px)
+# their centre ones (strip A's corner moved 0.8 px); at 10 px 1.1-1.2 % and 0.2-0.8 % (0.3
+# px), and over farmland it still took 314 of the 375 false by over 10 px (317 at 2 px)
 NEIGHBOUR_TOLERANCE_PX = 10.0
 # photos seconds apart are detected at full resolution up to this width (px): at 0.35 of a
 # 1600 px NIR survey photo, SIFT kept 70-180 epipolar inliers per pair; at full resolution
@@ -297,11 +296,11 @@ def agree_with_neighbours(left_px: np.ndarray, right_px: np.ndarray) -> np.ndarr
     error_px = transfer[0]
     # twins (one keypoint, several orientations) are one neighbour: the first of each place
     _, first = np.unique(np.round(left_px, 1), axis=0, return_index=True)
-    n = len(first)
-    distance_px, near = cKDTree(left_px[first]).query(left_px, k=min(n, 4 * NEIGHBOURS))
-    usable = (distance_px > NEIGHBOUR_MIN_PX) & (near < n)
+    distance_px, near = cKDTree(left_px[first]).query(left_px,
+                                                      k=min(len(first), 4 * NEIGHBOURS))
+    usable = distance_px > NEIGHBOUR_MIN_PX
     usable &= np.cumsum(usable, axis=1) <= NEIGHBOURS
-    around = np.where(usable[..., None], error_px[first][np.minimum(near, n - 1)], np.nan)
+    around = np.where(usable[..., None], error_px[first][near], np.nan)
     judged = usable.sum(axis=1) >= 3
     departure_px = np.linalg.norm(error_px[judged] - np.nanmedian(around[judged], axis=1),
                                   axis=1)

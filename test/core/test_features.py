@@ -144,3 +144,10 @@ def test_a_match_slid_less_than_the_relief_bound_is_told_from_its_neighbours():
     assert not keep[false].any()
     assert keep[:n][crowns].all() and crowns.sum() > 30
     assert keep[:n][~stand & ~near_edge & ~false[:n]].all()
+
+
+def test_matches_at_too_few_places_are_all_kept():
+    """Twelve matches on three keypoints (SIFT twins): no place has three neighbours to judge."""
+    left = np.repeat([[100.0, 100.0], [400.0, 300.0], [700.0, 500.0]], 4, axis=0)
+    right = left + [350.0, 0.0] + np.random.default_rng(3).normal(0.0, 40.0, left.shape)
+    assert agree_with_neighbours(left, right).all()

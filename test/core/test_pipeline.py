@@ -383,7 +383,7 @@ def test_farmland_photos_keep_their_keypoints_and_lose_their_false_matches(strip
     drops them. Seed 502, fainter (contrast 0.7): at OpenCV's SIFT contrast threshold a photo
     gave 1100-1400 keypoints of its 16000, and the neighbours' test alone left the strip at
     12.2 px; with more keypoints, the false matches that slid less than the relief bound
-    (10-300 px, 1-6 % of a pair) took it to 5.1 px, undetected. Now both: every pair kept,
+    (10-300 px, 0.2-7 % of a pair) took it to 5.1 px, undetected. Now both: every pair kept,
     kappa1 within the strip tolerance (502: 3 %) and detected.
     """
     spec = FlightSpec(frames=14, frame_period_s=2.0, gps_noise_m=1.0, attitude_noise_deg=0.3,
