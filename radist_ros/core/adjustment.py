@@ -118,6 +118,9 @@ MIN_DEPTH = 1e-3
 # depend on the scale, so a soft gauge is enough and keeps the problem well conditioned
 SCALE_GAUGE_SIGMA = 1e-3
 RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))
+# a prior's variance factor is estimated from its residuals only when they keep at least this
+# many degrees of freedom (its redundancy; below, the prior alone decides its residuals)
+MIN_VARIANCE_REDUNDANCY = 1.0
 CAMERA_PARAMS = 6  # rotation vector (rad) and centre (model units)
 FD_STEP = float(np.sqrt(np.finfo(float).eps))  # relative forward-difference step (scipy's)
 FOCAL_STEP = 1e-5  # ln(focal), central differences of the residuals (a focal sensitivity)
@@ -166,6 +169,9 @@ class AdjustmentResult:
     focal_sensitivity: np.ndarray
     x: np.ndarray  # the solution, laid out as :class:`_Problem` has it (a later solve's start)
     joined_strips: int = 0  # strips adjusted as blocks through side matches (0: none)
+    # the level-flight prior's variance factor as the images show it (Helmert's estimate: its
+    # residuals' sum of squares in sigmas over their redundancy); NaN with too little redundancy
+    height_variance_factor: float = float('nan')
 
     @property
     def bic(self) -> float:
@@ -1052,6 +1058,11 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
     if at is None or not np.array_equal(at, x):
         jac = problem.jacobian(x)
     normal_inverse = np.linalg.pinv(jac.T @ jac)
+    height = problem.prior_group == 'height'
+    height_rows = jac[2 * n_obs:][height]
+    # each row's redundancy is 1 less its leverage (the hat matrix's diagonal)
+    leverage = np.einsum('ij,jk,ik->i', height_rows, normal_inverse, height_rows)
+    height_redundancy = float(np.sum(1.0 - leverage))
     covariance = normal_inverse[:n, :n] * max(1.0, chi2_red)
     variance = float(covariance[0, 0])
     # with the focal fixed, the linearized solution moves by -(J^T J)^+ J^T dr/d ln f
@@ -1067,7 +1078,9 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
         converged=bool(result.success), covariance=covariance,
         focal_px=float(focal_px * np.exp(x[problem.n_dist]) if n > problem.n_dist
                        else focal_px), focal_sensitivity=sensitivity, x=x.copy(),
-        joined_strips=problem.joined_strips)
+        joined_strips=problem.joined_strips,
+        height_variance_factor=float(np.sum(priors[height]**2) / height_redundancy)
+        if height_redundancy >= MIN_VARIANCE_REDUNDANCY else float('nan'))
 
 
 @dataclass(frozen=True)

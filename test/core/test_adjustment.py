@@ -38,25 +38,28 @@ KAPPA1 = 0.03  # about 15 px at the corner of a 1280x960 image at f = 1000 px
 
 
 def strip_pairs(pitch_rad=0.0, noise_px=0.0, cameras=6, base=0.35, seed=0, lens=None,
-                pitch_wander_rad=0.0, assumed_focal_px=FOCAL_PX):
+                pitch_wander_rad=0.0, assumed_focal_px=FOCAL_PX, height_wander=0.0):
     """
     Orient the pairs of a straight, level strip seen through a kappa1 lens.
 
     Oriented pairs of a straight, level strip at height 1 over gently rough ground, seen
     through a kappa1 lens (paper convention), or ``lens`` (a
     :mod:`~radist_ros.core.lens_models` model); every camera pitched by ``pitch_rad``, plus a
-    random pitch of ``pitch_wander_rad`` (1 sigma) of its own (a fixed wing's attitude). The
-    keypoints are normalized with ``assumed_focal_px`` (the truth is :data:`FOCAL_PX`).
+    random pitch of ``pitch_wander_rad`` (1 sigma) of its own (a fixed wing's attitude), and
+    raised by a random ``height_wander`` (1 sigma, of the height) of its own. The keypoints
+    are normalized with ``assumed_focal_px`` (the truth is :data:`FOCAL_PX`).
     """
     rng = np.random.default_rng(seed)
     n = 6000
     ground = np.column_stack([rng.uniform(-0.8, base * (cameras - 1) + 0.8, n),
                               rng.uniform(-0.7, 0.7, n), rng.uniform(-1.05, -0.95, n)])
     pitches = pitch_rad + pitch_wander_rad * rng.standard_normal(cameras)
+    heights = height_wander * rng.standard_normal(cameras) if height_wander else \
+        np.zeros(cameras)
     frames = []
     for j in range(cameras):
         rotation = rotation_from_phi_omega_kappa(pitches[j], 0.0, 0.0)
-        local = (ground - [j * base, 0.0, 0.0]) @ rotation  # R^T (X - C)
+        local = (ground - [j * base, 0.0, heights[j]]) @ rotation  # R^T (X - C)
         ideal = local[:, :2] / -local[:, 2:3]
         seen = (np.abs(ideal[:, 0]) < 0.58) & (np.abs(ideal[:, 1]) < 0.44)
         distorted = lens.distort(ideal[seen]) if lens else distort_points(ideal[seen], KAPPA1)
@@ -441,6 +444,33 @@ def _refine(pairs):
     params = make_params()
     linear = estimate_window(pairs, camera, params, 0)
     return refine_window(pairs, camera, params, linear.estimate, linear.attitude)
+
+
+@pytest.mark.parametrize('wander', [0.0, 0.03])
+def test_the_level_flight_sigma_is_what_the_images_show(wander):
+    """
+    A level strip, and one whose camera heights wander 3 % of the height (0.3 px of noise).
+
+    The stated 1 % is re-estimated from the images (Helmert's variance component): on the
+    level strip it shrinks (to the floor, 0.01 %) and the corner's sigma with it, to a third
+    or less of the stated prior's; on the wandering strip it grows to the wander (within a
+    factor of two: eight heights estimate it). The truth within 2 sigma either way.
+    """
+    pairs = strip_pairs(np.radians(5.0), noise_px=0.3, cameras=8, seed=2, height_wander=wander)
+    refined = _refine(pairs)
+    truth = KAPPA1 * CORNER_NORM**3 * FOCAL_PX
+    assert abs(refined.corner_distortion_px - truth) < TOL['sigma_cover'] * \
+        refined.corner_distortion_std_px
+    assert refined.reason.startswith('priors hold') and 'level flight as the images show' in \
+        refined.reason
+    stated = adjust_window(pairs, FOCAL_PX, KAPPA1, np.radians(0.2), False, 0.01)
+    stated_sigma_px = stated.corner_px(CORNER_NORM, FOCAL_PX)[1]
+    if wander:
+        assert wander / 2 < refined.height_sigma_rel < 2 * wander
+        assert refined.corner_distortion_std_px > stated_sigma_px
+    else:
+        assert refined.height_sigma_rel == window.LEVEL_FLIGHT_FLOOR_REL
+        assert refined.corner_distortion_std_px < stated_sigma_px / 3
 
 
 @pytest.mark.slow
