@@ -121,6 +121,12 @@ RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))
 # a prior's variance factor is estimated from its residuals only when they keep at least this
 # many degrees of freedom (its redundancy; below, the prior alone decides its residuals)
 MIN_VARIANCE_REDUNDANCY = 1.0
+# the level-flight sigma as the images show it ends its estimate within this relative change,
+# and goes no lower than this fraction of the height (1 cm at 100 m: no flight is levelled
+# better; a simulated one is exactly level, and its estimate would shrink without end)
+LEVEL_FLIGHT_TOLERANCE = 0.1
+LEVEL_FLIGHT_FLOOR_REL = 1e-4
+LEVEL_FLIGHT_ROUNDS = 4  # the model comparison's re-solves for it
 CAMERA_PARAMS = 6  # rotation vector (rad) and centre (model units)
 FD_STEP = float(np.sqrt(np.finfo(float).eps))  # relative forward-difference step (scipy's)
 FOCAL_STEP = 1e-5  # ln(focal), central differences of the residuals (a focal sensitivity)
@@ -172,6 +178,23 @@ class AdjustmentResult:
     # the level-flight prior's variance factor as the images show it (Helmert's estimate: its
     # residuals' sum of squares in sigmas over their redundancy); NaN with too little redundancy
     height_variance_factor: float = float('nan')
+
+    def level_flight_sigma(self, sigma_rel: float) -> float:
+        """
+        Return the level-flight sigma (fraction of the height) this solve's images show.
+
+        Helmert's variance-component estimate: ``sigma_rel``, the sigma this solve had, scaled
+        by the square root of :attr:`height_variance_factor`, no lower than
+        :data:`LEVEL_FLIGHT_FLOOR_REL`; ``sigma_rel`` itself when the prior has too little
+        redundancy to be estimated. The stated 1 % is an allowance, not a measurement: on
+        simulated flights levelled to 0.01 % the corner came out within 0.7 % / 2.7 % (median
+        / 90th) with it, as its sigma said, and within 0.04 % / 0.12 % at the sigma the images
+        show (docs/benchmarks.md).
+        """
+        if not np.isfinite(self.height_variance_factor):
+            return sigma_rel
+        return max(sigma_rel * float(np.sqrt(self.height_variance_factor)),
+                   LEVEL_FLIGHT_FLOOR_REL)
 
     @property
     def bic(self) -> float:
@@ -1103,6 +1126,11 @@ class ModelFit:
     corner_px: float
 
 
+def level_flight_changed(sigma_rel: float, before_rel: float) -> bool:
+    """Tell whether a level-flight sigma moved beyond :data:`LEVEL_FLIGHT_TOLERANCE`."""
+    return abs(np.log(sigma_rel / before_rel)) > np.log1p(LEVEL_FLIGHT_TOLERANCE)
+
+
 def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float,
                    phi_sigma_rad: float, use_pose_phi: bool, height_sigma_rel: float,
                    corner_radius_norm: float, robust_scale_px: float = 1.0,
@@ -1115,7 +1143,9 @@ def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float
     so their chi-squares compare, each started from the paper model's solution. The choice is
     the smallest BIC: a model with more coefficients wins only when it lowers chi-square by
     more than ln N per coefficient, not whenever its residual is smaller (it always is, by a
-    little). ``([], '')`` when the window holds too few tracks.
+    little). ``([], '')`` when the window holds too few tracks. The level-flight sigma is
+    ``height_sigma_rel`` as the paper model's images show it
+    (:meth:`AdjustmentResult.level_flight_sigma`), as the refinement has it.
     """
     common = dict(focal_px=focal_px, kappa1_initial=kappa1_initial,
                   phi_sigma_rad=phi_sigma_rad, use_pose_phi=use_pose_phi,
@@ -1123,6 +1153,12 @@ def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float
     base = adjust_window(pairs, **common)
     if base is None:
         return [], ''
+    for _ in range(LEVEL_FLIGHT_ROUNDS):
+        sigma_rel = base.level_flight_sigma(common['height_sigma_rel'])
+        if not base.converged or not level_flight_changed(sigma_rel, common['height_sigma_rel']):
+            break
+        common['height_sigma_rel'] = sigma_rel
+        base = adjust_window(pairs, model='kappa1', weight=base.weight, **common)
     fits = []
     for name in models:
         result = adjust_window(pairs, model=name, weight=base.weight, start=base, **common)

@@ -17,6 +17,7 @@ from .adjustment import (
     adjust_window,
     coefficients_for_focal,
     compare_models,
+    level_flight_changed,
 )
 from .conventions import (
     corner_distortion_px,
@@ -45,11 +46,6 @@ COMPARED_KEYFRAMES = 9  # the model comparison's window: the longest strip, at m
 # a prior whose RMS residual exceeds this many of its sigmas is contradicted by the images
 PRIOR_RMS_LIMIT = 3.0
 REWEIGHT_ROUNDS = 4  # the priors re-estimated and the window re-solved at most this often
-# the level-flight sigma as the images show it ends its estimate within this relative change,
-# and goes no lower than this fraction of the height (1 cm at 100 m: no flight is levelled
-# better; a simulated one is exactly level, and its estimate would shrink without end)
-LEVEL_FLIGHT_TOLERANCE = 0.1
-LEVEL_FLIGHT_FLOOR_REL = 1e-4
 # the phi prior widened this much tells a corner the images hold from one resting on the prior
 PHI_TEST_FACTOR = 10.0
 # the refined and linear estimates disagree beyond this many combined sigmas
@@ -208,23 +204,6 @@ def _prior_sigmas(params: Params, attitude: AttitudeDecision) -> tuple[float, fl
     return float(phi_sigma), params.level_flight_sigma_rel
 
 
-def _level_flight_sigma(result, sigma_rel: float) -> float:
-    """
-    Return the level-flight sigma (fraction of the height) the adjustment's images show.
-
-    Helmert's variance-component estimate: ``sigma_rel`` scaled by the square root of the
-    prior's variance factor (its residuals' sum of squares in sigmas over their redundancy),
-    no lower than :data:`LEVEL_FLIGHT_FLOOR_REL`; ``sigma_rel`` itself when the prior has too
-    little redundancy to be estimated. The stated 1 % is an allowance, not a measurement: a
-    flight levelled to 0.01 % (a simulated one) with it gave the corner to 0.6-2.5 %, as its
-    sigma said; at the heights' own sigma, to 0.1 % (docs/benchmarks.md).
-    """
-    factor = result.height_variance_factor
-    if not np.isfinite(factor):
-        return sigma_rel
-    return max(sigma_rel * float(np.sqrt(factor)), LEVEL_FLIGHT_FLOOR_REL)
-
-
 def compare_window(pairs: list[PairData], camera: Camera, params: Params, linear: Estimate,
                    attitude: AttitudeDecision) -> tuple[list[ModelFit], str]:
     """
@@ -261,10 +240,10 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
     straight-flight sigma is 0.2 deg): its sigma is scaled by that RMS. It is only ever
     widened: on a nadir strip kappa1 rests on it, and there its residuals keep too little
     redundancy to estimate a sigma from. The level-flight sigma is estimated from the images
-    both ways (:func:`_level_flight_sigma`). The window is adjusted again with both, up to
-    :data:`REWEIGHT_ROUNDS` times. Kept at the stated sigma, a contradicted prior pulls the
-    corner: on Seneca strip C by 5 px, from 16.7 to 11.7 px (reference 19.4,
-    docs/benchmarks.md). The sigmas come from the covariance with the
+    both ways (:meth:`~radist_ros.core.adjustment.AdjustmentResult.level_flight_sigma`). The
+    window is adjusted again with both, up to :data:`REWEIGHT_ROUNDS` times. Kept at the
+    stated sigma, a contradicted prior pulls the corner: on Seneca strip C by 5 px, from 16.7
+    to 11.7 px (reference 19.4, docs/benchmarks.md). The sigmas come from the covariance with the
     priors as reweighted: a nadir strip, whose kappa1 rests on the phi prior (the critical
     configuration), gets the wide sigma of a widened prior. Trusted: converged, every prior
     holds at its final sigma, and the corner moves by less than its sigma with the phi prior
@@ -309,9 +288,8 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
             break
         phi = sigmas[0] * result.phi_prior_rms if result.phi_prior_rms > PRIOR_RMS_LIMIT \
             else sigmas[0]
-        height = _level_flight_sigma(result, sigmas[1])
-        if phi == sigmas[0] and abs(np.log(height / sigmas[1])) <= np.log1p(
-                LEVEL_FLIGHT_TOLERANCE):
+        height = result.level_flight_sigma(sigmas[1])
+        if phi == sigmas[0] and not level_flight_changed(height, sigmas[1]):
             break
         widened |= phi != sigmas[0]
         sigmas = (phi, height)

@@ -13,6 +13,7 @@ from conftest import TOL
 
 from radist_ros.core import window
 from radist_ros.core.adjustment import (
+    LEVEL_FLIGHT_FLOOR_REL,
     MODELS,
     _Problem,
     _similarity,
@@ -469,7 +470,7 @@ def test_the_level_flight_sigma_is_what_the_images_show(wander):
         assert wander / 2 < refined.height_sigma_rel < 2 * wander
         assert refined.corner_distortion_std_px > stated_sigma_px
     else:
-        assert refined.height_sigma_rel == window.LEVEL_FLIGHT_FLOOR_REL
+        assert refined.height_sigma_rel == LEVEL_FLIGHT_FLOOR_REL
         assert refined.corner_distortion_std_px < stated_sigma_px / 3
 
 
