@@ -97,8 +97,9 @@ SPECS: dict[str, ParamSpec] = {
                                      'about 0.05.', 0.001, 1000.0),
     'level_flight_sigma_rel': ParamSpec(0.01, 'Departure of the camera heights from a straight '
                                         'line along a strip (level flight or a steady climb) '
-                                        'allowed in the adjustment, as a fraction of the '
-                                        'height above ground, 1 sigma.', 1e-5, 1.0),
+                                        'the adjustment starts from, as a fraction of the '
+                                        'height above ground, 1 sigma; it is re-estimated '
+                                        'from the images (no lower than 0.01 %).', 1e-5, 1.0),
     'refine_adjustment': ParamSpec(True, 'After a replay, adjust the whole flight (poses, tie '
                                    'points, the correction of refine_model) as a cross-check '
                                    'of the linear trends.'),

@@ -3,9 +3,7 @@ Which estimate a flight publishes, the linear trends' or the adjustment's, and w
 
 The trends (:func:`~radist_ros.core.window.estimate_window`) are the fast path, every keyframe;
 the self-calibrating adjustment (:func:`~radist_ros.core.window.refine_window`) is exact for
-tilted frames and fits a lens with kappa2, but on near-vertical simulated strips it is the less
-accurate of the two (corner error 1.7 % median against the trends' 0.3 % on the realistic
-block, ``docs/benchmarks.md``). So the adjustment is published when it is **trusted** (it
+tilted frames and fits a lens with kappa2. The adjustment is published when it is **trusted** (it
 converged, its priors hold, its corner does not rest on the phi prior), **agrees** with the
 trends (its initial value: within three combined sigmas at the corner) **and is more
 precise** at the corner than the trends from their data (their stated type-B terms aside);
@@ -15,6 +13,12 @@ farmland with few matches (33-223 a pair) it was the latter, trusted, at 19.7 px
 without distortion (simulated, ``docs/benchmarks.md``): the images do not tell which. Both
 are residuals to CameraInfo's calibration, in the paper's convention; corner values in px
 (``r_ideal - r_dist`` at the image corner, + = barrel).
+
+The rule was made when the adjustment was the less accurate of the two on simulated strips
+(1.7 % median at the corner against the trends' 0.3 % on the realistic block). Since its
+level-flight sigma is estimated from the images it is the more accurate there (0.1 % against
+0.3 %), yet the trends' sigma from their data stays the smaller on 23 of 24 of those strips,
+so the trends are still published on them (``docs/benchmarks.md``, eighteenth session).
 """
 
 import math

@@ -241,9 +241,8 @@ class FlightAnalysis:
         (the per-pair increments combine across strips, Duan eq. 10 summed over strips), and
         the self-calibrating adjustment of the flight (``refine_adjustment``, its longest
         strips), which is published instead of the trends only when it is trusted and more
-        precise (:func:`~radist_ros.core.publish.choose_published`): on the realistic
-        simulated block its sigma covered the truth on 20 of 24 strips, the trends' on 24
-        (docs/benchmarks.md). After a lens change only the pairs of the new lens count.
+        precise (:func:`~radist_ros.core.publish.choose_published`). After a lens change
+        only the pairs of the new lens count.
         ``test_passed`` is each one's detection test, without hysteresis.
         """
         pairs_now = self.current_lens_pairs()
