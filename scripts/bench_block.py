@@ -108,20 +108,12 @@ def refine_variant(window: dict, constants: dict, side: bool):
 
 def refine_random_subset(window: dict, tracks: int, seed: int, floor: float):
     """Refine the window on ``tracks`` of its tie points drawn at random (``seed``)."""
-    choose = adjustment._Problem._keep_tracks
+    def draw(cams, track, n_tracks, n_cameras, max_tracks):
+        rng = np.random.default_rng(seed)
+        return np.sort(rng.choice(n_tracks, max_tracks, replace=False))
 
-    def draw(problem, max_tracks):
-        if problem.n_tracks > max_tracks:
-            rng = np.random.default_rng(seed)
-            problem._retain_tracks(np.sort(rng.choice(problem.n_tracks, max_tracks,
-                                                      replace=False)))
-
-    adjustment._Problem._keep_tracks = draw
-    try:
-        return refine_variant(window, {'MAX_BLOCK_TRACKS': tracks, 'TRIM_FLOOR_SCALES': floor},
-                              True)
-    finally:
-        adjustment._Problem._keep_tracks = choose
+    return refine_variant(window, {'MAX_BLOCK_TRACKS': tracks, 'TRIM_FLOOR_SCALES': floor,
+                                   '_keep_tracks': draw}, True)
 
 
 def _subset_name(tracks: int, floor: float, seed: int | None = None) -> str:

@@ -92,13 +92,21 @@ def test_every_numeric_option_refuses_bad_values_in_one_line(tmp_path, capsys):
 
 
 def test_the_monitor_without_the_ros_environment_is_one_line():
-    """`radist monitor` before `. build/ros/env.sh`: what is missing and how to get it."""
+    """
+    `radist monitor` before `. build/ros/env.sh`: what is missing and how to get it.
+
+    The first module missing is rclpy before the ROS wheels are installed (a fresh clone's
+    ``make check``), else the interfaces that ``build/ros/env.sh`` puts on the path.
+    """
     import os
 
     env = {k: v for k, v in os.environ.items() if k not in ('PYTHONPATH', 'AMENT_PREFIX_PATH')}
     proc = subprocess.run([sys.executable, '-m', 'radist_ros', 'monitor'], env=env,
                           capture_output=True, text=True, timeout=60)
+    has_rclpy = subprocess.run([sys.executable, '-c', 'import rclpy'], env=env,
+                               capture_output=True).returncode == 0
+    missing = 'radist_msgs' if has_rclpy else 'rclpy'
     assert proc.returncode == 1 and 'Traceback' not in proc.stderr
     assert proc.stderr.strip().splitlines() == [
-        'radist: error: radist_msgs is not importable: source build/ros/env.sh after '
+        f'radist: error: {missing} is not importable: source build/ros/env.sh after '
         '`make build/ros/.built` (or install/setup.bash of a ROS 2 workspace)']

@@ -399,6 +399,136 @@ def _similarity(src: np.ndarray, dst: np.ndarray, rounds: int = 3
     return scale, rot, shift, keep
 
 
+@dataclass(frozen=True)
+class TiePoints:
+    """
+    A window's tie points and the poses its pairs chain to: what every solve of it shares.
+
+    Built by :func:`tie_points` from the pairs alone; a window solved more than once (other
+    priors, other models: :func:`radist_ros.core.window.refine_window` solves five to seven
+    times) builds them once: each build took a fifth of a 9-keyframe window's solve time
+    (docs/benchmarks.md, nineteenth session). No solve changes them.
+    """
+
+    chains: list[tuple[_Chain, list[PairData]]]  # runs of consecutive pairs (:func:`_chains`)
+    first_cam: np.ndarray  # per chain, the index of its first camera
+    R0: np.ndarray  # per camera, the starting rotation (photo frame -> model frame)
+    C0: np.ndarray  # per camera, the starting centre (model units)
+    root: list[int]  # per chain, the chain whose frame and gauge it is in (itself when alone)
+    cams: np.ndarray  # per observation, its camera; sorted by track, then camera
+    track: np.ndarray  # per observation, its track (0 .. n_tracks - 1)
+    obs: np.ndarray  # per observation, the keypoint as imaged (normalized by CameraInfo's focal)
+    n_tracks: int
+
+    @property
+    def n_cameras(self) -> int:
+        return len(self.R0)
+
+    @property
+    def joined_strips(self) -> int:
+        """Return how many strips side matches joined into blocks (0: none)."""
+        return sum(self.root.count(c) for c in set(self.root) if self.root.count(c) > 1)
+
+
+def tie_points(pairs: list[PairData], max_tracks: int = MAX_TRACKS) -> TiePoints:
+    """
+    Chain the window's strips, join those side matches tie, and link its tracks.
+
+    At most ``max_tracks`` tracks (:func:`_keep_tracks`); a block keeps up to
+    :data:`MAX_BLOCK_TRACKS`.
+    """
+    chains = _chains(pairs)
+    sizes = [len(chain.stamps) for chain, _ in chains]
+    first_cam = np.cumsum([0] + sizes)[:-1]
+    R0 = np.array([r for chain, _ in chains for r in chain.rotations])
+    C0 = np.array([c for chain, _ in chains for c in chain.centres])
+    edges = [e for (_, run), first in zip(chains, first_cam) for e in _edges(run, first)]
+    # parallel strips tied by side matches share one frame: the first one's
+    root = list(range(len(chains)))
+    chain_of = np.repeat(np.arange(len(sizes)), sizes)
+    side = _side_edges(pairs, chains, first_cam)
+    if side:
+        _join_chains(R0, C0, root, edges, side, chain_of)
+        edges += [e for e in side if root[chain_of[e[0]]] == root[chain_of[e[1]]]]
+    if len(set(root)) < len(root):  # a block
+        max_tracks = max(max_tracks, MAX_BLOCK_TRACKS)
+    cams, track, obs, _ = _tracks(edges)
+    n_tracks = int(track.max()) + 1 if len(track) else 0
+    if n_tracks > max_tracks:
+        keep = _keep_tracks(cams, track, n_tracks, len(R0), max_tracks)
+        new_id = np.full(n_tracks, -1)
+        new_id[keep] = np.arange(len(keep))
+        mask = new_id[track] >= 0
+        cams, obs, track, n_tracks = cams[mask], obs[mask], new_id[track[mask]], len(keep)
+    return TiePoints(chains, first_cam, R0, C0, root, cams, track, obs, n_tracks)
+
+
+def _join_chains(R0: np.ndarray, C0: np.ndarray, root: list[int], edges: list[tuple],
+                 side: list[tuple], chain_of: np.ndarray) -> None:
+    """
+    Bring the chains that side matches tie into the frame of the earlier chain they tie to.
+
+    Every chain is chained in its own frame (its first keyframe at the origin, its own
+    scale). The points of a chain's own tracks, intersected at the chained poses, meet
+    those of an earlier chain through the side matches; a similarity (scale, rotation,
+    shift: :func:`_similarity`) on at least :data:`MIN_SIDE_POINTS` of them maps the one
+    frame onto the other, and the chain's starting poses ``R0``, ``C0`` go with it (in
+    place). ``root`` then says, per chain, whose frame (and gauge) it is in.
+    """
+    cams, track, xy, keypoint = _tracks(edges)
+    if not len(track):
+        return
+    points = _intersect_rays(R0, C0, cams, track, xy, int(track.max()) + 1)[0]
+    track_of = dict(zip(zip(cams.tolist(), keypoint.tolist()), track.tolist()))
+    shared: dict[tuple[int, int], list[tuple[int, int]]] = {}  # (earlier, later) chain
+    for a, b, idx_a, idx_b, _, _ in side:
+        if chain_of[a] > chain_of[b]:
+            a, b, idx_a, idx_b = b, a, idx_b, idx_a
+        found = shared.setdefault((chain_of[a], chain_of[b]), [])
+        for ka, kb in zip(idx_a.tolist(), idx_b.tolist()):
+            ta, tb = track_of.get((a, ka)), track_of.get((b, kb))
+            if ta is not None and tb is not None:
+                found.append((ta, tb))
+    to_root = {}  # chain -> (scale, rotation, shift) of its frame into its root's
+    for (earlier, later), found in sorted(shared.items(), key=lambda s: (s[0][1], -len(s[1]))):
+        if later in to_root or len(found) < MIN_SIDE_POINTS:
+            continue
+        scale_e, rot_e, shift_e = to_root.get(earlier, (1.0, np.eye(3), np.zeros(3)))
+        ta, tb = np.array(found).T
+        dst = scale_e * points[ta] @ rot_e.T + shift_e
+        scale, rot, shift, inlier = _similarity(points[tb], dst)
+        if inlier.sum() < MIN_SIDE_POINTS:
+            continue
+        to_root[later] = (scale, rot, shift)
+        root[later] = root[earlier]
+        cameras = chain_of == later
+        R0[cameras] = rot @ R0[cameras]
+        C0[cameras] = scale * C0[cameras] @ rot.T + shift
+
+
+def _keep_tracks(cams: np.ndarray, track: np.ndarray, n_tracks: int, n_cameras: int,
+                 max_tracks: int) -> np.ndarray:
+    """
+    Return the ids (sorted) of ``max_tracks`` tracks, an equal share starting at every keyframe.
+
+    Keep at most ``max_tracks`` tracks: the solve time grows with the points while kappa1's
+    precision saturates (on the simulated strips, 1000 to 1500 of them). Taken in turns
+    over the keyframes a track starts at, the longest first at each (they tie three
+    keyframes together), so every keyframe keeps its share. Taking the longest tracks of
+    the whole window first left the last keyframe of a 14-photo strip one observation:
+    a camera the images no longer held, which the robust solve sent spinning and
+    Levenberg-Marquardt then chased for 800 iterations (40 s).
+    """
+    length = np.bincount(track, minlength=n_tracks)
+    first = np.full(n_tracks, n_cameras)
+    np.minimum.at(first, track, cams)
+    by_camera = np.lexsort((-length, first))  # per first keyframe, the longest first
+    starts = np.searchsorted(first[by_camera], first[by_camera], side='left')
+    turn = np.empty(n_tracks, int)
+    turn[by_camera] = np.arange(n_tracks) - starts  # a track's place at its first keyframe
+    return np.sort(np.lexsort((first, -length, turn))[:max_tracks])
+
+
 class _Problem:
     """
     Unknowns and residuals of one window.
@@ -406,39 +536,30 @@ class _Problem:
     The layout of the parameter vector is ``[model coefficients, (focal: ln(f / focal_px)),
     per chain: (camera 0 or 1..n: rotvec, centre), (line a, c)]``; a chain's camera 0 is fixed
     (the gauge) unless side matches put the chain in an earlier one's frame (a block,
-    :meth:`_join_chains`), and the focal is an unknown only with a ``focal_sigma_rel`` prior or
+    :func:`_join_chains`), and the focal is an unknown only with a ``focal_sigma_rel`` prior or
     in a block (:data:`BLOCK_FOCAL_SIGMA_REL`). The tie points are not unknowns: every
-    evaluation places them (:func:`_intersect_rays`).
+    evaluation places them (:func:`_intersect_rays`). ``pairs`` may be their
+    :class:`TiePoints` already built (then ``max_tracks`` is theirs).
     """
 
-    def __init__(self, pairs: list[PairData], focal_px: float, phi_sigma_rad: float,
-                 use_pose_phi: bool, height_sigma_rel: float, model: str,
+    def __init__(self, pairs: list[PairData] | TiePoints, focal_px: float,
+                 phi_sigma_rad: float, use_pose_phi: bool, height_sigma_rel: float, model: str,
                  max_tracks: int, focal_sigma_rel: float = 0.0):
+        ties = pairs if isinstance(pairs, TiePoints) else tie_points(pairs, max_tracks)
         self.focal_px, self.phi_sigma, self.height_sigma = focal_px, phi_sigma_rad, \
             height_sigma_rel
         self.use_pose_phi = use_pose_phi
         self.model = model
         self.model_class, self.n_dist = MODELS[model]
-        self.chains = _chains(pairs)
+        self.chains, self.first_cam, self.R0, self.C0 = ties.chains, ties.first_cam, ties.R0, \
+            ties.C0
+        self.root, self.joined_strips, self.n_cameras = ties.root, ties.joined_strips, \
+            ties.n_cameras
+        self.cams, self.track, self.obs, self.n_tracks = ties.cams, ties.track, ties.obs, \
+            ties.n_tracks
         sizes = [len(chain.stamps) for chain, _ in self.chains]
-        self.first_cam = np.cumsum([0] + sizes)[:-1]
-        self.n_cameras = int(sum(sizes))
-        self.R0 = np.array([r for chain, _ in self.chains for r in chain.rotations])
-        self.C0 = np.array([c for chain, _ in self.chains for c in chain.centres])
-        edges = [e for (_, run), first in zip(self.chains, self.first_cam)
-                 for e in _edges(run, first)]
-        # parallel strips tied by side matches share one frame: the first one's
-        self.root = list(range(len(self.chains)))
-        chain_of = np.repeat(np.arange(len(sizes)), sizes)
-        side = _side_edges(pairs, self.chains, self.first_cam)
-        if side:
-            self._join_chains(edges, side, chain_of)
-            edges += [e for e in side if self.root[chain_of[e[0]]] == self.root[chain_of[e[1]]]]
-        self.joined_strips = sum(self.root.count(c) for c in set(self.root)
-                                 if self.root.count(c) > 1)
         if self.joined_strips:  # a block: the tilts between its photos hold the focal
             focal_sigma_rel = max(focal_sigma_rel, BLOCK_FOCAL_SIGMA_REL)
-            max_tracks = max(max_tracks, MAX_BLOCK_TRACKS)
         self.focal_sigma = focal_sigma_rel
         self.n_intrinsic = self.n_dist + (1 if focal_sigma_rel > 0 else 0)
         self.cam_offset, self.line_offset = [], []  # per chain: camera j at offset + 6 j
@@ -453,9 +574,6 @@ class _Problem:
             self.line_offset.append(index)
             index += 2
         self.n_params = index
-        self.cams, self.track, self.obs, _ = _tracks(edges)
-        self.n_tracks = int(self.track.max()) + 1 if len(self.track) else 0
-        self._keep_tracks(max_tracks)
         self.weight = np.ones(len(self.obs))  # 1 / sigma_px, 0 for trimmed observations
         # which prior each prior residual belongs to, in the order residuals() appends them
         self.prior_group = np.concatenate([
@@ -465,49 +583,6 @@ class _Problem:
         # the last evaluation (x, weights, residuals, intermediates): least_squares asks for the
         # Jacobian at the point it just evaluated
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray, _Evaluation] | None = None
-
-    def _join_chains(self, edges: list[tuple], side: list[tuple], chain_of: np.ndarray) -> None:
-        """
-        Bring the chains that side matches tie into the frame of the earlier chain they tie to.
-
-        Every chain is chained in its own frame (its first keyframe at the origin, its own
-        scale). The points of a chain's own tracks, intersected at the chained poses, meet
-        those of an earlier chain through the side matches; a similarity (scale, rotation,
-        shift: :func:`_similarity`) on at least :data:`MIN_SIDE_POINTS` of them maps the one
-        frame onto the other, and the chain's starting poses go with it. ``self.root`` then
-        says, per chain, whose frame (and gauge) it is in.
-        """
-        cams, track, xy, keypoint = _tracks(edges)
-        if not len(track):
-            return
-        points = _intersect_rays(self.R0, self.C0, cams, track,
-                                 xy, int(track.max()) + 1)[0]
-        track_of = dict(zip(zip(cams.tolist(), keypoint.tolist()), track.tolist()))
-        shared: dict[tuple[int, int], list[tuple[int, int]]] = {}  # (earlier, later) chain
-        for a, b, idx_a, idx_b, _, _ in side:
-            if chain_of[a] > chain_of[b]:
-                a, b, idx_a, idx_b = b, a, idx_b, idx_a
-            found = shared.setdefault((chain_of[a], chain_of[b]), [])
-            for ka, kb in zip(idx_a.tolist(), idx_b.tolist()):
-                ta, tb = track_of.get((a, ka)), track_of.get((b, kb))
-                if ta is not None and tb is not None:
-                    found.append((ta, tb))
-        to_root = {}  # chain -> (scale, rotation, shift) of its frame into its root's
-        for (earlier, later), found in sorted(shared.items(), key=lambda s: (s[0][1],
-                                                                             -len(s[1]))):
-            if later in to_root or len(found) < MIN_SIDE_POINTS:
-                continue
-            scale_e, rot_e, shift_e = to_root.get(earlier, (1.0, np.eye(3), np.zeros(3)))
-            ta, tb = np.array(found).T
-            dst = scale_e * points[ta] @ rot_e.T + shift_e
-            scale, rot, shift, inlier = _similarity(points[tb], dst)
-            if inlier.sum() < MIN_SIDE_POINTS:
-                continue
-            to_root[later] = (scale, rot, shift)
-            self.root[later] = self.root[earlier]
-            cameras = chain_of == later
-            self.R0[cameras] = rot @ self.R0[cameras]
-            self.C0[cameras] = scale * self.C0[cameras] @ rot.T + shift
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         """Differentiate :meth:`residuals` at ``x`` (see :meth:`linearize`)."""
@@ -630,39 +705,6 @@ class _Problem:
             if self.camera_column[first] < 0:
                 jac[row, self.camera_column[first + 1] + 3] = 1.0 / SCALE_GAUGE_SIGMA
                 row += 1
-
-    def _keep_tracks(self, max_tracks: int) -> None:
-        """
-        Keep at most ``max_tracks`` tracks, an equal share starting at every keyframe.
-
-        Keep at most ``max_tracks`` tracks: the solve time grows with the points while kappa1's
-        precision saturates (on the simulated strips, 1000 to 1500 of them). Taken in turns
-        over the keyframes a track starts at, the longest first at each (they tie three
-        keyframes together), so every keyframe keeps its share. Taking the longest tracks of
-        the whole window first left the last keyframe of a 14-photo strip one observation:
-        a camera the images no longer held, which the robust solve sent spinning and
-        Levenberg-Marquardt then chased for 800 iterations (40 s).
-        """
-        n = self.n_tracks
-        if n <= max_tracks:
-            return
-        length = np.bincount(self.track, minlength=n)
-        first = np.full(n, self.n_cameras)
-        np.minimum.at(first, self.track, self.cams)
-        by_camera = np.lexsort((-length, first))  # per first keyframe, the longest first
-        starts = np.searchsorted(first[by_camera], first[by_camera], side='left')
-        turn = np.empty(n, int)
-        turn[by_camera] = np.arange(n) - starts  # a track's place at its first keyframe
-        self._retain_tracks(np.sort(np.lexsort((first, -length, turn))[:max_tracks]))
-
-    def _retain_tracks(self, keep: np.ndarray) -> None:
-        """Keep the tracks ``keep`` (sorted ids), numbered anew in that order."""
-        new_id = np.full(self.n_tracks, -1)
-        new_id[keep] = np.arange(len(keep))
-        mask = new_id[self.track] >= 0
-        self.cams, self.obs = self.cams[mask], self.obs[mask]
-        self.track = new_id[self.track[mask]]
-        self.n_tracks = len(keep)
 
     def initial(self, kappa1: float) -> np.ndarray:
         x = np.zeros(self.n_params)
@@ -985,7 +1027,7 @@ def _robust_solve(problem: _Problem, x: np.ndarray, robust_scale_px: float):
                              x_scale='jac', ftol=FTOL, max_nfev=ROBUST_EVALUATIONS)
 
 
-def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
+def adjust_window(pairs: list[PairData] | TiePoints, focal_px: float, kappa1_initial: float,
                   phi_sigma_rad: float, use_pose_phi: bool, height_sigma_rel: float,
                   robust_scale_px: float = 1.0, model: str = 'kappa1',
                   max_tracks: int = MAX_TRACKS, weight: np.ndarray | None = None,
@@ -996,7 +1038,8 @@ def adjust_window(pairs: list[PairData], focal_px: float, kappa1_initial: float,
 
     Returns None when the window holds too few tracks. Pairs must have been oriented
     (``ro``, ``depth_left``); runs of consecutive pairs of one strip are chained from their
-    first keyframe, and every run shares kappa1.
+    first keyframe, and every run shares kappa1. A window solved again passes its
+    :class:`TiePoints` instead (:func:`tie_points`, on ``max_tracks``, which then goes unused).
 
     A first solve (px, soft-L1 at ``robust_scale_px``) gives the observation sigma (robust)
     and trims gross errors (beyond ``max(3 robust_scale_px, 5 sigma)``); the next solves
@@ -1150,6 +1193,7 @@ def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float
     common = dict(focal_px=focal_px, kappa1_initial=kappa1_initial,
                   phi_sigma_rad=phi_sigma_rad, use_pose_phi=use_pose_phi,
                   height_sigma_rel=height_sigma_rel, robust_scale_px=robust_scale_px)
+    pairs = tie_points(pairs)
     base = adjust_window(pairs, **common)
     if base is None:
         return [], ''

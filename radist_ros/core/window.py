@@ -18,6 +18,7 @@ from .adjustment import (
     coefficients_for_focal,
     compare_models,
     level_flight_changed,
+    tie_points,
 )
 from .conventions import (
     corner_distortion_px,
@@ -269,10 +270,11 @@ def refine_window(pairs: list[PairData], camera: Camera, params: Params, linear:
     f = cam.K[0, 0]
     started = time.perf_counter()
     model = 'kappa1' if p.refine_model == 'auto' else p.refine_model
+    ties = tie_points(pairs, max_tracks)
 
     def adjust(sigmas, name=model, weight=None, start=None):
-        return adjust_window(pairs, f, linear.kappa1, sigmas[0], attitude.used, sigmas[1],
-                             p.robust_scale_px, model=name, max_tracks=max_tracks,
+        return adjust_window(ties, f, linear.kappa1, sigmas[0], attitude.used, sigmas[1],
+                             p.robust_scale_px, model=name,
                              weight=weight, focal_sigma_rel=p.focal_sigma_rel, start=start)
 
     result = adjust(sigmas)
