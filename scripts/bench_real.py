@@ -8,7 +8,7 @@ Strips: Seneca A, B, C (senseFly Swinglet, NIR, fixed wing; `strips` of its info
 its own, and the Brighton Beach survey (DJI Phantom 3, three strips) as one flight. Each is
 imported with `radist import-images --width 1600` and replayed with the default parameters.
 Per strip: the published corner correction +- sigma (`published`: the self-calibrating
-adjustment when it is trusted, agrees with the trends and is more precise, else the linear
+adjustment when it is trusted and agrees with the trends, else the linear
 trends over all pairs) against the reference's, the RMS of the profile difference over the
 image (centre to corner), the detection, the linear trends and the adjustment on their own,
 frames used and rejected by reason, run time; and beside it pycolmap's self-calibration of the
@@ -230,7 +230,7 @@ def main():
         '## Real panel (default parameters)', '',
         'Command: `python scripts/bench_real.py`. Each strip imported at 1600 px width and '
         'replayed with the defaults; the published estimate (`published`: the adjustment '
-        'when it is trusted, agrees with the trends and is more precise at the corner, else '
+        'when it is trusted and agrees with the trends at the corner, else '
         'the linear trends over all '
         'pairs, `flight_estimate`; `method` says which). Corner values are `r_ideal - r_dist` at '
         'the image corner in px, + = barrel (the paper\'s sign); the reference is the COLMAP '

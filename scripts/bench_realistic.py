@@ -9,7 +9,7 @@ of attitude wander published 1 deg off, and a heading of 0-180 deg. Each strip r
 Pipeline fed in memory, like the accuracy benchmark; its pairs are then estimated as a replay
 does after the flight (`FlightAnalysis`): the linear trends over all of them, the
 self-calibrating adjustment (`refined`), and the one a replay publishes (`published`: the
-adjustment when it is trusted, agrees and is more precise, `radist_ros/core/publish.py`).
+adjustment when it is trusted and agrees, `radist_ros/core/publish.py`).
 
     python scripts/bench_realistic.py [--jobs 2] [--first-seed 600 --seeds 3] [--terrain fields]
 

@@ -240,8 +240,8 @@ class FlightAnalysis:
         Each strip of two pairs or more on its own, then all pairs of the flight together
         (the per-pair increments combine across strips, Duan eq. 10 summed over strips), and
         the self-calibrating adjustment of the flight (``refine_adjustment``, its longest
-        strips), which is published instead of the trends only when it is trusted and more
-        precise (:func:`~radist_ros.core.publish.choose_published`). After a lens change
+        strips), which is published instead of the trends when it is trusted and agrees with
+        them (:func:`~radist_ros.core.publish.choose_published`). After a lens change
         only the pairs of the new lens count.
         ``test_passed`` is each one's detection test, without hysteresis.
         """

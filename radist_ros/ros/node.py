@@ -466,7 +466,7 @@ class MonitorNode(Node):
         """
         Return the estimate ``~/camera_info`` carries: ``est`` or the last refinement.
 
-        The refinement when it is trusted, agrees and is more precise (:func:`choose_published`)
+        The refinement when it is trusted and agrees (:func:`choose_published`)
         and its window is of the current lens (it ended after the last lens change).
         """
         with self._stats_lock:

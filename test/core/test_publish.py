@@ -1,4 +1,4 @@
-"""Which estimate a flight publishes: the trends, or an adjustment trusted, agreeing, precise."""
+"""Which estimate a flight publishes: the trends, or an adjustment trusted and agreeing."""
 
 from dataclasses import replace
 
@@ -6,7 +6,7 @@ import numpy as np
 
 from radist_ros.core.lens_models import Kappa
 from radist_ros.core.params import make_params
-from radist_ros.core.publish import choose_published, refined_detected, trends_data_std_px
+from radist_ros.core.publish import choose_published, refined_detected
 from radist_ros.core.records import Estimate
 from radist_ros.core.window import RefinedEstimate
 
@@ -25,13 +25,14 @@ REFINED = RefinedEstimate(
     focal_px=1150.0, trusted=True, reason='priors hold', agrees=True, seconds=3.0)
 
 
-def test_a_trusted_adjustment_more_precise_than_the_trends_is_published():
+def test_a_trusted_adjustment_that_agrees_is_published():
     published = choose_published(TRENDS, REFINED, make_params())
     assert published.source == 'adjustment' and published.model == 'kappa1+kappa2'
     assert published.coefficients == (0.05, -0.01) and published.corner_distortion_px == 19.8
     assert published.correction() == Kappa(0.05, -0.01)
-    assert published.detected and published.reason.startswith(
-        'the adjustment is trusted, agrees and is more precise')
+    assert published.detected and published.reason == (
+        'the adjustment is trusted and agrees with the trends at the corner (19.80 +- 0.60 px '
+        'against 6.30 +- 11.90 px)')
 
 
 def test_otherwise_the_trends_are_published_and_the_reason_says_why():
@@ -40,10 +41,7 @@ def test_otherwise_the_trends_are_published_and_the_reason_says_why():
                          (replace(REFINED, trusted=False), 'the adjustment is not trusted'),
                          (replace(REFINED, agrees=False),
                           'the adjustment disagrees with the trends at the corner (19.80 +- '
-                          '0.60 px against 6.30 +- 11.90 px)'),
-                         (replace(REFINED, corner_distortion_std_px=12.0),
-                          'the trends are more precise at the corner (11.90 px against the '
-                          "adjustment's 12.00 px, both from their data)")):
+                          '0.60 px against 6.30 +- 11.90 px)')):
         published = choose_published(TRENDS, refined, params)
         assert (published.source, published.reason) == ('trends', why)
         assert published.coefficients == (0.01,) and published.correction() == Kappa(0.01)
@@ -58,30 +56,22 @@ def test_an_adjustment_flags_the_lens_when_trusted_significant_and_large():
     assert not refined_detected(replace(REFINED, corner_distortion_std_px=8.0), params)  # p 0.01
 
 
-def test_the_trends_type_b_terms_do_not_count_as_imprecision():
+def test_precision_does_not_decide_and_each_is_published_with_its_own_sigma():
     """
-    A simulated strip: the trends' stated sigma is almost all type-B (0.25 px + 1 %).
+    A simulated strip: the trends' sigma from their data (0.01 px) is far below an adjustment's.
 
-    Their errors are several times smaller than it (docs/benchmarks.md), so an adjustment of
-    0.2 px does not beat them: precision is compared on the data alone.
+    The trends' errors were a median 3.5 of that sigma on the realistic block, the adjustment's
+    0.5 of its own (docs/benchmarks.md): the adjustment is published, with its sigma, the fixed
+    focal's part included.
     """
     corner = 15.0
-    stated = float(np.hypot(0.25, 0.01 * corner) * 1.0001)
+    stated = float(np.hypot(0.25, 0.01 * corner) * 1.0001)  # type-B: 0.25 px and 1 %
     trends = replace(TRENDS, corner_distortion_px=corner, corner_distortion_std_px=stated,
                      detected=True)
-    params = make_params()
-    assert trends_data_std_px(trends, params) < 0.01
-    published = choose_published(trends, replace(REFINED, corner_distortion_std_px=0.2), params)
-    assert published.source == 'trends' and published.corner_distortion_std_px == stated
-
-
-def test_the_fixed_focals_part_of_the_adjusted_sigma_does_not_count_as_imprecision():
-    """Both are compared on their data: the focal's part is published, not compared."""
-    refined = replace(REFINED, corner_distortion_std_px=float(np.hypot(0.6, 12.0)),
-                      corner_focal_std_px=12.0)
-    published = choose_published(TRENDS, refined, make_params())
+    refined = replace(REFINED, corner_distortion_px=15.2,
+                      corner_distortion_std_px=float(np.hypot(0.2, 0.5)), corner_focal_std_px=0.5)
+    published = choose_published(trends, refined, make_params())
     assert published.source == 'adjustment'
     assert published.corner_distortion_std_px == refined.corner_distortion_std_px
-    assert '(0.60 px against' in published.reason
-    assert choose_published(TRENDS, replace(refined, corner_focal_std_px=0.0),
-                            make_params()).source == 'trends'
+    published = choose_published(trends, replace(refined, trusted=False), make_params())
+    assert published.source == 'trends' and published.corner_distortion_std_px == stated

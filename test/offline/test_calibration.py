@@ -121,7 +121,7 @@ def test_a_prior_calibration_then_the_estimate_is_what_the_files_say(prior):
 def test_a_published_adjustment_with_kappa2_is_what_the_files_say():
     """A lens with kappa2 (Seneca's) goes into the files as the adjustment fitted it."""
     camera = Camera(1280, 960, K)
-    adjusted = Published('adjustment', 'trusted and more precise', 'refined/kappa1+kappa2/x',
+    adjusted = Published('adjustment', 'trusted and agrees', 'refined/kappa1+kappa2/x',
                          'kappa1+kappa2', (0.03, 0.02), 16.0, 0.5, True)
     files = calibration_files(camera, adjusted, 'cam')
     assert 'the adjustment' in files['calibration.yaml'].splitlines()[0]

@@ -42,17 +42,17 @@ def test_default_strip_within_5_percent(tmp_path, capsys, storage, encoding, def
     keyframes = (FlightSpec().frames + 1) // 2
     assert summary['frames_used'] == keyframes and summary['frames_rejected'] == {}
     assert abs(summary['kappa1'] - default_truth) < TOL['sigma_cover'] * summary['kappa1_std']
-    # after the flight: the self-calibrating adjustment, trusted and within its sigma, a
-    # cross-check beside the published trends (less precise than them from its data, on a
-    # simulation)
+    # after the flight: the self-calibrating adjustment, trusted, agreeing with the trends and
+    # within its sigma, is published, and the calibration files hold it
     refined, flight = summary['refined_estimate'], summary['flight_estimate']
     assert refined['trusted'] and refined['agrees']
     assert refined['reason'].startswith('priors hold') and 'the images hold it' in \
         refined['reason']
     assert abs(refined['kappa1'] - default_truth) < TOL['sigma_cover'] * refined['kappa1_std']
-    published = summary['published']   # so the trends are published, and the files hold them
-    assert published['source'] == 'trends' and published['coefficients'] == [flight['kappa1']]
-    assert published['reason'].startswith('the trends are more precise at the corner')
+    published = summary['published']
+    assert published['source'] == 'adjustment' and published['method'] == refined['method']
+    assert published['coefficients'] == refined['coefficients']
+    assert published['reason'].startswith('the adjustment is trusted and agrees')
     assert flight['method'].startswith('phi_trend') and flight['test_passed']
     assert {'calibration.yaml', 'calibration_opencv.yaml', 'colmap_cameras.txt'} <= \
         set(summary['outputs'])
@@ -60,7 +60,7 @@ def test_default_strip_within_5_percent(tmp_path, capsys, storage, encoding, def
     out = capsys.readouterr().out
     assert 'truth:' in out and 'kappa1 =' in out
     assert 'adjustment, refined/kappa1/attitude_reference' in out
-    assert 'published: the trends, kappa1' in out
+    assert 'published: the adjustment, kappa1' in out
     with open(tmp_path / 'out' / 'estimates.csv') as f:
         rows = list(csv.DictReader(f))
     assert [int(r['index_in_strip']) for r in rows] == list(range(1, keyframes))
