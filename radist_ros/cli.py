@@ -206,6 +206,13 @@ def _print_summary(summary: dict, out: Path) -> None:
         relative = f', {100 * error / truth:+.2f} %' if truth else ''
         print(f'truth:  kappa1 = {truth:.6g} (simulator truth file); error {error:+.3g}'
               f'{relative}, {abs(error) / summary["kappa1_std"]:.2f} sigma')
+        if published and published['source'] == 'adjustment' and summary['kappa1']:
+            # the corner is kappa1 r^3 f (CONVENTIONS): the trends' ratio gives the truth's
+            corner = truth * summary['corner_distortion_px'] / summary['kappa1']
+            error_px = published['corner_distortion_px'] - corner
+            print(f'truth:  corner {corner:.2f} px; the published adjustment errs '
+                  f'{error_px:+.3f} px, {abs(error_px) / published["corner_distortion_std_px"]:.2f}'
+                  f' sigma')
 
 
 def _from_orientation(args) -> int:

@@ -61,6 +61,7 @@ def test_default_strip_within_5_percent(tmp_path, capsys, storage, encoding, def
     assert 'truth:' in out and 'kappa1 =' in out
     assert 'adjustment, refined/kappa1/attitude_reference' in out
     assert 'published: the adjustment, kappa1' in out
+    assert 'truth:  corner 15.00 px; the published adjustment errs' in out
     with open(tmp_path / 'out' / 'estimates.csv') as f:
         rows = list(csv.DictReader(f))
     assert [int(r['index_in_strip']) for r in rows] == list(range(1, keyframes))
