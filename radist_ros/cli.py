@@ -210,9 +210,9 @@ def _print_summary(summary: dict, out: Path) -> None:
             # the corner is kappa1 r^3 f (CONVENTIONS): the trends' ratio gives the truth's
             corner = truth * summary['corner_distortion_px'] / summary['kappa1']
             error_px = published['corner_distortion_px'] - corner
+            sigmas = abs(error_px) / published['corner_distortion_std_px']
             print(f'truth:  corner {corner:.2f} px; the published adjustment errs '
-                  f'{error_px:+.3f} px, {abs(error_px) / published["corner_distortion_std_px"]:.2f}'
-                  f' sigma')
+                  f'{error_px:+.3f} px, {sigmas:.2f} sigma')
 
 
 def _from_orientation(args) -> int:
