@@ -6,7 +6,7 @@
     max_tilt_deg: 15.0
     target_overlap: 0.7
     min_overlap: 0.45
-    max_heading_change_deg: 10.0
+    max_heading_change_deg: 25.0
     ground_altitude_m: 0.0
     max_pose_gap_s: 0.5
     max_pending_frames: 8

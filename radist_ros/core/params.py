@@ -35,8 +35,9 @@ SPECS: dict[str, ParamSpec] = {
                                 0.3, 0.95),
     'min_overlap': ParamSpec(0.45, 'Below this overlap with the last keyframe the strip ends '
                              '(0-1).', 0.1, 0.9),
-    'max_heading_change_deg': ParamSpec(10.0, 'Change of flight direction or camera yaw that '
-                                        'ends a strip (deg).', 1.0, 90.0),
+    'max_heading_change_deg': ParamSpec(25.0, 'Change of flight direction or camera yaw that '
+                                        'ends a strip (deg): a fixed wing\'s course wanders '
+                                        '12-16 deg within a straight strip.', 1.0, 90.0),
     'ground_altitude_m': ParamSpec(0.0, 'Ground height in the pose frame (m): height above '
                                    'ground = pose z - this until the first pair gives it from '
                                    'the images (B / b_x).', -10000.0, 10000.0),

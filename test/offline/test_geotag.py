@@ -293,12 +293,12 @@ def import_and_replay(photos: list[Path], tmp_path: Path) -> dict:
     return json.loads((tmp_path / 'out' / 'summary.json').read_text())
 
 
-# Strips whose published sigma does not hold the reference: the corner is 1.6 and 2.5 px
-# from it at sigmas of 0.7 and 0.9 px. The three strips share one lens and scatter by 2.8 px
-# (standard deviation) against sigmas of 0.7-1.5 px: a single strip's adjustment has an
-# error of its own that its covariance does not hold. Until it does they are pinned here, so
-# that the day they hold it this test says so (docs/benchmarks.md, seventeenth session)
-BEYOND_TWO_SIGMA = {'B', 'C'}
+# Strips whose published sigma does not hold the reference: B's corner is 1.7 px from it at
+# a sigma of 0.65 px. The three strips share one lens and scatter by 2.0 px (standard
+# deviation) against sigmas of 0.65-1.5 px: a single strip's adjustment has an error of its
+# own that its covariance does not hold. Until it does B is pinned here, so that the day it
+# holds it this test says so (docs/benchmarks.md, seventeenth and nineteenth sessions)
+BEYOND_TWO_SIGMA = {'B'}
 
 
 @pytest.mark.slow
@@ -309,14 +309,15 @@ def test_a_seneca_fixed_wing_strip_publishes_the_reference_lens(strip, tmp_path)
     8-9 real photos of a tilted fixed-wing strip, imported and replayed with the defaults.
 
     The published correction at the corner is within max(3 px, 15 %) of the COLMAP reference
-    of the whole block, and the flag is raised. Within 2 of its sigmas on strip A;
-    :data:`BEYOND_TWO_SIGMA` not: until the matches moving unlike their neighbours were
-    dropped, C was within 2 sigma on a focal part of its sigma they had inflated (1.51 px; at
-    a focal 2 % either side 0.78-0.80, and re-solves there move the corner by 0.70 px per
-    2 %), and B's corner lay 0.4 px nearer.
+    of the whole block, and the flag is raised. Within 2 of its sigmas on strips A and C;
+    :data:`BEYOND_TWO_SIGMA` not. Each strip is one chain: a fixed wing's course wanders
+    12-16 deg between photos (C), and at a heading limit of 10 deg C came apart in three
+    chains and out at 17.0 +- 0.9 px.
     """
     photos, reference = seneca_strip(strip)
-    published = import_and_replay(photos, tmp_path)['published']
+    summary = import_and_replay(photos, tmp_path)
+    assert summary['strips'] == 1
+    published = summary['published']
     error = abs(published['corner_distortion_px'] - reference)
     assert error <= max(3.0, 0.15 * abs(reference))
     assert published['detected']
