@@ -17,7 +17,7 @@ Until the nineteenth session the adjustment also had to be the more precise at t
 its sigma against the trends' from their data (their stated type-B terms aside). On the
 simulated realistic block that published the trends on 23 of 24 strips, yet there their
 errors were a median 3.5 of that sigma (the adjustment's 0.5 of its own), and the adjustment
-was the more accurate (0.1 % against 0.2 % median): the trends' data sigma is not a measure
+was the more accurate (0.1 % against 0.3 % median): the trends' data sigma is not a measure
 of their error, so it no longer decides (``docs/benchmarks.md``, nineteenth session).
 """
 
