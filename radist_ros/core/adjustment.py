@@ -1193,8 +1193,8 @@ def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float
     common = dict(focal_px=focal_px, kappa1_initial=kappa1_initial,
                   phi_sigma_rad=phi_sigma_rad, use_pose_phi=use_pose_phi,
                   height_sigma_rel=height_sigma_rel, robust_scale_px=robust_scale_px)
-    pairs = tie_points(pairs)
-    base = adjust_window(pairs, **common)
+    ties = tie_points(pairs)  # built once for every solve below
+    base = adjust_window(ties, **common)
     if base is None:
         return [], ''
     for _ in range(LEVEL_FLIGHT_ROUNDS):
@@ -1202,10 +1202,10 @@ def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float
         if not base.converged or not level_flight_changed(sigma_rel, common['height_sigma_rel']):
             break
         common['height_sigma_rel'] = sigma_rel
-        base = adjust_window(pairs, model='kappa1', weight=base.weight, **common)
+        base = adjust_window(ties, model='kappa1', weight=base.weight, **common)
     fits = []
     for name in models:
-        result = adjust_window(pairs, model=name, weight=base.weight, start=base, **common)
+        result = adjust_window(ties, model=name, weight=base.weight, start=base, **common)
         fits.append(ModelFit(name, result.coefficients, result.rms_px, result.chi2,
                              result.bic, result.corner_px(corner_radius_norm, focal_px)[0]))
     return fits, min(fits, key=lambda f: f.bic).model

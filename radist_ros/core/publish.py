@@ -84,21 +84,21 @@ def choose_published(trends: Estimate, refined, params: Params) -> Published:
     adjustment's holds the fixed focal's uncertainty, the trends' their type-B terms.
     """
     trend_std = abs(trends.corner_distortion_std_px)
+    corners = '' if refined is None else (
+        f'({refined.corner_distortion_px:.2f} +- {refined.corner_distortion_std_px:.2f} px '
+        f'against {trends.corner_distortion_px:.2f} +- {trend_std:.2f} px)')
     if refined is not None and refined.trusted and refined.agrees:
         return Published(
             'adjustment', f'the adjustment is trusted and agrees with the trends at the corner '
-            f'({refined.corner_distortion_px:.2f} +- {refined.corner_distortion_std_px:.2f} px '
-            f'against {trends.corner_distortion_px:.2f} +- {trend_std:.2f} px)',
-            refined.method, refined.model, tuple(float(c) for c in refined.coefficients),
-            refined.corner_distortion_px, refined.corner_distortion_std_px,
+            f'{corners}', refined.method, refined.model,
+            tuple(float(c) for c in refined.coefficients), refined.corner_distortion_px,
+            refined.corner_distortion_std_px,
             refined_detected(refined, params))
     if refined is None:
         why = 'no adjustment'
     elif not refined.trusted:
         why = 'the adjustment is not trusted'
     else:
-        why = (f'the adjustment disagrees with the trends at the corner '
-               f'({refined.corner_distortion_px:.2f} +- {refined.corner_distortion_std_px:.2f} '
-               f'px against {trends.corner_distortion_px:.2f} +- {trend_std:.2f} px)')
+        why = f'the adjustment disagrees with the trends at the corner {corners}'
     return Published('trends', why, trends.method, 'kappa1', (float(trends.kappa1),),
                      trends.corner_distortion_px, trend_std, bool(trends.detected))
