@@ -23,6 +23,7 @@ from .conventions import (
     phi_omega_kappa_from_rotation,
     photo_relative_rotation,
     rotation_about_z,
+    rotation_from_phi_omega_kappa,
     tilt_from_nadir_rad,
 )
 from .estimation import Hysteresis, decide_attitude_reference
@@ -34,6 +35,7 @@ from .orientation import (
     essential_geometry,
     essential_start,
     solve_relative_orientation,
+    triangulate_depths,
 )
 from .params import Params
 from .poses import CameraPose, PoseBuffer
@@ -486,8 +488,8 @@ class Pipeline:
                         else 'few_matches')
         left = self._photo(prev.features.points_px[matches.idx_left])
         right = self._photo(keyframe.features.points_px[matches.idx_right])
-        measured = self._baseline_angle(left, right,
-                                        bool(verify_strip) or self.photo_seconds_apart)
+        measured, rotation = self._baseline_angle(left, right,
+                                                  bool(verify_strip) or self.photo_seconds_apart)
         angle = measured if strip.angle_rad is None else strip.angle_rad
         turn_rad = np.radians(p.max_heading_change_deg)
         # the travel direction in the strip's frame: the baseline as this left image sees it,
@@ -497,7 +499,13 @@ class Pipeline:
         if verify_strip and abs(np.angle(np.exp(1j * (travel - angle)))) > turn_rad:
             return fail('')  # the flight turned: a new strip
         left, right = align_points(left, angle), align_points(right, angle)
-        shift = image_scale_baseline(left, right)
+        start = None  # the fit's rotation in this frame, with the base along +x
+        if rotation is not None:
+            turn = rotation_about_z(angle)
+            start = np.array([0.0, 0.0, *phi_omega_kappa_from_rotation(
+                turn.T @ rotation @ turn)])
+        shift = image_scale_baseline(
+            left, right, None if start is None else rotation_from_phi_omega_kappa(*start[2:]))
         if skip_above is not None:
             chord = chord_norm(np.array([np.cos(angle), np.sin(angle)]), self.camera.width,
                                self.camera.height, self.camera.K)
@@ -522,7 +530,7 @@ class Pipeline:
                         pose_base_m=float(np.linalg.norm(keyframe.pose.position_m
                                                          - prev.pose.position_m)))
         kappa1_applied = self.latest_estimate.kappa1 if self.latest_estimate else 0.0
-        failure = self._orient(pair, kappa1_applied, prev, keyframe)
+        failure = self._orient(pair, kappa1_applied, prev, keyframe, start)
         if failure:  # a false minimum, or none found: start again from the essential matrix
             start = essential_start(pair.left, pair.right, pair.ro.bx, self.camera.K[0, 0])
             if start is not None:
@@ -612,7 +620,8 @@ class Pipeline:
         self._side.append(_SideKeyframe.keep(keyframe, strip_id, angle_rad))
         return matches
 
-    def _baseline_angle(self, left: np.ndarray, right: np.ndarray, solve: bool) -> float:
+    def _baseline_angle(self, left: np.ndarray, right: np.ndarray, solve: bool
+                        ) -> tuple[float, np.ndarray | None]:
         """
         Direction of the pair's base in the left image (rad, photogrammetric points).
 
@@ -620,11 +629,15 @@ class Pipeline:
         matrix's base each give a frame, the pair is oriented in both, and the better fit's
         base decides: a fixed wing's photos turn by 10-25 deg, which shifts every point as a
         base would (Seneca strip B: the median parallax read 78-120 deg and once -106 deg
-        where the essential matrix read 92-103 deg, and broke the strip three times).
+        where the essential matrix read 92-103 deg, and broke the strip three times). In each
+        frame the image-scale base is measured with the rotation taken out, and a fit that puts
+        most points behind the cameras (the mirror solution) is no fit. Also returns the
+        chosen fit's rotation in the photo frame (R maps the right camera's rays into the left
+        one's), or None without ``solve`` or a fit.
         """
         angle = baseline_angle_rad(left, right)
         if not solve:
-            return angle
+            return angle, None
         f = self.camera.K[0, 0]
         candidates = [angle]
         geometry = essential_geometry(left, right, f)
@@ -634,16 +647,29 @@ class Pipeline:
         for candidate in candidates:
             aligned_left, aligned_right = align_points(left, candidate), \
                 align_points(right, candidate)
-            bx = image_scale_baseline(aligned_left, aligned_right)
-            if bx < 1e-3:
-                continue
-            for start in (None, essential_start(aligned_left, aligned_right, bx, f)):
+            turn = rotation_about_z(candidate)
+            for start in (np.zeros(5), essential_start(aligned_left, aligned_right, 1.0, f)):
+                if start is None:
+                    continue
+                bx = image_scale_baseline(aligned_left, aligned_right,
+                                          rotation_from_phi_omega_kappa(*start[2:]))
+                if bx < 1e-3:
+                    continue
                 ro = solve_relative_orientation(aligned_left, aligned_right, bx, f,
-                                                self.params.robust_scale_px, initial=start)
-                if ro.converged and max(abs(ro.by), abs(ro.bz)) <= MAX_BASE_RATIO * ro.bx:
-                    fits.append((ro.residual_rms_px,
-                                 candidate + float(np.arctan2(ro.by, ro.bx))))
-        return min(fits)[1] if fits else angle
+                                                self.params.robust_scale_px,
+                                                initial=start * [bx, bx, 1, 1, 1])
+                depth_left, depth_right = triangulate_depths(aligned_left, aligned_right, ro)
+                in_front = np.mean((depth_left > 0) & (depth_right > 0))
+                if ro.converged and max(abs(ro.by), abs(ro.bz)) <= MAX_BASE_RATIO * ro.bx \
+                        and in_front > 0.5:
+                    fit_rotation = turn @ rotation_from_phi_omega_kappa(
+                        ro.phi_rad, ro.omega_rad, ro.kappa_rad) @ turn.T
+                    fits.append((ro.residual_rms_px, candidate + float(np.arctan2(ro.by, ro.bx)),
+                                 fit_rotation))
+        if not fits:
+            return angle, None
+        _, best_angle, best_rotation = min(fits, key=lambda fit: fit[0])
+        return best_angle, best_rotation
 
     def _orient(self, pair: PairData, kappa1_applied: float, prev: _Keyframe,
                 keyframe: _Keyframe, initial: np.ndarray | None = None) -> str:

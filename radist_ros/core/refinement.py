@@ -11,13 +11,24 @@ which keeps the latency flat.
 
 import numpy as np
 
-from .conventions import correct_points
+from .conventions import correct_points, rotation_from_phi_omega_kappa
 from .orientation import solve_relative_orientation, triangulate_depths
 from .records import PairData
 
 
-def image_scale_baseline(left: np.ndarray, right: np.ndarray) -> float:
-    """Median x-parallax ``x - x'`` (normalized): base / height for the median ground point."""
+def image_scale_baseline(left: np.ndarray, right: np.ndarray,
+                         rotation: np.ndarray | None = None) -> float:
+    """
+    Median x-parallax ``x - x'`` (normalized): base / height for the median ground point.
+
+    With ``rotation`` (the right camera's, mapping its rays into the left camera's frame) the
+    right points are first turned back into the left camera, so that only the base moves them:
+    a fixed wing's photos pitch and yaw by 10-20 deg, which shifts every point by as much as a
+    short base does (Seneca strip B: the median parallax of one pair pointed backwards).
+    """
+    if rotation is not None:
+        rays = np.hstack([right, -np.ones((right.shape[0], 1))]) @ rotation.T
+        right = rays[:, :2] / -rays[:, 2:]
     return float(np.median(left[:, 0] - right[:, 0]))
 
 
@@ -29,12 +40,21 @@ def orient_pair(pair: PairData, kappa1_applied: float, focal_px: float,
     Correct the pair's points with ``kappa1_applied`` (paper convention) and solve its
     relative orientation in place, from ``initial`` (by, bz, phi, omega, kappa), else from
     its orientation so far, else from vertical photography.
+
+    The fixed ``bx`` sets the model's scale (the gauge). A new start measures it, the
+    image-scale base with the start's rotation taken out (:func:`image_scale_baseline`); a
+    re-orientation of an oriented pair keeps it, since the pair's scale was transferred in it
+    (:func:`~radist_ros.core.chaining.scale_transfer`): re-measured at each re-orientation, the
+    gauge moved against that scale and the Brighton Beach block by 1.2 px at the corner
+    (docs/benchmarks.md).
     """
     left = correct_points(pair.left, kappa1_applied)
     right = correct_points(pair.right, kappa1_applied)
-    bx = image_scale_baseline(left, right)
     if initial is None and pair.ro is not None:
-        initial = pair.ro.params
+        initial, bx = pair.ro.params, pair.ro.bx
+    else:
+        rotation = None if initial is None else rotation_from_phi_omega_kappa(*initial[2:])
+        bx = image_scale_baseline(left, right, rotation)
     pair.ro = solve_relative_orientation(left, right, bx, focal_px=focal_px,
                                          robust_scale_px=robust_scale_px, initial=initial)
     pair.kappa1_applied = kappa1_applied

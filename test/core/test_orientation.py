@@ -1,5 +1,6 @@
 """Relative orientation against exact synthetic geometry and the paper's closed forms."""
 
+import cv2
 import numpy as np
 import pytest
 from conftest import TOL, project_pair, random_ground
@@ -8,6 +9,7 @@ from radist_ros.core.conventions import (
     camera_matrix,
     correct_points,
     distort_points,
+    rotation_about_z,
     rotation_from_phi_omega_kappa,
 )
 from radist_ros.core.orientation import (
@@ -23,6 +25,7 @@ from radist_ros.core.orientation import (
 from radist_ros.core.params import make_params
 from radist_ros.core.pipeline import Pipeline
 from radist_ros.core.records import Camera
+from radist_ros.core.refinement import image_scale_baseline
 
 
 def test_recovers_parameters_exactly_without_distortion():
@@ -182,5 +185,40 @@ def test_a_rotated_pair_gets_its_base_direction_from_its_orientation():
     camera = Camera(1280, 960, camera_matrix(1100.0, 1100.0, 639.5, 479.5))
     pipeline = Pipeline(make_params(), camera)
     assert median_error > np.radians(5.0)
-    assert abs(pipeline._baseline_angle(left, right, solve=True) - (angle + crab)) < \
+    assert abs(pipeline._baseline_angle(left, right, solve=True)[0] - (angle + crab)) < \
         np.radians(0.5)
+
+
+def test_a_pair_whose_pitch_outruns_its_base_is_oriented_forwards():
+    """
+    A short base and a 15 deg pitch backwards: the points move against the flight.
+
+    Seneca strip B, photos 53803 and 53807: the camera's pitch shifted the points more than
+    the base, so the median parallax pointed backwards and, along the essential matrix's base,
+    the median x-parallax was negative; the fit kept was the mirror solution, every point
+    behind the cameras, and the photo was lost (``no_parallax``). With the rotation taken out
+    of the parallax the base comes out forwards, in direction and length, and the pair is
+    oriented.
+    """
+    rng = np.random.default_rng(11)
+    bx = 0.15
+    truth = np.array([0.01, 0.0, np.radians(-15.0), np.radians(3.0), np.radians(12.0)])
+    left, right = project_pair(random_ground(rng, 600, bx), bx, truth)
+    left = left + rng.normal(0.0, 0.2 / 1100.0, left.shape)
+    right = right + rng.normal(0.0, 0.2 / 1100.0, right.shape)
+    angle = np.radians(100.0)
+    left, right = align_points(left, -angle), align_points(right, -angle)  # base at 100 deg
+    assert abs(np.angle(np.exp(1j * (baseline_angle_rad(left, right) - angle)))) > \
+        np.radians(90.0)  # the median parallax points backwards
+    camera = Camera(1280, 960, camera_matrix(1100.0, 1100.0, 639.5, 479.5))
+    pipeline = Pipeline(make_params(), camera)
+    measured, rotation = pipeline._baseline_angle(left, right, solve=True)
+    crab = np.arctan2(truth[0], bx)
+    assert abs(measured - (angle + crab)) < np.radians(0.5)
+    turn = rotation_about_z(angle)
+    true_rotation = turn @ rotation_from_phi_omega_kappa(*truth[2:]) @ turn.T
+    assert np.degrees(np.linalg.norm(cv2.Rodrigues(rotation.T @ true_rotation)[0])) < 0.5
+    aligned_left, aligned_right = align_points(left, measured), align_points(right, measured)
+    back = rotation_about_z(measured)
+    assert image_scale_baseline(aligned_left, aligned_right,
+                                back.T @ rotation @ back) == pytest.approx(bx, rel=0.02)

@@ -4,7 +4,11 @@ import numpy as np
 import pytest
 from conftest import TOL, project_pair, random_ground
 
-from radist_ros.core.conventions import distort_points
+from radist_ros.core.conventions import (
+    correct_points,
+    distort_points,
+    rotation_from_phi_omega_kappa,
+)
 from radist_ros.core.records import PairData
 from radist_ros.core.refinement import image_scale_baseline, is_stale, orient_pair, refine
 
@@ -43,6 +47,39 @@ def test_image_scale_baseline_is_the_median_x_parallax():
     left = np.array([[0.5, 0.0], [0.4, 0.1], [0.1, -0.2]])
     right = left - np.array([[0.30, 0.0], [0.31, 0.0], [0.29, 0.0]])
     assert image_scale_baseline(left, right) == pytest.approx(0.30)
+
+
+def test_image_scale_baseline_takes_the_rotation_out():
+    """
+    The rotation taken out of the parallax, a pitched pair's base is its length again.
+
+    A 15 deg pitch moves the points backwards by more than a short base: the median x-parallax
+    is negative; with the right camera's rotation taken out it is the base over the height.
+    """
+    bx = 0.15
+    truth = np.array([0.01, 0.0, np.radians(-15.0), np.radians(3.0), np.radians(12.0)])
+    left, right = project_pair(random_ground(np.random.default_rng(0), 400, bx), bx, truth)
+    assert image_scale_baseline(left, right) < 0.0
+    rotation = rotation_from_phi_omega_kappa(*truth[2:])
+    assert image_scale_baseline(left, right, rotation) == pytest.approx(bx, rel=0.01)
+
+
+def test_a_re_orientation_keeps_the_pairs_gauge():
+    """
+    Re-oriented with a new correction, a pair keeps its ``bx`` (the scale it was chained in).
+
+    The corrected points' median parallax differs from the first one, but the pair's
+    transferred scale was measured in the first gauge: re-measuring it moved the Brighton Beach
+    block's corner by 1.2 px.
+    """
+    pair = distorted_pair(0.03)
+    orient_pair(pair, 0.0, 1100.0, 1.0)
+    gauge = pair.ro.bx
+    orient_pair(pair, 0.03, 1100.0, 1.0)
+    assert pair.ro.bx == gauge
+    assert image_scale_baseline(correct_points(pair.left, 0.03),
+                                correct_points(pair.right, 0.03)) != pytest.approx(gauge, abs=1e-4)
+    assert exact(pair.ro)
 
 
 def test_a_pair_is_stale_beyond_the_tolerance_or_the_floor():

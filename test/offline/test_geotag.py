@@ -293,14 +293,6 @@ def import_and_replay(photos: list[Path], tmp_path: Path) -> dict:
     return json.loads((tmp_path / 'out' / 'summary.json').read_text())
 
 
-# Strips whose published sigma does not hold the reference: B's corner is 1.7 px from it at
-# a sigma of 0.65 px. The three strips share one lens and scatter by 2.0 px (standard
-# deviation) against sigmas of 0.65-1.5 px: a single strip's adjustment has an error of its
-# own that its covariance does not hold. Until it does B is pinned here, so that the day it
-# holds it this test says so (docs/benchmarks.md, seventeenth and nineteenth sessions)
-BEYOND_TWO_SIGMA = {'B'}
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(not (SENECA / 'images').is_dir(), reason='../shared/data/seneca absent')
 @pytest.mark.parametrize('strip', ['A', 'B', 'C'])
@@ -309,19 +301,21 @@ def test_a_seneca_fixed_wing_strip_publishes_the_reference_lens(strip, tmp_path)
     8-9 real photos of a tilted fixed-wing strip, imported and replayed with the defaults.
 
     The published correction at the corner is within max(3 px, 15 %) of the COLMAP reference
-    of the whole block, and the flag is raised. Within 2 of its sigmas on strips A and C;
-    :data:`BEYOND_TWO_SIGMA` not. Each strip is one chain: a fixed wing's course wanders
-    12-16 deg between photos (C), and at a heading limit of 10 deg C came apart in three
-    chains and out at 17.0 +- 0.9 px.
+    of the whole block and within 2 of its sigmas, and the flag is raised. Each strip is one
+    chain of every photo: a fixed wing's course wanders 12-16 deg between photos (C), and at a
+    heading limit of 10 deg C came apart in three chains and out at 17.0 +- 0.9 px; a pitch
+    that moved the points against the flight lost a photo of B (``no_parallax``), which came
+    out at 21.1 +- 0.65 px, beyond 2 sigma.
     """
     photos, reference = seneca_strip(strip)
     summary = import_and_replay(photos, tmp_path)
-    assert summary['strips'] == 1
+    assert summary['strips'] == 1 and summary['pairs'] == len(photos) - 1
+    assert not summary['frames_rejected']
     published = summary['published']
     error = abs(published['corner_distortion_px'] - reference)
     assert error <= max(3.0, 0.15 * abs(reference))
+    assert error <= 2 * published['corner_distortion_std_px']
     assert published['detected']
-    assert (error <= 2 * published['corner_distortion_std_px']) == (strip not in BEYOND_TWO_SIGMA)
 
 
 @pytest.mark.slow
