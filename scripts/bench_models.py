@@ -96,6 +96,7 @@ def run(lens: str, seed: int, root: Path) -> dict:
     error = profile_px(MODELS[chosen['model']][0](*chosen['coefficients']), radii) - \
         profile_px(spec.lens_model(spec.true_kappa1()), radii)
     return {'lens': lens, 'seed': seed, 'chosen': comparison['chosen'],
+            'tied': comparison['tied'],
             'kappa1_margin': fits['kappa1']['bic'] - chosen['bic'],
             'true_margin': fits[TRUE_MODEL[lens]]['bic'] - chosen['bic'],
             'profile_max_px': float(np.max(np.abs(error))),
@@ -109,32 +110,41 @@ def main():
             for seed in SEEDS:
                 rows.append(run(lens, seed, Path(tmp)))
                 print(json.dumps(rows[-1]), flush=True)
-    table = ['| lens | seed | chosen | BIC(kappa1) - BIC(chosen) | BIC(true model) - BIC(chosen) '
-             '| profile error, px (max) | seconds |', '|---|---|---|---|---|---|---|']
-    table += [f'| {r["lens"]} | {r["seed"]} | {r["chosen"]} | {r["kappa1_margin"]:.1f} | '
+    table = ['| lens | seed | chosen | tied with it (BIC within 2) | BIC(kappa1) - BIC(chosen) '
+             '| BIC(true model) - BIC(chosen) | profile error, px (max) | seconds |',
+             '|---|---|---|---|---|---|---|---|']
+    table += [f'| {r["lens"]} | {r["seed"]} | {r["chosen"]} | '
+              f'{", ".join(r["tied"][1:]) or "none"} | {r["kappa1_margin"]:.1f} | '
               f'{r["true_margin"]:.1f} | {r["profile_max_px"]:.3f} | {r["seconds"]:.1f} |'
               for r in rows]
     matched = sum(r['chosen'] == TRUE_MODEL[r['lens']] for r in rows)
+    tied = sum(r['chosen'] != TRUE_MODEL[r['lens']] and TRUE_MODEL[r['lens']] in r['tied']
+               for r in rows)
+    beaten = [r['true_margin'] for r in rows if TRUE_MODEL[r['lens']] not in r['tied']]
     close = sum(r['profile_max_px'] <= PROFILE_TARGET_PX for r in rows)
     seconds = [r['seconds'] for r in rows]
     section = '\n'.join([
         '## Correction models compared', '',
         'Command: `python scripts/bench_models.py`. Rendered 25-frame strips (1280x960, f = 1100 '
         'px) replayed with `compare_models`: the longest strip (up to 9 keyframes) adjusted with '
-        'kappa1, kappa1+kappa2, hyperbolic and division on the same observations, the smallest '
+        'kappa1, kappa1+kappa2, hyperbolic and division on the same observations and sigmas '
+        '(those of the richest model, kappa1+kappa2, with its own trimming), the smallest '
         'BIC chosen. Profile error: the chosen model against the true lens over the image. '
         'Seconds: the four adjustments, one process.', f'Machine: {machine()}.', '',
-        f'- The true model chosen on {matched} of {len(rows)} strips; the chosen profile within '
+        f'- The true model chosen on {matched} of {len(rows)} strips, tied with the chosen one '
+        f'(BIC within 2) on {tied}, beaten by more on {len(beaten)}'
+        + (f' (by {", ".join(f"{m:.1f}" for m in beaten)})' if beaten else '') +
+        f'; the chosen profile within '
         f'{PROFILE_TARGET_PX} px of the truth over the image on {close} of {len(rows)}; '
         f'comparison time median {np.median(seconds):.1f} s, worst {np.max(seconds):.1f} s.',
         '', *table,
         '', 'How far apart the models are, without images: each model fitted to each true lens '
         'over the image (`lens_models.convert`, a 41 x 41 lattice), its largest error in px. '
         'The two-term models stay within 0.02-0.04 px of each other on these lenses. The '
-        'comparison still tells them apart on most strips (about 10^4 observations weigh '
-        'such a difference against 0.1-0.3 px of matching noise), but not on every one; '
-        'where it picks another two-term model, that model is as close to the truth over the '
-        'image as the true one would be.', '', *separations(), ''])
+        'comparison tells them apart on most strips (about 10^4 observations weigh such a '
+        'difference against 0.03 px of matching noise), but not on every one; where it '
+        'picks another two-term model, that model is as close to the truth over the image '
+        'as the true one would be.', '', *separations(), ''])
     update_benchmarks_md(section + '\n', 'models')
     print(section)
 

@@ -127,6 +127,7 @@ MIN_VARIANCE_REDUNDANCY = 1.0
 LEVEL_FLIGHT_TOLERANCE = 0.1
 LEVEL_FLIGHT_FLOOR_REL = 1e-4
 LEVEL_FLIGHT_ROUNDS = 4  # the model comparison's re-solves for it
+BIC_TIE = 2.0  # models nearer than this in BIC are tied (compare_models)
 CAMERA_PARAMS = 6  # rotation vector (rad) and centre (model units)
 FD_STEP = float(np.sqrt(np.finfo(float).eps))  # relative forward-difference step (scipy's)
 FOCAL_STEP = 1e-5  # ln(focal), central differences of the residuals (a focal sensitivity)
@@ -1181,14 +1182,18 @@ def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float
     """
     Adjust the window with every model of ``models``; return the fits and the chosen one.
 
-    The paper's model is adjusted first, with its robust solve and trimming; every model is
-    then solved on its observations with its sigma (the ``weight`` of :func:`adjust_window`),
-    so their chi-squares compare, each started from the paper model's solution. The choice is
-    the smallest BIC: a model with more coefficients wins only when it lowers chi-square by
-    more than ln N per coefficient, not whenever its residual is smaller (it always is, by a
-    little). ``([], '')`` when the window holds too few tracks. The level-flight sigma is
-    ``height_sigma_rel`` as the paper model's images show it
-    (:meth:`AdjustmentResult.level_flight_sigma`), as the refinement has it.
+    The paper's model is adjusted first, with its robust solve and trimming, and the level
+    flight's sigma as its images show it (:meth:`AdjustmentResult.level_flight_sigma`), as
+    the refinement has it. The richest model (the first with the most coefficients) is then
+    adjusted from it with a robust solve and trimming of its own, and every model is solved
+    on that one's observations with its sigma (the ``weight`` of :func:`adjust_window`), so
+    their chi-squares compare: the paper model's sigma holds its own model error where the
+    lens has a second term (0.105 px against 0.025 on a rendered moustache strip, so it
+    shrank the chi-square differences between the two-term models 17-fold, below ln N). The
+    choice is the smallest BIC: a model with more coefficients wins only when it lowers
+    chi-square by more than ln N per coefficient, not whenever its residual is smaller (it
+    always is, by a little); models within :data:`BIC_TIE` of it are :func:`tied_models`.
+    ``([], '')`` when the window holds too few tracks.
     """
     common = dict(focal_px=focal_px, kappa1_initial=kappa1_initial,
                   phi_sigma_rad=phi_sigma_rad, use_pose_phi=use_pose_phi,
@@ -1203,9 +1208,23 @@ def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float
             break
         common['height_sigma_rel'] = sigma_rel
         base = adjust_window(ties, model='kappa1', weight=base.weight, **common)
+    richest = max(models, key=lambda name: MODELS[name][1])
+    reference = adjust_window(ties, model=richest, start=base, **common)
     fits = []
     for name in models:
-        result = adjust_window(ties, model=name, weight=base.weight, start=base, **common)
+        result = adjust_window(ties, model=name, weight=reference.weight, start=base, **common)
         fits.append(ModelFit(name, result.coefficients, result.rms_px, result.chi2,
                              result.bic, result.corner_px(corner_radius_norm, focal_px)[0]))
     return fits, min(fits, key=lambda f: f.bic).model
+
+
+def tied_models(fits: list[ModelFit]) -> list[str]:
+    """
+    Return the models whose BIC is within :data:`BIC_TIE` of the smallest, the chosen first.
+
+    Below that difference the data do not tell the models apart (Kass and Raftery 1995: "not
+    worth more than a bare mention"): on rendered strips the two-term models stay 0.02-0.04 px
+    apart over the image (docs/benchmarks.md, models).
+    """
+    best = min(fit.bic for fit in fits)
+    return [fit.model for fit in sorted(fits, key=lambda f: f.bic) if fit.bic - best < BIC_TIE]

@@ -33,6 +33,7 @@ from ..bags.messages import (
     stamp_ns,
 )
 from ..bags.salvage import open_salvage
+from ..core.adjustment import tied_models
 from ..core.conventions import CONVENTIONS
 from ..core.params import Params
 from ..core.pipeline import Pipeline
@@ -213,6 +214,7 @@ class Replay:
             'refined_estimate': self.refined.as_dict() if self.refined else None,
             'published': self.published.as_dict() if self.published else None,
             'model_comparison': {'chosen': self.analysis.model_chosen,
+                                 'tied': tied_models(self.analysis.model_fits),
                                  'fits': [asdict(f) for f in self.analysis.model_fits],
                                  'seconds': self.analysis.model_seconds}
             if self.analysis.model_fits else None,

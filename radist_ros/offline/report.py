@@ -301,11 +301,15 @@ def _model_table(summary: dict) -> str:
                  f'{fit["corner_px"]:.2f}']
         tag = 'th' if chosen else 'td'
         rows += '<tr>' + ''.join(f'<{tag}>{html.escape(c)}</{tag}>' for c in cells) + '</tr>'
+    tied = [m for m in comparison.get('tied', []) if m != comparison['chosen']]
+    tie = (' Tied with it (a BIC within 2, which does not tell two models apart): '
+           f'{html.escape(", ".join(tied))}.' if tied else ' No other model is within 2 of '
+           'its BIC (a difference below 2 does not tell two models apart).')
     return ('<h2>Correction models</h2><p>The longest strip (at most 9 keyframes) adjusted '
-            'with each model on the same observations; the smallest BIC (chi-square + ln N '
-            'per coefficient) is chosen, in bold: '
-            f'<b>{html.escape(comparison["chosen"])}</b>. A difference below about 2 does not '
-            'tell two models apart.</p><table><tr><th>model</th><th>coefficients</th>'
+            'with each model on the same observations and sigmas (those of the richest '
+            'model); the smallest BIC (chi-square + ln N per coefficient) is chosen, in bold: '
+            f'<b>{html.escape(comparison["chosen"])}</b>.{tie}</p><table><tr><th>model</th>'
+            '<th>coefficients</th>'
             '<th>RMS (px)</th><th>BIC</th><th>ΔBIC</th><th>corner (px, + = barrel)</th></tr>'
             f'{rows}</table>')
 

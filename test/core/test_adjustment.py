@@ -15,11 +15,13 @@ from radist_ros.core import window
 from radist_ros.core.adjustment import (
     LEVEL_FLIGHT_FLOOR_REL,
     MODELS,
+    ModelFit,
     _Problem,
     _similarity,
     adjust_window,
     coefficients_for_focal,
     compare_models,
+    tied_models,
 )
 from radist_ros.core.chaining import scale_transfer
 from radist_ros.core.conventions import (
@@ -401,6 +403,13 @@ def _profile_px(fit):
     """Return the fitted correction ``r_ideal - r_dist`` (px) from the centre to the corner."""
     r = np.linspace(0.0, CORNER_NORM, 50)
     return (MODELS[fit.model][0](*fit.coefficients).scale(r**2)[0] - 1.0) * r * FOCAL_PX
+
+
+def test_models_within_two_of_the_smallest_bic_are_tied_the_chosen_first():
+    fits = [ModelFit(name, (0.0,), 0.1, bic, bic, 1.0) for name, bic in
+            (('kappa1', 900.0), ('kappa1+kappa2', 10.5), ('hyperbolic', 9.0), ('division', 11.1))]
+    assert tied_models(fits) == ['hyperbolic', 'kappa1+kappa2']
+    assert tied_models(fits[:1]) == ['kappa1']
 
 
 @pytest.mark.slow

@@ -110,6 +110,11 @@ def test_the_model_comparison_is_in_the_summary_and_the_report(tmp_path, small_f
     assert [f['model'] for f in comparison['fits']] == ['kappa1', 'kappa1+kappa2',
                                                         'hyperbolic', 'division']
     assert comparison['chosen'] == 'kappa1'
+    best = min(f['bic'] for f in comparison['fits'])
+    assert comparison['tied'] == [f['model'] for f in sorted(comparison['fits'],
+                                                             key=lambda f: f['bic'])
+                                  if f['bic'] - best < 2.0]
+    assert comparison['tied'][0] == 'kappa1'
     corner = {f['model']: f['corner_px'] for f in comparison['fits']}
     assert corner['kappa1'] == pytest.approx(8.0, abs=0.5)  # the strip's 8 px lens
     html = (tmp_path / 'out' / 'report.html').read_text()
