@@ -53,7 +53,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix, diags_array, issparse
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation
 
@@ -90,6 +90,7 @@ INDEFINITE_TOLERANCE = 1e-9
 # Brighton's block it lets in a few errors of 5-12 sigma that move the corner by pixels
 # (docs/benchmarks.md, eleventh session)
 TRIM_FLOOR_SCALES = 3.0
+SPARSE_ENTRIES = 4_000_000  # a Jacobian with more entries is assembled sparse (32 MB dense)
 TRIM_ROUNDS = 2  # solve, trim gross errors and reweight, twice; then the final solve
 # the first least-squares solve's errors also set weights of a soft-L1 loss at this many sigmas
 # for the final solve (one step of iteratively reweighted least squares): errors between 3
@@ -589,7 +590,8 @@ class _Problem:
         """Differentiate :meth:`residuals` at ``x`` (see :meth:`linearize`)."""
         return self.linearize(x)[0]
 
-    def linearize(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def linearize(self, x: np.ndarray, sparse: bool = False
+                  ) -> tuple[np.ndarray | csr_matrix, np.ndarray]:
         """
         Return the Jacobian of :meth:`residuals` at ``x`` and the residuals themselves.
 
@@ -599,21 +601,40 @@ class _Problem:
         every residual and are forward differences. Three to four times faster than the
         grouped forward differences of every column it replaced (a 6- and a 40-keyframe
         window: 17 against 51 ms, 26 against 95 ms), and agrees with central differences
-        (test/core/test_adjustment.py).
+        (test/core/test_adjustment.py). With ``sparse``, a Jacobian of more than
+        :data:`SPARSE_ENTRIES` entries comes as a CSR matrix: a row depends on the cameras of
+        its track only, and a 10-strip flight's dense Jacobian (90000 x 850, 0.6 GB) took
+        two thirds of its replay to fill and multiply.
         """
         last = self._last
         if last is not None and last[1] is self.weight and np.array_equal(last[0], x):
             f0, ev = last[2], last[3]
         else:
             f0, ev = self._evaluate(x)
-        jac = np.zeros((len(f0), len(x)))
+        n_rows, n_rep = len(f0), 2 * len(self.obs)
+        intrinsic = np.empty((n_rows, self.n_intrinsic))
         for col in range(self.n_intrinsic):
             step = FD_STEP * max(1.0, abs(x[col]))
             moved = x.copy()
             moved[col] += step
-            jac[:, col] = (self._evaluate(moved)[0] - f0) / step
-        self._reprojection_jacobian(ev, jac)
-        self._prior_jacobian(x, ev, jac)
+            intrinsic[:, col] = (self._evaluate(moved)[0] - f0) / step
+        blocks = self._reprojection_blocks(ev).reshape(-1)
+        prior = np.zeros((n_rows - n_rep, len(x)))  # no intrinsic columns: those are above
+        self._prior_jacobian(x, ev, prior)
+        flat = self._blocks[3]
+        if sparse and n_rows * len(x) > SPARSE_ENTRIES:
+            prior_rows, prior_cols = np.nonzero(prior)
+            rows = np.concatenate([np.repeat(np.arange(n_rows), self.n_intrinsic),
+                                   flat // len(x), n_rep + prior_rows])
+            cols = np.concatenate([np.tile(np.arange(self.n_intrinsic), n_rows),
+                                   flat % len(x), prior_cols])
+            values = np.concatenate([intrinsic.reshape(-1), blocks,
+                                     prior[prior_rows, prior_cols]])
+            return csr_matrix((values, (rows, cols)), shape=(n_rows, len(x))), f0
+        jac = np.zeros((n_rows, len(x)))
+        jac[:, :self.n_intrinsic] = intrinsic
+        jac.reshape(-1)[flat] = blocks  # a view: C-ordered zeros
+        jac[n_rep:] += prior
         return jac, f0
 
     def focal_column(self, x: np.ndarray) -> np.ndarray:
@@ -621,8 +642,13 @@ class _Problem:
         return (self._evaluate(x, FOCAL_STEP)[0] - self._evaluate(x, -FOCAL_STEP)[0]) \
             / (2.0 * FOCAL_STEP)
 
-    def _reprojection_jacobian(self, ev: '_Evaluation', jac: np.ndarray) -> None:
-        """Fill the reprojection rows' camera columns (see :meth:`jacobian`)."""
+    def _reprojection_blocks(self, ev: '_Evaluation') -> np.ndarray:
+        """
+        Return the reprojection rows' camera blocks (see :meth:`linearize`).
+
+        One 2 x 6 block per observation and camera of its track, laid out by
+        :meth:`_camera_blocks`.
+        """
         cams, eye = self.cams, np.eye(3)
         right_per_camera = _right_jacobians(ev.rotvecs)
         rot = ev.rotations[cams]
@@ -649,10 +675,10 @@ class _Problem:
         to_residual = -ev.scale[:, None, None] * back @ d_pi  # d residual / d local
         through_point = to_residual @ rot_t @ np.linalg.inv(ev.normal)[self.track]
         own = to_residual @ np.concatenate([_hat(local) @ right, -rot_t], axis=2)
-        k, j, same, flat = self._blocks
+        k, j, same, _ = self._blocks
         values = through_point[k] @ point_of[j]
         values[same] += own[k[same]]
-        jac.reshape(-1)[flat] = values.reshape(-1)  # a view: jacobian()'s C-ordered zeros
+        return values
 
     def _camera_blocks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """
@@ -672,9 +698,14 @@ class _Problem:
         return k, j, np.flatnonzero(k == j), flat
 
     def _prior_jacobian(self, x: np.ndarray, ev: '_Evaluation', jac: np.ndarray) -> None:
-        """Fill the priors' rows: phi of consecutive rotations, heights on a line, the gauge."""
+        """
+        Fill the priors' rows of ``jac`` (one per prior, from its row 0).
+
+        Phi of consecutive rotations, heights on a line, the gauge; their intrinsic columns
+        (a focal prior's) are :meth:`linearize`'s.
+        """
         right = _right_jacobians(ev.rotvecs)
-        row = 2 * len(self.obs)
+        row = 0
         for (chain, _), line, first in zip(self.chains, self.line_offset, self.first_cam):
             n = len(chain.stamps)
             cameras = first + np.arange(n)
@@ -813,17 +844,31 @@ class _Problem:
         return out, evaluation
 
 
+def _gram(jac: np.ndarray | csr_matrix) -> np.ndarray:
+    """Return ``J^T J`` as a dense array, of a dense or a sparse Jacobian."""
+    normal = jac.T @ jac
+    return normal.toarray() if issparse(normal) else normal
+
+
 def _compressed_rows(normal: np.ndarray, gradient: np.ndarray, cost_x2: float,
                      strict: bool) -> np.ndarray:
     """
     Return the ``n + 1`` rows ``[g^T / c; B]`` whose cost, gradient and ``J^T J`` are given.
 
-    With the residuals ``(c, 0, ..., 0)``, ``c^2 = cost_x2``: ``B^T B = H - g g^T / c^2``.
-    Its rounding leaves tiny negative eigenvalues, clipped; ``strict`` raises
-    :class:`_NotCompressible` when one is beyond that (:data:`INDEFINITE_TOLERANCE`).
+    With the residuals ``(c, 0, ..., 0)``, ``c^2 = cost_x2``: ``B^T B = H - g g^T / c^2``,
+    any such ``B`` (the steps depend on ``B^T B`` only): its Cholesky factor, 14 times faster
+    than an eigendecomposition for a flight's 850 unknowns (0.02 against 0.31 s). Where that
+    matrix is only semi-definite, its eigendecomposition: its rounding leaves tiny negative
+    eigenvalues, clipped; ``strict`` raises :class:`_NotCompressible` when one is beyond that
+    (:data:`INDEFINITE_TOLERANCE`).
     """
     norm = max(float(np.sqrt(cost_x2)), np.finfo(float).tiny)
-    eigenvalues, eigenvectors = np.linalg.eigh(normal - np.outer(gradient, gradient) / norm**2)
+    reduced = normal - np.outer(gradient, gradient) / norm**2
+    try:
+        return np.vstack([gradient / norm, np.linalg.cholesky(reduced).T])
+    except np.linalg.LinAlgError:
+        pass
+    eigenvalues, eigenvectors = np.linalg.eigh(reduced)
     if strict and eigenvalues[0] < -INDEFINITE_TOLERANCE * abs(eigenvalues[-1]):
         raise _NotCompressible
     return np.vstack([gradient / norm,
@@ -860,9 +905,9 @@ class _NormalForm:
         return out
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
-        jac, f = self.problem.linearize(x)
+        jac, f = self.problem.linearize(x, sparse=True)
         self.linearized = (x.copy(), jac)
-        return _compressed_rows(jac.T @ jac, jac.T @ f, float(f @ f), strict=False)
+        return _compressed_rows(_gram(jac), jac.T @ f, float(f @ f), strict=False)
 
 
 class _RobustNormalForm:
@@ -899,11 +944,11 @@ class _RobustNormalForm:
 
     def _model(self, x: np.ndarray) -> tuple:
         """Return ``(x, cost, H, g)``, scaled for the loss as scipy scales them (in place)."""
-        jac, f = self.problem.linearize(x)
+        jac, f = self.problem.linearize(x, sparse=True)
         rho, first, second = self._costs(f)
         jac_scale = np.sqrt(np.maximum(first + 2.0 * second * f**2, np.finfo(float).eps))
-        jac *= jac_scale[:, None]
-        return x.copy(), 0.5 * float(np.sum(rho)), jac.T @ jac, jac.T @ (f * first / jac_scale)
+        jac = diags_array(jac_scale) @ jac if issparse(jac) else jac * jac_scale[:, None]
+        return x.copy(), 0.5 * float(np.sum(rho)), _gram(jac), jac.T @ (f * first / jac_scale)
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         cost = 0.5 * float(np.sum(self._costs(self.problem.residuals(x))[0]))
@@ -1123,10 +1168,11 @@ def adjust_window(pairs: list[PairData] | TiePoints, focal_px: float, kappa1_ini
     n = problem.n_intrinsic
     at, jac = normal_form.linearized or (None, None)  # the final solve's, when at x
     if at is None or not np.array_equal(at, x):
-        jac = problem.jacobian(x)
-    normal_inverse = np.linalg.pinv(jac.T @ jac)
+        jac = problem.linearize(x, sparse=True)[0]
+    normal_inverse = np.linalg.pinv(_gram(jac))
     height = problem.prior_group == 'height'
-    height_rows = jac[2 * n_obs:][height]
+    height_rows = jac[2 * n_obs + np.flatnonzero(height)]
+    height_rows = height_rows.toarray() if issparse(height_rows) else height_rows
     # each row's redundancy is 1 less its leverage (the hat matrix's diagonal)
     leverage = np.einsum('ij,jk,ik->i', height_rows, normal_inverse, height_rows)
     height_redundancy = float(np.sum(1.0 - leverage))

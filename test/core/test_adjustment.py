@@ -10,8 +10,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from conftest import TOL
+from scipy.sparse import issparse
 
-from radist_ros.core import window
+from radist_ros.core import adjustment, window
 from radist_ros.core.adjustment import (
     LEVEL_FLIGHT_FLOOR_REL,
     MODELS,
@@ -396,6 +397,27 @@ def test_the_closed_form_jacobian_is_the_central_difference(model, focal_sigma_r
     assert np.abs(closed - central).max() <= TOL['closed_jacobian_rel'] * np.abs(central).max()
 
 
+@pytest.mark.parametrize('focal_sigma_rel', [0.0, 0.05])
+def test_the_sparse_jacobian_is_the_dense_one(monkeypatch, focal_sigma_rel):
+    """
+    Assembled sparse (a flight's), the Jacobian has the dense one's every entry, priors too.
+
+    The threshold lowered so that a 10-camera strip is assembled sparse; with the focal free
+    its column and prior row are in it.
+    """
+    pairs = strip_pairs(noise_px=0.3, cameras=10)
+    problem = _Problem(pairs, FOCAL_PX, 1e-3, False, 1e-3, 'kappa1+kappa2', 1500,
+                       focal_sigma_rel)
+    x = problem.initial(KAPPA1) + 3e-2 * np.random.default_rng(2).standard_normal(
+        problem.n_params)
+    dense, f_dense = problem.linearize(x)
+    monkeypatch.setattr(adjustment, 'SPARSE_ENTRIES', 0)
+    sparse, f_sparse = problem.linearize(x, sparse=True)
+    assert issparse(sparse) and not issparse(dense)
+    assert np.array_equal(sparse.toarray(), dense) and np.array_equal(f_sparse, f_dense)
+    assert sparse.nnz < 0.5 * dense.size
+
+
 CORNER_NORM = float(np.hypot(0.58, 0.44))  # the strip's image corner
 
 
@@ -633,7 +655,14 @@ def test_the_robust_solve_falls_back_to_the_full_problem_when_the_shift_falls_sh
     problem = _strip_with_gross_errors()
     x0 = problem.initial(0.0)
     full = _full_robust_solve(problem, x0)
-    monkeypatch.setattr(adjustment, 'INDEFINITE_TOLERANCE', -2.0)  # every step refused
+    compressed = adjustment._compressed_rows
+
+    def refused(normal, gradient, cost_x2, strict):  # every step of the shifted cost
+        if strict:
+            raise adjustment._NotCompressible
+        return compressed(normal, gradient, cost_x2, strict)
+
+    monkeypatch.setattr(adjustment, '_compressed_rows', refused)
     fallen_back = adjustment._robust_solve(problem, x0, 1.0)
     assert fallen_back.status == full.status and fallen_back.nfev == full.nfev
     assert np.array_equal(fallen_back.x, full.x)
