@@ -603,8 +603,9 @@ class _Problem:
         window: 17 against 51 ms, 26 against 95 ms), and agrees with central differences
         (test/core/test_adjustment.py). With ``sparse``, a Jacobian of more than
         :data:`SPARSE_ENTRIES` entries comes as a CSR matrix: a row depends on the cameras of
-        its track only, and a 10-strip flight's dense Jacobian (90000 x 850, 0.6 GB) took
-        two thirds of its replay to fill and multiply.
+        its track only: a 10-strip flight's adjustment (its 40 keyframes, 229 unknowns,
+        59600 rows, 8 % of the entries nonzero) took two thirds of its replay with the dense
+        one, filled and multiplied at every step.
         """
         last = self._last
         if last is not None and last[1] is self.weight and np.array_equal(last[0], x):
@@ -856,8 +857,8 @@ def _compressed_rows(normal: np.ndarray, gradient: np.ndarray, cost_x2: float,
     Return the ``n + 1`` rows ``[g^T / c; B]`` whose cost, gradient and ``J^T J`` are given.
 
     With the residuals ``(c, 0, ..., 0)``, ``c^2 = cost_x2``: ``B^T B = H - g g^T / c^2``,
-    any such ``B`` (the steps depend on ``B^T B`` only): its Cholesky factor, 14 times faster
-    than an eigendecomposition for a flight's 850 unknowns (0.02 against 0.31 s). Where that
+    any such ``B`` (the steps depend on ``B^T B`` only): its Cholesky factor, 12 times faster
+    than an eigendecomposition at a flight's 229 unknowns (0.7 against 8 ms). Where that
     matrix is only semi-definite, its eigendecomposition: its rounding leaves tiny negative
     eigenvalues, clipped; ``strict`` raises :class:`_NotCompressible` when one is beyond that
     (:data:`INDEFINITE_TOLERANCE`).
