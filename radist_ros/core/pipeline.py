@@ -502,10 +502,9 @@ class Pipeline:
         start = None  # the fit's rotation in this frame, with the base along +x
         if rotation is not None:
             turn = rotation_about_z(angle)
-            start = np.array([0.0, 0.0, *phi_omega_kappa_from_rotation(
-                turn.T @ rotation @ turn)])
-        shift = image_scale_baseline(
-            left, right, None if start is None else rotation_from_phi_omega_kappa(*start[2:]))
+            rotation = turn.T @ rotation @ turn
+            start = np.array([0.0, 0.0, *phi_omega_kappa_from_rotation(rotation)])
+        shift = image_scale_baseline(left, right, rotation)
         if skip_above is not None:
             chord = chord_norm(np.array([np.cos(angle), np.sin(angle)]), self.camera.width,
                                self.camera.height, self.camera.K)
