@@ -128,7 +128,8 @@ def main():
         'Command: `python scripts/bench_models.py`. Rendered 25-frame strips (1280x960, f = 1100 '
         'px) replayed with `compare_models`: the longest strip (up to 9 keyframes) adjusted with '
         'kappa1, kappa1+kappa2, hyperbolic and division on the same observations and sigmas '
-        '(those of the richest model, kappa1+kappa2, with its own trimming), the smallest '
+        '(those of the richest model, kappa1+kappa2, with its own trimming, and the level '
+        'flight its heights show), the smallest '
         'BIC chosen. Profile error: the chosen model against the true lens over the image. '
         'Seconds: the four adjustments, one process.', f'Machine: {machine()}.', '',
         f'- The true model chosen on {matched} of {len(rows)} strips, tied with the chosen one '

@@ -1229,18 +1229,22 @@ def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float
     """
     Adjust the window with every model of ``models``; return the fits and the chosen one.
 
-    The paper's model is adjusted first, with its robust solve and trimming, and the level
-    flight's sigma as its images show it (:meth:`AdjustmentResult.level_flight_sigma`), as
-    the refinement has it. The richest model (the first with the most coefficients) is then
-    adjusted from it with a robust solve and trimming of its own, and every model is solved
-    on that one's observations with its sigma (the ``weight`` of :func:`adjust_window`), so
-    their chi-squares compare: the paper model's sigma holds its own model error where the
-    lens has a second term (0.105 px against 0.025 on a rendered moustache strip, so it
-    shrank the chi-square differences between the two-term models 17-fold, below ln N). The
-    choice is the smallest BIC: a model with more coefficients wins only when it lowers
-    chi-square by more than ln N per coefficient, not whenever its residual is smaller (it
-    always is, by a little); models within :data:`BIC_TIE` of it are :func:`tied_models`.
-    ``([], '')`` when the window holds too few tracks.
+    The paper's model is adjusted first, with its robust solve and trimming. The richest model
+    (the first with the most coefficients) is then adjusted from it with a robust solve and
+    trimming of its own, and the level flight's sigma is taken as its images show it
+    (:meth:`AdjustmentResult.level_flight_sigma`) in that model's re-solves; every model is
+    then solved on that one's observations with its sigma (the ``weight`` of
+    :func:`adjust_window`) and with that level-flight sigma, so their chi-squares compare. Both
+    come from the richest model because the paper model's hold its own model error where the
+    lens has a second term: its sigma (0.105 px against 0.025 on a rendered moustache strip)
+    shrank the chi-square differences between the two-term models 17-fold, below ln N, and its
+    heights, bent by that error, loosened the level flight to 4 % of the height (0.01 % as
+    the two-term model's show it), which left the two-term profiles 0.6 px uncertain at the
+    corner and 0.5 px off (0.05 px and 0.005 px from the richest model's). The choice is the
+    smallest BIC: a model with more coefficients wins only when it lowers chi-square by more
+    than ln N per coefficient, not whenever its residual is smaller (it always is, by a
+    little); models within :data:`BIC_TIE` of it are :func:`tied_models`. ``([], '')`` when
+    the window holds too few tracks.
     """
     common = dict(focal_px=focal_px, kappa1_initial=kappa1_initial,
                   phi_sigma_rad=phi_sigma_rad, use_pose_phi=use_pose_phi,
@@ -1249,14 +1253,16 @@ def compare_models(pairs: list[PairData], focal_px: float, kappa1_initial: float
     base = adjust_window(ties, **common)
     if base is None:
         return [], ''
-    for _ in range(LEVEL_FLIGHT_ROUNDS):
-        sigma_rel = base.level_flight_sigma(common['height_sigma_rel'])
-        if not base.converged or not level_flight_changed(sigma_rel, common['height_sigma_rel']):
-            break
-        common['height_sigma_rel'] = sigma_rel
-        base = adjust_window(ties, model='kappa1', weight=base.weight, **common)
     richest = max(models, key=lambda name: MODELS[name][1])
     reference = adjust_window(ties, model=richest, start=base, **common)
+    for _ in range(LEVEL_FLIGHT_ROUNDS):
+        sigma_rel = reference.level_flight_sigma(common['height_sigma_rel'])
+        if not reference.converged or not level_flight_changed(sigma_rel,
+                                                               common['height_sigma_rel']):
+            break
+        common['height_sigma_rel'] = sigma_rel
+        reference = adjust_window(ties, model=richest, weight=reference.weight, start=base,
+                                  **common)
     fits = []
     for name in models:
         result = adjust_window(ties, model=name, weight=reference.weight, start=base, **common)

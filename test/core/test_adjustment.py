@@ -419,6 +419,7 @@ def test_the_sparse_jacobian_is_the_dense_one(monkeypatch, focal_sigma_rel):
 
 
 CORNER_NORM = float(np.hypot(0.58, 0.44))  # the strip's image corner
+PROFILE_PX = 0.3  # the refinement issue's bound on a chosen profile's error over the image
 
 
 def _profile_px(fit):
@@ -445,11 +446,11 @@ def test_models_within_two_of_the_smallest_bic_are_tied_the_chosen_first():
 ])
 def test_the_model_comparison_frees_a_second_term_only_when_the_lens_needs_it(lens, chosen):
     """
-    The matching model wins, and its profile is within 2 of its sigmas of the truth.
+    The matching model wins, and its profile is within 0.3 px of the truth over the image.
 
-    2 sigma, not a fixed 0.3 px: on these 8-camera strips with 0.3 px of noise the corner's
-    sigma is 0.7 px (kappa1: 11.13 +- 0.68 px against 11.58; moustache: 10.63 +- 0.70
-    against 10.88), so a 0.3 px bound would test the draw, not the estimator.
+    On these 8-camera strips with 0.3 px of noise the chosen profile's sigma at the corner is
+    0.07 px with the level flight as the richest model's images show it (0.7 px at the stated
+    1 %, and the profiles 0.26-0.36 px off).
     """
     pairs = strip_pairs(noise_px=0.3, cameras=8, lens=lens)
     fits, best = compare_models(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01,
@@ -459,15 +460,31 @@ def test_the_model_comparison_frees_a_second_term_only_when_the_lens_needs_it(le
     by_name = {f.model: f for f in fits}
     r = np.linspace(0.0, CORNER_NORM, 50)
     truth = (lens.scale(r**2)[0] - 1.0) * r * FOCAL_PX
-    base = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01)
-    own = adjust_window(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01, model=best,
-                        weight=base.weight, start=base)
-    corner_sigma_px = own.corner_px(CORNER_NORM, FOCAL_PX)[1]
-    assert np.max(np.abs(_profile_px(by_name[best]) - truth)) < TOL['sigma_cover'] * \
-        corner_sigma_px
+    assert np.max(np.abs(_profile_px(by_name[best]) - truth)) < PROFILE_PX
     assert by_name['kappa1+kappa2'].chi2 <= by_name['kappa1'].chi2 + 1e-6  # nested: no worse
     if best != 'kappa1':
         assert by_name['kappa1'].bic - by_name[best].bic > 100  # the one-term model fails
+
+
+def test_the_comparison_takes_the_level_flight_from_the_richest_model():
+    """
+    A moustache lens, 0.05 px of noise: the two-term profiles within 0.1 px of the truth.
+
+    The paper model cannot follow this lens, and its camera heights bend to make up for it:
+    taken from them, the level flight's sigma grew from the stated 1 % to 4 % of the height,
+    and the two-term profiles, freed to trade kappa1 for height, came out 0.39-0.42 px off at
+    a sigma of 0.28 px. The two-term model's heights show the flight level (0.01 %): 0.01-0.07
+    px off.
+    """
+    lens = Kappa(0.06, -0.06)
+    pairs = strip_pairs(noise_px=0.05, cameras=8, lens=lens)
+    fits, best = compare_models(pairs, FOCAL_PX, 0.0, np.radians(0.2), False, 0.01,
+                                CORNER_NORM)
+    assert best != 'kappa1'
+    r = np.linspace(0.0, CORNER_NORM, 50)
+    truth = (lens.scale(r**2)[0] - 1.0) * r * FOCAL_PX
+    for fit in fits[1:]:
+        assert np.max(np.abs(_profile_px(fit) - truth)) < 0.1, fit.model
 
 
 def _refine(pairs):
