@@ -15,10 +15,15 @@ them. Steps:
 4. :func:`kappa1_from_chains`: the kappa1 that makes every chain straight. Each chain's points
    are corrected with kappa1 (paper convention, eq. 2: ``x_u = x_d (1 + kappa1 r_d^2)``,
    normalized), a line is fitted to them by total least squares, and their distances to it
-   (px) are the residuals, under a soft-L1 loss so that an edge not straight in the world does
-   not pull the estimate. This is the distance form of the straightness criterion; Ahmed &
-   Farag's slope criterion is its differential form, with the same minimum. The standard error
-   is a jackknife over chains: the points of one chain are not independent, the chains are.
+   (px) are the residuals. This is the distance form of the straightness criterion; Ahmed &
+   Farag's slope criterion is its differential form, with the same minimum. The fit is robust
+   in two stages: a soft-L1 loss at ``robust_scale_px`` first, then a Cauchy loss at the
+   robust sigma of those residuals (:data:`CAUCHY_SIGMAS`). The edge points scatter by about
+   0.1 px, but where an edge meets a crossing road or a blob 0.3-3 px off: at a soft-L1
+   scale of 0.3 px those pulled the chains straight (kappa1 8.6 % low on one of ten rendered
+   flights, 4.5 % on another); the Cauchy loss gives them almost no say (at most 3.5 % over
+   twenty flights, docs/benchmarks.md). The standard error is a jackknife over chains: the
+   points of one chain are not independent, the chains are.
 """
 
 from dataclasses import dataclass
@@ -35,6 +40,10 @@ LINK_OFFSET_PX = 2.5  # largest offset of a segment's end from the other's line
 LINK_GAP_PX = 40.0  # largest gap between the ends of two segments of one chain
 POINT_SPACING_PX = 10.0  # chains are sampled along their segments this densely
 EDGE_SEARCH_PX = 3.0  # how far across a segment its edge is looked for
+# the second stage's Cauchy scale, in robust sigmas of the first stage's residuals (1.4826 MAD):
+# the 95 %-efficiency 2.385 left one flight of twenty 6.2 % low; at 1 the worst is 3.5 %
+CAUCHY_SIGMAS = 1.0
+CAUCHY_FLOOR_PX = 0.01  # exact chains: their residuals' sigma is 0
 
 
 @dataclass(frozen=True)
@@ -173,9 +182,15 @@ def kappa1_from_chains(chains_px: list[np.ndarray], K: np.ndarray, robust_scale_
     f = float(K[0, 0])
 
     def solve(subset):
-        result = least_squares(lambda k: _straightness_px(k[0], subset, f), [kappa1_start],
-                               loss='soft_l1', f_scale=robust_scale_px, x_scale=[0.01])
-        return float(result.x[0])
+        def residuals(k):
+            return _straightness_px(k[0], subset, f)
+
+        first = least_squares(residuals, [kappa1_start], loss='soft_l1',
+                              f_scale=robust_scale_px, x_scale=[0.01])
+        sigma_px = 1.4826 * float(np.median(np.abs(first.fun)))
+        return float(least_squares(residuals, first.x, loss='cauchy',
+                                   f_scale=max(CAUCHY_SIGMAS * sigma_px, CAUCHY_FLOOR_PX),
+                                   x_scale=[0.01]).x[0])
 
     kappa1 = solve(chains)
     leave_one_out = np.array([solve(chains[:i] + chains[i + 1:]) for i in range(len(chains))])

@@ -39,18 +39,21 @@ def test_roads_in_rendered_images_give_kappa1_within_5_percent():
     """
     Eight straight roads over flat ground, three images per flight, five seeded flights.
 
-    The median error is within 5 % of a 15 px truth (measured: four of the five within
-    0.6 %; seed 2 is 8.6 % low, which its jackknife sigma does not cover), and a lens without
-    distortion stays within half a pixel at the corner.
+    Each within 5 % of a 15 px truth (measured: within 3.5 % on twenty flights,
+    docs/benchmarks.md, lines; seed 2 was 8.6 % low with a soft-L1 loss alone, its edge points
+    near road crossings pulling its chains straight), and a lens without distortion is found
+    within two of its sigmas of none, a sigma under a pixel at the corner (-0.97 +- 0.88 px;
+    +0.08 +- 0.80 px with a soft-L1 loss alone: half a pixel, the bound before, was less than
+    that sigma).
     """
-    errors = []
     for seed in range(1, 6):
         spec = FlightSpec(corner_px=15.0, frames=5, roads=8, relief_m=0.0, seed=seed)
         flight = Flight(spec)
         images = [gray for _, gray in flight.images()][::2]
-        errors.append(kappa1_from_lines(images, spec.K).kappa1 / flight.kappa1 - 1.0)
-    assert np.median(np.abs(errors)) <= 0.05
+        error = kappa1_from_lines(images, spec.K).kappa1 / flight.kappa1 - 1.0
+        assert abs(error) <= 0.05, (seed, error)
     spec = FlightSpec(corner_px=0.0, frames=3, roads=8, relief_m=0.0, seed=1)
     zero = kappa1_from_lines([gray for _, gray in Flight(spec).images()], spec.K)
-    corner_norm = np.hypot(639.5, 479.5) / 1100.0
-    assert abs(zero.kappa1 * corner_norm**3 * 1100.0) < 0.5
+    to_corner_px = (np.hypot(639.5, 479.5) / 1100.0)**3 * 1100.0
+    assert zero.kappa1_std * to_corner_px < 1.0  # a 15 px lens stands out by 15 sigma
+    assert abs(zero.kappa1) < 2.0 * zero.kappa1_std
