@@ -9,7 +9,7 @@ kappa1 and -10 px of kappa2 at the corner); and a hyperbolic and a division lens
 two numbers as their coefficients (``FlightSpec.lens``). Per strip: the model chosen (BIC), the
 BIC margin of the one-term model, the chosen model's largest profile error over the image
 against the truth (px), and the comparison's time (four adjustments of the longest strip, up
-to 9 keyframes, one process).
+to 16 keyframes, one process).
 
 And, without images, how far apart the models are: each model fitted to each true lens over
 the image (:func:`radist_ros.core.lens_models.convert`), its largest error (px): the two-term
@@ -126,7 +126,7 @@ def main():
     section = '\n'.join([
         '## Correction models compared', '',
         'Command: `python scripts/bench_models.py`. Rendered 25-frame strips (1280x960, f = 1100 '
-        'px) replayed with `compare_models`: the longest strip (up to 9 keyframes) adjusted with '
+        'px) replayed with `compare_models`: the longest strip (up to 16 keyframes) adjusted with '
         'kappa1, kappa1+kappa2, hyperbolic and division on the same observations and sigmas '
         '(those of the richest model, kappa1+kappa2, with its own trimming, and the level '
         'flight its heights show), the smallest '

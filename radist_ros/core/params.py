@@ -124,7 +124,7 @@ SPECS: dict[str, ParamSpec] = {
                                        'strip hardly determines it). 0.02 suits a focal from '
                                        'EXIF and a sensor table, about 0.002 a lab '
                                        'calibration.', 0.0, 1.0),
-    'compare_models': ParamSpec(False, 'After a replay, adjust the longest strip (up to 9 '
+    'compare_models': ParamSpec(False, 'After a replay, adjust the longest strip (up to 16 '
                                 'keyframes) with every correction model (kappa1, kappa1+kappa2, '
                                 'hyperbolic, division) and choose one by BIC; seconds per bag.'),
     'attitude_check_factor': ParamSpec(3.0, 'Drop the attitude when image and pose rotations '

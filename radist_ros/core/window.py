@@ -43,7 +43,10 @@ from .refinement import refine
 # the keyframes. On a simulated 10-strip survey (13-pair strips) three strips gave the corner
 # 15.15 +- 0.27 px (truth 15.0) in 5.4 s, two 16.0 +- 0.41 px, not trusted, in 4.2 s
 MAX_ADJUSTED_KEYFRAMES = 40
-COMPARED_KEYFRAMES = 9  # the model comparison's window: the longest strip, at most this long
+# the model comparison's window: the longest strip, at most this long. The two-term models
+# stay 0.02-0.04 px apart over the image, and on 9 keyframes of 25-frame rendered strips the
+# true one lost three of twenty by 2.3-2.5 BIC; on the whole strip (13) it won those three
+COMPARED_KEYFRAMES = 16
 # a prior whose RMS residual exceeds this many of its sigmas is contradicted by the images
 PRIOR_RMS_LIMIT = 3.0
 REWEIGHT_ROUNDS = 4  # the priors re-estimated and the window re-solved at most this often

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.window import COMPARED_KEYFRAMES
 from .analysis import ReportData
 
 # axes margins (figure fractions), fixed: a layout engine (tight or constrained) draws every
@@ -305,7 +306,8 @@ def _model_table(summary: dict) -> str:
     tie = (' Tied with it (a BIC within 2, which does not tell two models apart): '
            f'{html.escape(", ".join(tied))}.' if tied else ' No other model is within 2 of '
            'its BIC (a difference below 2 does not tell two models apart).')
-    return ('<h2>Correction models</h2><p>The longest strip (at most 9 keyframes) adjusted '
+    return ('<h2>Correction models</h2><p>The longest strip (at most '
+            f'{COMPARED_KEYFRAMES} keyframes) adjusted '
             'with each model on the same observations and sigmas (those of the richest '
             'model); the smallest BIC (chi-square + ln N per coefficient) is chosen, in bold: '
             f'<b>{html.escape(comparison["chosen"])}</b>.{tie}</p><table><tr><th>model</th>'
