@@ -70,6 +70,7 @@ bench: $(STAMP)
 	$(BIN)/python scripts/bench_change.py
 	$(BIN)/python scripts/bench_vs_colmap.py
 	$(BIN)/python scripts/bench_models.py
+	$(BIN)/python scripts/bench_lines.py
 	$(BIN)/python scripts/bench_window.py
 	$(BIN)/python scripts/bench_solvers.py
 

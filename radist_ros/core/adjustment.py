@@ -53,7 +53,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import coo_matrix, csr_matrix, diags_array, issparse
+from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation
 
@@ -582,6 +582,7 @@ class _Problem:
             ['phi'] * (n - 1) + ['height'] * n + (['gauge'] if self.root[c] == c else [])
             for c, n in enumerate(sizes)] + [['focal'] * (self.n_intrinsic - self.n_dist)])
         self._blocks = self._camera_blocks()
+        self._groups: _TrackGroups | None = None  # built at the first block Jacobian
         # the last evaluation (x, weights, residuals, intermediates): least_squares asks for the
         # Jacobian at the point it just evaluated
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray, _Evaluation] | None = None
@@ -591,7 +592,7 @@ class _Problem:
         return self.linearize(x)[0]
 
     def linearize(self, x: np.ndarray, sparse: bool = False
-                  ) -> tuple[np.ndarray | csr_matrix, np.ndarray]:
+                  ) -> tuple['np.ndarray | _BlockJacobian', np.ndarray]:
         """
         Return the Jacobian of :meth:`residuals` at ``x`` and the residuals themselves.
 
@@ -602,10 +603,10 @@ class _Problem:
         grouped forward differences of every column it replaced (a 6- and a 40-keyframe
         window: 17 against 51 ms, 26 against 95 ms), and agrees with central differences
         (test/core/test_adjustment.py). With ``sparse``, a Jacobian of more than
-        :data:`SPARSE_ENTRIES` entries comes as a CSR matrix: a row depends on the cameras of
-        its track only: a 10-strip flight's adjustment (its 40 keyframes, 229 unknowns,
-        59600 rows, 8 % of the entries nonzero) took two thirds of its replay with the dense
-        one, filled and multiplied at every step.
+        :data:`SPARSE_ENTRIES` entries comes as a :class:`_BlockJacobian`: a row depends on
+        the cameras of its track only, and a 10-strip flight's adjustment (its 40 keyframes,
+        229 unknowns, 59600 rows, 8 % of the entries nonzero) took two thirds of its replay
+        with the dense one, filled and multiplied at every step.
         """
         last = self._last
         if last is not None and last[1] is self.weight and np.array_equal(last[0], x):
@@ -620,22 +621,18 @@ class _Problem:
             moved[col] += step
             intrinsic[:, col] = (self._evaluate(moved)[0] - f0) / step
         blocks = self._reprojection_blocks(ev).reshape(-1)
-        prior = np.zeros((n_rows - n_rep, len(x)))  # no intrinsic columns: those are above
-        self._prior_jacobian(x, ev, prior)
-        flat = self._blocks[3]
+        prior = np.zeros((n_rows - n_rep, len(x)))
+        self._prior_jacobian(x, ev, prior)  # not its intrinsic columns: those are above
+        prior[:, :self.n_intrinsic] = intrinsic[n_rep:]
         if sparse and n_rows * len(x) > SPARSE_ENTRIES:
-            prior_rows, prior_cols = np.nonzero(prior)
-            rows = np.concatenate([np.repeat(np.arange(n_rows), self.n_intrinsic),
-                                   flat // len(x), n_rep + prior_rows])
-            cols = np.concatenate([np.tile(np.arange(self.n_intrinsic), n_rows),
-                                   flat % len(x), prior_cols])
-            values = np.concatenate([intrinsic.reshape(-1), blocks,
-                                     prior[prior_rows, prior_cols]])
-            return csr_matrix((values, (rows, cols)), shape=(n_rows, len(x))), f0
+            if self._groups is None:
+                self._groups = _TrackGroups(self)
+            return _BlockJacobian(self._groups, self._groups.fill(intrinsic[:n_rep], blocks),
+                                  prior), f0
         jac = np.zeros((n_rows, len(x)))
-        jac[:, :self.n_intrinsic] = intrinsic
-        jac.reshape(-1)[flat] = blocks  # a view: C-ordered zeros
-        jac[n_rep:] += prior
+        jac[:n_rep, :self.n_intrinsic] = intrinsic[:n_rep]
+        jac.reshape(-1)[self._blocks[3]] = blocks  # a view: C-ordered zeros
+        jac[n_rep:] = prior
         return jac, f0
 
     def focal_column(self, x: np.ndarray) -> np.ndarray:
@@ -652,8 +649,9 @@ class _Problem:
         """
         cams, eye = self.cams, np.eye(3)
         right_per_camera = _right_jacobians(ev.rotvecs)
-        rot = ev.rotations[cams]
-        rot_t = np.swapaxes(rot, 1, 2)
+        # gathered from the transposed view, so contiguous: a product with the view itself (a
+        # stack of strided 3 x 3 matrices) takes three times as long
+        rot_t = np.swapaxes(ev.rotations, 1, 2)[cams]
         right = right_per_camera[cams]
         d = ev.rays
         projector = eye - d[:, :, None] * d[:, None, :]
@@ -845,10 +843,113 @@ class _Problem:
         return out, evaluation
 
 
-def _gram(jac: np.ndarray | csr_matrix) -> np.ndarray:
-    """Return ``J^T J`` as a dense array, of a dense or a sparse Jacobian."""
-    normal = jac.T @ jac
-    return normal.toarray() if issparse(normal) else normal
+class _TrackGroups:
+    """
+    The tracks of a problem grouped by the free cameras they see, for :class:`_BlockJacobian`.
+
+    The reprojection rows of the tracks that see the same cameras are nonzero in the same
+    columns (the intrinsic ones and six per camera): each group is one dense block of rows,
+    laid out one after the other in a flat buffer. Built once per problem, as
+    :meth:`_Problem._camera_blocks` is.
+    """
+
+    def __init__(self, problem: _Problem):
+        n_i, column = problem.n_intrinsic, problem.camera_column
+        free = column[problem.cams] >= 0
+        per_track = np.bincount(problem.track, minlength=problem.n_tracks)
+        # per track, its free cameras in ascending order, padded with -1
+        order = np.lexsort((problem.cams, ~free, problem.track))  # by track, free ones first
+        place = np.arange(len(order)) - (np.cumsum(per_track) - per_track)[problem.track[order]]
+        kept = free[order]
+        widest = int(np.bincount(problem.track[free], minlength=problem.n_tracks).max(initial=1))
+        seen = np.full((problem.n_tracks, widest), -1)
+        seen[problem.track[order][kept], place[kept]] = problem.cams[order][kept]
+        cameras, group_of_track = np.unique(seen, axis=0, return_inverse=True)
+        group = group_of_track.ravel()[problem.track]  # per observation
+        by_group = np.argsort(group, kind='stable')
+        counts = np.bincount(group, minlength=len(cameras))
+        self.cols, self.rows, self.offsets = [], [], []
+        position = np.empty(len(group), int)  # an observation's row pair within its group
+        start, offset = 0, 0
+        for g, own in enumerate(cameras):
+            own = own[own >= 0]
+            members = by_group[start:start + counts[g]]
+            start += counts[g]
+            position[members] = np.arange(len(members))
+            self.cols.append(np.concatenate([np.arange(n_i), (column[own][:, None]
+                                             + np.arange(CAMERA_PARAMS)).ravel()]))
+            self.rows.append((2 * members[:, None] + np.arange(2)).ravel())
+            self.offsets.append(offset)
+            offset += len(self.rows[-1]) * len(self.cols[-1])
+        self.size = offset
+        self.entry_row = np.concatenate([np.repeat(rows, len(cols))
+                                         for rows, cols in zip(self.rows, self.cols)])
+        width = np.array([len(c) for c in self.cols])
+        base = np.array(self.offsets)[group] + 2 * position * width[group]  # row 0's start
+        rows2 = base[:, None] + np.arange(2)[None, :] * width[group][:, None]  # (obs, 2)
+        self.intrinsic_at = (rows2[:, :, None] + np.arange(n_i)).ravel()
+        k, j, _, _ = problem._blocks
+        q = np.argmax(cameras[group[k]] == problem.cams[j][:, None], axis=1)  # camera's place
+        self.block_at = (rows2[k][:, :, None] + n_i + CAMERA_PARAMS * q[:, None, None]
+                         + np.arange(CAMERA_PARAMS)).ravel()
+
+    def fill(self, intrinsic: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+        """Lay out the reprojection rows' intrinsic columns and camera blocks in the buffer."""
+        buffer = np.zeros(self.size)
+        buffer[self.intrinsic_at] = intrinsic.ravel()
+        buffer[self.block_at] = blocks
+        return buffer
+
+    def blocks(self, buffer: np.ndarray):
+        """Yield each group's rows, columns and dense block (a view of ``buffer``)."""
+        for rows, cols, offset in zip(self.rows, self.cols, self.offsets):
+            yield rows, cols, buffer[offset:offset + len(rows) * len(cols)].reshape(
+                len(rows), len(cols))
+
+
+class _BlockJacobian:
+    """
+    A large problem's Jacobian as its tracks' dense blocks and the priors' dense rows.
+
+    ``J^T J`` (:func:`_gram`) is then one small product per group of tracks that see the same
+    cameras, and ``J^T v`` (:func:`_transposed_times`) likewise: a generic sparse product
+    (CSR) of the 10-strip flight's 59600 x 229 Jacobian took 68 ms of its 130 ms per step.
+    """
+
+    def __init__(self, groups: _TrackGroups, buffer: np.ndarray, prior: np.ndarray):
+        self.groups, self.buffer, self.prior = groups, buffer, prior
+        self.n_rep = sum(len(rows) for rows in groups.rows)
+
+    def gram(self) -> np.ndarray:
+        out = self.prior.T @ self.prior
+        for _, cols, block in self.groups.blocks(self.buffer):
+            out[np.ix_(cols, cols)] += block.T @ block
+        return out
+
+    def transposed_times(self, v: np.ndarray) -> np.ndarray:
+        out = self.prior.T @ v[self.n_rep:]
+        for rows, cols, block in self.groups.blocks(self.buffer):
+            out[cols] += block.T @ v[rows]
+        return out
+
+    def rows_scaled(self, scale: np.ndarray) -> '_BlockJacobian':
+        """Return the Jacobian with row ``i`` multiplied by ``scale[i]``."""
+        return _BlockJacobian(self.groups, self.buffer * scale[self.groups.entry_row],
+                              self.prior * scale[self.n_rep:, None])
+
+    def prior_rows(self, index: np.ndarray) -> np.ndarray:
+        """Return the priors' rows ``index`` (counted from the first prior), dense."""
+        return self.prior[index]
+
+
+def _transposed_times(jac: 'np.ndarray | _BlockJacobian', v: np.ndarray) -> np.ndarray:
+    """Return ``J^T v`` of a dense or a block Jacobian."""
+    return jac.transposed_times(v) if isinstance(jac, _BlockJacobian) else jac.T @ v
+
+
+def _gram(jac: 'np.ndarray | _BlockJacobian') -> np.ndarray:
+    """Return ``J^T J`` as a dense array, of a dense or a block Jacobian."""
+    return jac.gram() if isinstance(jac, _BlockJacobian) else jac.T @ jac
 
 
 def _compressed_rows(normal: np.ndarray, gradient: np.ndarray, cost_x2: float,
@@ -908,7 +1009,8 @@ class _NormalForm:
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         jac, f = self.problem.linearize(x, sparse=True)
         self.linearized = (x.copy(), jac)
-        return _compressed_rows(_gram(jac), jac.T @ f, float(f @ f), strict=False)
+        return _compressed_rows(_gram(jac), _transposed_times(jac, f), float(f @ f),
+                                strict=False)
 
 
 class _RobustNormalForm:
@@ -948,8 +1050,10 @@ class _RobustNormalForm:
         jac, f = self.problem.linearize(x, sparse=True)
         rho, first, second = self._costs(f)
         jac_scale = np.sqrt(np.maximum(first + 2.0 * second * f**2, np.finfo(float).eps))
-        jac = diags_array(jac_scale) @ jac if issparse(jac) else jac * jac_scale[:, None]
-        return x.copy(), 0.5 * float(np.sum(rho)), _gram(jac), jac.T @ (f * first / jac_scale)
+        jac = jac.rows_scaled(jac_scale) if isinstance(jac, _BlockJacobian) else \
+            jac * jac_scale[:, None]
+        return x.copy(), 0.5 * float(np.sum(rho)), _gram(jac), \
+            _transposed_times(jac, f * first / jac_scale)
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         cost = 0.5 * float(np.sum(self._costs(self.problem.residuals(x))[0]))
@@ -1172,15 +1276,15 @@ def adjust_window(pairs: list[PairData] | TiePoints, focal_px: float, kappa1_ini
         jac = problem.linearize(x, sparse=True)[0]
     normal_inverse = np.linalg.pinv(_gram(jac))
     height = problem.prior_group == 'height'
-    height_rows = jac[2 * n_obs + np.flatnonzero(height)]
-    height_rows = height_rows.toarray() if issparse(height_rows) else height_rows
+    height_rows = jac.prior_rows(np.flatnonzero(height)) if isinstance(jac, _BlockJacobian) \
+        else jac[2 * n_obs + np.flatnonzero(height)]
     # each row's redundancy is 1 less its leverage (the hat matrix's diagonal)
     leverage = np.einsum('ij,jk,ik->i', height_rows, normal_inverse, height_rows)
     height_redundancy = float(np.sum(1.0 - leverage))
     covariance = normal_inverse[:n, :n] * max(1.0, chi2_red)
     variance = float(covariance[0, 0])
     # with the focal fixed, the linearized solution moves by -(J^T J)^+ J^T dr/d ln f
-    sensitivity = -(normal_inverse @ (jac.T @ problem.focal_column(x)))[:n] \
+    sensitivity = -(normal_inverse @ _transposed_times(jac, problem.focal_column(x)))[:n] \
         if n == problem.n_dist else np.zeros(0)
     return AdjustmentResult(
         kappa1=float(x[0]), kappa1_std=float(np.sqrt(max(variance, 0.0))), model=model,

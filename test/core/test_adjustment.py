@@ -10,15 +10,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from conftest import TOL
-from scipy.sparse import issparse
 
 from radist_ros.core import adjustment, window
 from radist_ros.core.adjustment import (
     LEVEL_FLIGHT_FLOOR_REL,
     MODELS,
     ModelFit,
+    _BlockJacobian,
+    _gram,
     _Problem,
     _similarity,
+    _transposed_times,
     adjust_window,
     coefficients_for_focal,
     compare_models,
@@ -398,24 +400,32 @@ def test_the_closed_form_jacobian_is_the_central_difference(model, focal_sigma_r
 
 
 @pytest.mark.parametrize('focal_sigma_rel', [0.0, 0.05])
-def test_the_sparse_jacobian_is_the_dense_one(monkeypatch, focal_sigma_rel):
+def test_the_block_jacobian_is_the_dense_one(monkeypatch, focal_sigma_rel):
     """
-    Assembled sparse (a flight's), the Jacobian has the dense one's every entry, priors too.
+    Assembled in blocks (a flight's), the Jacobian gives the dense one's products and rows.
 
-    The threshold lowered so that a 10-camera strip is assembled sparse; with the focal free
-    its column and prior row are in it.
+    The threshold lowered so that a 10-camera strip is assembled in blocks; with the focal
+    free its column and prior row are in it. ``J^T J``, ``J^T v``, both with the rows
+    scaled, and the priors' rows.
     """
     pairs = strip_pairs(noise_px=0.3, cameras=10)
     problem = _Problem(pairs, FOCAL_PX, 1e-3, False, 1e-3, 'kappa1+kappa2', 1500,
                        focal_sigma_rel)
-    x = problem.initial(KAPPA1) + 3e-2 * np.random.default_rng(2).standard_normal(
-        problem.n_params)
+    rng = np.random.default_rng(2)
+    x = problem.initial(KAPPA1) + 3e-2 * rng.standard_normal(problem.n_params)
     dense, f_dense = problem.linearize(x)
     monkeypatch.setattr(adjustment, 'SPARSE_ENTRIES', 0)
-    sparse, f_sparse = problem.linearize(x, sparse=True)
-    assert issparse(sparse) and not issparse(dense)
-    assert np.array_equal(sparse.toarray(), dense) and np.array_equal(f_sparse, f_dense)
-    assert sparse.nnz < 0.5 * dense.size
+    blocks, f_blocks = problem.linearize(x, sparse=True)
+    assert isinstance(blocks, _BlockJacobian) and np.array_equal(f_blocks, f_dense)
+    v, scale = rng.standard_normal(len(f_dense)), rng.uniform(0.5, 2.0, len(f_dense))
+    assert np.allclose(_gram(blocks), dense.T @ dense, rtol=1e-12, atol=1e-9)
+    assert np.allclose(_transposed_times(blocks, v), dense.T @ v, rtol=1e-12, atol=1e-9)
+    scaled = blocks.rows_scaled(scale)
+    assert np.allclose(_gram(scaled), (dense * scale[:, None]).T @ (dense * scale[:, None]),
+                       rtol=1e-12, atol=1e-9)
+    n_rep = 2 * len(problem.obs)
+    priors = np.arange(len(f_dense) - n_rep)
+    assert np.array_equal(blocks.prior_rows(priors), dense[n_rep:])
 
 
 CORNER_NORM = float(np.hypot(0.58, 0.44))  # the strip's image corner
