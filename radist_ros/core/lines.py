@@ -20,9 +20,9 @@ them. Steps:
    in two stages: a soft-L1 loss at ``robust_scale_px`` first, then a Cauchy loss at the
    robust sigma of those residuals (:data:`CAUCHY_SIGMAS`). The edge points scatter by about
    0.1 px, but where an edge meets a crossing road or a blob 0.3-3 px off: at a soft-L1
-   scale of 0.3 px those pulled the chains straight (kappa1 8.6 % low on one of ten rendered
-   flights, 4.5 % on another); the Cauchy loss gives them almost no say (at most 3.5 % over
-   twenty flights, docs/benchmarks.md). The standard error is a jackknife over chains: the
+   scale of 0.3 px those pulled the chains straight (kappa1 8.6 % low on one of twenty
+   rendered flights); the Cauchy loss gives them almost no say (at most 3.5 % off over the
+   twenty, docs/benchmarks.md). The standard error is a jackknife over chains: the
    points of one chain are not independent, the chains are.
 """
 
