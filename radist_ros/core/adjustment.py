@@ -90,7 +90,7 @@ INDEFINITE_TOLERANCE = 1e-9
 # Brighton's block it lets in a few errors of 5-12 sigma that move the corner by pixels
 # (docs/benchmarks.md, eleventh session)
 TRIM_FLOOR_SCALES = 3.0
-SPARSE_ENTRIES = 4_000_000  # a Jacobian with more entries is assembled sparse (32 MB dense)
+BLOCK_ENTRIES = 4_000_000  # a Jacobian with more entries is assembled in blocks (32 MB dense)
 TRIM_ROUNDS = 2  # solve, trim gross errors and reweight, twice; then the final solve
 # the first least-squares solve's errors also set weights of a soft-L1 loss at this many sigmas
 # for the final solve (one step of iteratively reweighted least squares): errors between 3
@@ -591,7 +591,7 @@ class _Problem:
         """Differentiate :meth:`residuals` at ``x`` (see :meth:`linearize`)."""
         return self.linearize(x)[0]
 
-    def linearize(self, x: np.ndarray, sparse: bool = False
+    def linearize(self, x: np.ndarray, in_blocks: bool = False
                   ) -> tuple['np.ndarray | _BlockJacobian', np.ndarray]:
         """
         Return the Jacobian of :meth:`residuals` at ``x`` and the residuals themselves.
@@ -602,8 +602,8 @@ class _Problem:
         every residual and are forward differences. Three to four times faster than the
         grouped forward differences of every column it replaced (a 6- and a 40-keyframe
         window: 17 against 51 ms, 26 against 95 ms), and agrees with central differences
-        (test/core/test_adjustment.py). With ``sparse``, a Jacobian of more than
-        :data:`SPARSE_ENTRIES` entries comes as a :class:`_BlockJacobian`: a row depends on
+        (test/core/test_adjustment.py). With ``in_blocks``, a Jacobian of more than
+        :data:`BLOCK_ENTRIES` entries comes as a :class:`_BlockJacobian`: a row depends on
         the cameras of its track only, and a 10-strip flight's adjustment (its 40 keyframes,
         229 unknowns, 59600 rows, 8 % of the entries nonzero) took two thirds of its replay
         with the dense one, filled and multiplied at every step.
@@ -624,7 +624,7 @@ class _Problem:
         prior = np.zeros((n_rows - n_rep, len(x)))
         self._prior_jacobian(x, ev, prior)  # not its intrinsic columns: those are above
         prior[:, :self.n_intrinsic] = intrinsic[n_rep:]
-        if sparse and n_rows * len(x) > SPARSE_ENTRIES:
+        if in_blocks and n_rows * len(x) > BLOCK_ENTRIES:
             if self._groups is None:
                 self._groups = _TrackGroups(self)
             return _BlockJacobian(self._groups, self._groups.fill(intrinsic[:n_rep], blocks),
@@ -882,6 +882,7 @@ class _TrackGroups:
             self.offsets.append(offset)
             offset += len(self.rows[-1]) * len(self.cols[-1])
         self.size = offset
+        self.n_rows = 2 * len(group)  # the reprojection rows, before the priors'
         self.entry_row = np.concatenate([np.repeat(rows, len(cols))
                                          for rows, cols in zip(self.rows, self.cols)])
         width = np.array([len(c) for c in self.cols])
@@ -918,7 +919,7 @@ class _BlockJacobian:
 
     def __init__(self, groups: _TrackGroups, buffer: np.ndarray, prior: np.ndarray):
         self.groups, self.buffer, self.prior = groups, buffer, prior
-        self.n_rep = sum(len(rows) for rows in groups.rows)
+        self.n_rep = groups.n_rows
 
     def gram(self) -> np.ndarray:
         out = self.prior.T @ self.prior
@@ -1007,7 +1008,7 @@ class _NormalForm:
         return out
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
-        jac, f = self.problem.linearize(x, sparse=True)
+        jac, f = self.problem.linearize(x, in_blocks=True)
         self.linearized = (x.copy(), jac)
         return _compressed_rows(_gram(jac), _transposed_times(jac, f), float(f @ f),
                                 strict=False)
@@ -1047,7 +1048,7 @@ class _RobustNormalForm:
 
     def _model(self, x: np.ndarray) -> tuple:
         """Return ``(x, cost, H, g)``, scaled for the loss as scipy scales them (in place)."""
-        jac, f = self.problem.linearize(x, sparse=True)
+        jac, f = self.problem.linearize(x, in_blocks=True)
         rho, first, second = self._costs(f)
         jac_scale = np.sqrt(np.maximum(first + 2.0 * second * f**2, np.finfo(float).eps))
         jac = jac.rows_scaled(jac_scale) if isinstance(jac, _BlockJacobian) else \
@@ -1273,7 +1274,7 @@ def adjust_window(pairs: list[PairData] | TiePoints, focal_px: float, kappa1_ini
     n = problem.n_intrinsic
     at, jac = normal_form.linearized or (None, None)  # the final solve's, when at x
     if at is None or not np.array_equal(at, x):
-        jac = problem.linearize(x, sparse=True)[0]
+        jac = problem.linearize(x, in_blocks=True)[0]
     normal_inverse = np.linalg.pinv(_gram(jac))
     height = problem.prior_group == 'height'
     height_rows = jac.prior_rows(np.flatnonzero(height)) if isinstance(jac, _BlockJacobian) \
