@@ -77,6 +77,7 @@ def _load_params(path: str | None):
 def _replay(args) -> int:
     from .offline.engines import EngineError
     from .offline.fleet import camera_group
+    from .offline.plots import plot_workers
     from .offline.replay import replay_bag, replay_many
     from .offline.sources import is_url
 
@@ -92,8 +93,9 @@ def _replay(args) -> int:
     if len(bags) == 1 and args.jobs == 1 and args.engine == 'local' and not is_url(bags[0]):
         out = Path(args.out) if args.out else Path('out') / bags[0].name.removesuffix('.bag')
         write_bag = Path(args.write_bag) if args.write_bag else None
-        summary = replay_bag(bags[0], params, out, *topics, write_bag=write_bag,
-                             quiet=args.quiet)
+        with plot_workers() as workers:  # importing matplotlib while the bag is read
+            summary = replay_bag(bags[0], params, out, *topics, write_bag=write_bag,
+                                 quiet=args.quiet, plot_workers=workers)
         _print_summary(summary, out)
         return 0
     out_root = Path(args.out) if args.out else Path('out')
@@ -106,9 +108,11 @@ def _replay(args) -> int:
             print(f'{entry["bag"]}: {state} ({took}) -> {entry["out"]}')
 
     try:
-        entries = replay_many(bags, params, out_root, args.jobs, topics, args.write_bag, done,
-                              engine=args.engine, address=args.address, force=args.force,
-                              camera_key=args.camera_key)
+        with plot_workers() as workers:  # the fleet plot's, importing matplotlib meanwhile
+            entries = replay_many(bags, params, out_root, args.jobs, topics, args.write_bag,
+                                  done, engine=args.engine, address=args.address,
+                                  force=args.force, camera_key=args.camera_key,
+                                  plot_workers=workers)
     except EngineError as err:
         raise UserError(str(err)) from None
     failed = [e for e in entries if not e['ok']]

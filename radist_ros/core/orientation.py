@@ -55,22 +55,67 @@ def align_points(points_photo: np.ndarray, baseline_angle: float) -> np.ndarray:
     return points_photo @ rot.T
 
 
+class Coplanarity:
+    """
+    The coplanarity condition of one set of point pairs: its residuals and their Jacobian.
+
+    The rays ``u = (x, y, -1)`` of both images are built once, and each evaluation is three
+    small matrix products: the orientation solves it a dozen times per solve and hundreds of
+    times per flight, and rebuilding the rays took half of each evaluation.
+    """
+
+    def __init__(self, bx: float, left: np.ndarray, right: np.ndarray, focal_px: float = 1.0):
+        self.bx = bx
+        self.to_px = focal_px / bx  # F / bx is the vertical parallax; times f, in pixels
+        self.rays_left = np.column_stack([left, -np.ones(left.shape[0])])
+        self.rays_right = np.column_stack([right, -np.ones(right.shape[0])])
+
+    def residuals_px(self, params: np.ndarray) -> np.ndarray:
+        """
+        Coplanarity condition, Duan eq. (3), scaled to a vertical parallax in pixels.
+
+        ``F = B . (u x R u') = u'^T R^T [B]x u`` divided by ``bx`` is, for near-vertical images,
+        ``y' - y``: the vertical parallax ``-q`` of eq. (5). Multiplying by ``focal_px``
+        expresses it in pixels.
+        """
+        by, bz, phi, omega, kappa = params
+        rot = rotation_from_phi_omega_kappa(phi, omega, kappa)
+        form = _cross_matrix(self.bx, by, bz).T @ rot  # u . (form u') = u'^T R^T [B]x u
+        return np.einsum('ij,ij->i', self.rays_left @ form, self.rays_right) * self.to_px
+
+    def jacobian_px(self, params: np.ndarray) -> np.ndarray:
+        """
+        Return the derivatives of :meth:`residuals_px` by ``(by, bz, phi, omega, kappa)``.
+
+        ``F = B . (u x R u') = (R u') . (B x u)``: by the base, the components of ``u x R u'``;
+        by an angle, ``(dR/d angle u') . (B x u)``, with ``R = R_phi R_omega R_kappa``
+        differentiated factor by factor. Closed form: forward differences cost five more
+        evaluations each.
+        """
+        by, bz, phi, omega, kappa = params
+        cp, sp, co, so = np.cos(phi), np.sin(phi), np.cos(omega), np.sin(omega)
+        ck, sk = np.cos(kappa), np.sin(kappa)
+        r_phi, r_omega, r_kappa = phi_omega_kappa_factors(phi, omega, kappa)
+        d_phi = np.array([[-sp, 0.0, -cp], [0.0, 0.0, 0.0], [cp, 0.0, -sp]])
+        d_omega = np.array([[0.0, 0.0, 0.0], [0.0, -so, -co], [0.0, co, -so]])
+        d_kappa = np.array([[-sk, -ck, 0.0], [ck, -sk, 0.0], [0.0, 0.0, 0.0]])
+        left, right = self.rays_left, self.rays_right
+        rotated = right @ (r_phi @ r_omega @ r_kappa).T
+        # (dR u') . (B x u) = u'^T dR^T [B]x u, the three angles in one product
+        forms = np.hstack([_cross_matrix(self.bx, by, bz).T @ d_rot for d_rot in (
+            d_phi @ r_omega @ r_kappa, r_phi @ d_omega @ r_kappa, r_phi @ r_omega @ d_kappa)])
+        jac = np.empty((left.shape[0], 5))
+        # components y and z of u x R u'
+        jac[:, 0] = left[:, 2] * rotated[:, 0] - left[:, 0] * rotated[:, 2]
+        jac[:, 1] = left[:, 0] * rotated[:, 1] - left[:, 1] * rotated[:, 0]
+        jac[:, 2:] = np.einsum('iaj,ij->ia', (left @ forms).reshape(-1, 3, 3), right)
+        return jac * self.to_px
+
+
 def coplanarity_residuals_px(params: np.ndarray, bx: float, left: np.ndarray, right: np.ndarray,
                              focal_px: float = 1.0) -> np.ndarray:
-    """
-    Coplanarity condition, Duan eq. (3), scaled to a vertical parallax in pixels.
-
-    ``F = B . (u x u')`` divided by ``bx`` is, for near-vertical images, ``y' - y``: the vertical
-    parallax ``-q`` of eq. (5). Multiplying by ``focal_px`` expresses it in pixels.
-    """
-    by, bz, phi, omega, kappa = params
-    rot = rotation_from_phi_omega_kappa(phi, omega, kappa)
-    ones = -np.ones((left.shape[0], 1))
-    rays_left = np.hstack([left, ones])
-    rays_right = np.hstack([right, ones]) @ rot.T
-    # (u x u') . B = u' . (B x u): two small matrix products, no per-row cross product
-    triple = np.einsum('ij,ij->i', rays_right, rays_left @ _cross_matrix(bx, by, bz).T)
-    return triple / bx * focal_px
+    """Residuals of :class:`Coplanarity` (vertical parallax, px) of one point set, once."""
+    return Coplanarity(bx, left, right, focal_px).residuals_px(params)
 
 
 def _cross_matrix(bx: float, by: float, bz: float) -> np.ndarray:
@@ -80,34 +125,8 @@ def _cross_matrix(bx: float, by: float, bz: float) -> np.ndarray:
 
 def coplanarity_jacobian_px(params: np.ndarray, bx: float, left: np.ndarray, right: np.ndarray,
                             focal_px: float = 1.0) -> np.ndarray:
-    """
-    Return the derivatives of :func:`coplanarity_residuals_px` by ``(by, bz, phi, omega, kappa)``.
-
-    ``F = B . (u x R u') = (R u') . (B x u)``: by the base, the components of ``u x R u'``;
-    by an angle, ``(dR/d angle u') . (B x u)``, with ``R = R_phi R_omega R_kappa``
-    differentiated factor by factor. Closed form: the orientation solves dozens of times per
-    keyframe pair, and forward differences cost five more evaluations each.
-    """
-    by, bz, phi, omega, kappa = params
-    cp, sp, co, so = np.cos(phi), np.sin(phi), np.cos(omega), np.sin(omega)
-    ck, sk = np.cos(kappa), np.sin(kappa)
-    r_phi, r_omega, r_kappa = phi_omega_kappa_factors(phi, omega, kappa)
-    d_phi = np.array([[-sp, 0.0, -cp], [0.0, 0.0, 0.0], [cp, 0.0, -sp]])
-    d_omega = np.array([[0.0, 0.0, 0.0], [0.0, -so, -co], [0.0, co, -so]])
-    d_kappa = np.array([[-sk, -ck, 0.0], [ck, -sk, 0.0], [0.0, 0.0, 0.0]])
-    ones = -np.ones((left.shape[0], 1))
-    rays_left = np.hstack([left, ones])
-    rays_right = np.hstack([right, ones])
-    rotated = rays_right @ (r_phi @ r_omega @ r_kappa).T
-    base_cross_left = rays_left @ _cross_matrix(bx, by, bz).T
-    jac = np.empty((left.shape[0], 5))
-    # components y and z of u x R u'
-    jac[:, 0] = rays_left[:, 2] * rotated[:, 0] - rays_left[:, 0] * rotated[:, 2]
-    jac[:, 1] = rays_left[:, 0] * rotated[:, 1] - rays_left[:, 1] * rotated[:, 0]
-    for column, d_rot in zip((2, 3, 4), (d_phi @ r_omega @ r_kappa, r_phi @ d_omega @ r_kappa,
-                                         r_phi @ r_omega @ d_kappa)):
-        jac[:, column] = np.sum((rays_right @ d_rot.T) * base_cross_left, axis=1)
-    return jac / bx * focal_px
+    """Jacobian of :class:`Coplanarity` (by, bz, phi, omega, kappa) of one point set, once."""
+    return Coplanarity(bx, left, right, focal_px).jacobian_px(params)
 
 
 def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
@@ -133,10 +152,11 @@ def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
     x0 = np.zeros(5) if initial is None else np.asarray(initial, float)
 
     def solve(start, keep):
-        return least_squares(coplanarity_residuals_px, start, jac=coplanarity_jacobian_px,
-                             args=(bx, left[keep], right[keep], focal_px), loss='soft_l1',
-                             f_scale=robust_scale_px, method='trf', x_scale=np.full(5, 1e-2),
-                             xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
+        condition = Coplanarity(bx, left[keep], right[keep], focal_px)
+        return least_squares(condition.residuals_px, start, jac=condition.jacobian_px,
+                             loss='soft_l1', f_scale=robust_scale_px, method='trf',
+                             x_scale=np.full(5, 1e-2), xtol=1e-14, ftol=1e-14, gtol=1e-14,
+                             max_nfev=200)
 
     result = solve(x0, np.ones(left.shape[0], bool))
     # soft-L1 bounds an outlier's pull but does not remove it: one false match hundreds of

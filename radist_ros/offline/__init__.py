@@ -11,7 +11,9 @@ __all__ = [
     'sources',   # a bag's path or URL, its local copy, its fingerprint (resume)
     'fleet',     # each camera's distortion across the flights of a multi-bag replay
     'analysis',  # post-flight: every pair kept, strips and flight estimated, report data
-    'report',    # renders the report (matplotlib PNGs, one self-contained HTML)
+    'report_data',  # what the report draws: plain data, light to send to a plot worker
+    'plots',     # the report's matplotlib PNGs, here or in worker processes
+    'report',    # renders the report: one self-contained HTML
     'simulate',  # a rendered strip with known distortion, written as a bag with its truth
     'geotag',    # geotagged photos (EXIF, XMP) to intrinsics, ENU poses and a bag
     'table',     # kappa1 from a continuous relative orientation table (Duan Table I)

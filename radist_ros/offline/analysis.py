@@ -7,11 +7,12 @@ seen - and afterwards estimates each strip and the whole flight on their own
 (:func:`~radist_ros.core.window.estimate_window`, no hysteresis), chains every strip before and
 after correction (Duan Fig. 8 and 9) and draws the radial profiles. It keeps every oriented pair
 (about 40 kB each), which a replay can afford and the live node does not do.
-:mod:`radist_ros.offline.report` renders the :class:`ReportData` it assembles.
+:mod:`radist_ros.offline.report` renders the
+:class:`~radist_ros.offline.report_data.ReportData` it assembles.
 """
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
@@ -24,6 +25,7 @@ from ..core.conventions import (
     polynomial_profile_px,
     radial_profile_px,
 )
+from ..core.estimation import AttitudeDecision
 from ..core.orientation import GROSS_ERROR_SIGMAS, coplanarity_residuals_px, mad_sigma
 from ..core.params import Params
 from ..core.records import (
@@ -42,55 +44,10 @@ from ..core.window import (
     estimate_window,
     refine_window,
 )
+from .report_data import Profile, ReportData, ResidualProfile, StripTrend
 
 SKIPPED = 'skipped'  # status of a frame neither used nor rejected (overlap, or a lone strip start)
 KEYFRAME = 'keyframe'
-
-
-@dataclass(frozen=True)
-class StripTrend:
-    """
-    One strip's continuous orientation before and after correction.
-
-    One strip's continuous orientation (rows bx, by, bz, phi, omega, kappa per image,
-    against its first image, as :func:`radist_ros.core.chaining.chain`) before and after the
-    points are corrected with the estimate.
-    """
-
-    strip_id: int
-    before: np.ndarray
-    after: np.ndarray
-
-
-@dataclass(frozen=True)
-class Profile:
-    """A radial profile curve: correction ``r_ideal - r_dist`` (px) at distorted radii (px)."""
-
-    label: str
-    radii_px: np.ndarray
-    correction_px: np.ndarray
-    std_px: np.ndarray | None = None
-    style: str = '-'
-
-
-@dataclass(frozen=True)
-class ResidualProfile:
-    """
-    The tie points' coplanarity residual against the image radius, before and after.
-
-    The tie points' coplanarity residual (their vertical parallax, px) against the image
-    radius, before correction (the points as imaged) and after correction with the estimate,
-    each pair re-oriented: RMS per band of radius (px, the larger of the point's two radii as
-    imaged, bands from the centre to the corner). Gross errors are left out as the relative
-    orientation leaves them out (beyond 5 robust sigmas, at least 3 px).
-    """
-
-    radii_px: np.ndarray  # band centres
-    before_px: np.ndarray
-    after_px: np.ndarray
-    points: np.ndarray  # tie points per band (before)
-
-
 RESIDUAL_BANDS = 8
 
 
@@ -127,28 +84,6 @@ def residual_profile(before: list[PairData], after: list[PairData], focal_px: fl
     before_px, counts = band_rms(before)
     after_px, _ = band_rms(after)
     return ResidualProfile((edges[:-1] + edges[1:]) / 2, before_px, after_px, counts)
-
-
-@dataclass
-class ReportData:
-    """Everything the flight report draws (times in s from the first message)."""
-
-    title: str
-    summary: dict
-    estimate_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    estimate_kappa1: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    estimate_std: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    estimate_detected: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-    lens_change_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    kappa1_to_corner_px: float = float('nan')
-    truth_kappa1: float | None = None
-    trends: list[StripTrend] = field(default_factory=list)
-    profiles: list[Profile] = field(default_factory=list)
-    frames_east_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    frames_north_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    frames_status: list[str] = field(default_factory=list)
-    frames_name: list[str] = field(default_factory=list)  # photo file names, '' for video
-    residuals: ResidualProfile | None = None
 
 
 def chain_corrected(pairs: list[PairData], kappa1_applied: float, focal_px: float,
@@ -237,13 +172,21 @@ class FlightAnalysis:
         """
         Estimate each strip, the whole flight, and the flight's self-calibrating adjustment.
 
+        :meth:`trend_estimates`, then :meth:`adjusted`: (per strip, flight, adjustment).
+        """
+        per_strip, estimate, attitude = self.trend_estimates(camera)
+        return per_strip, estimate, self.adjusted(camera, estimate, attitude)
+
+    def trend_estimates(self, camera: Camera | None
+                        ) -> tuple[list[dict], Estimate | None, AttitudeDecision | None]:
+        """
+        Estimate each strip and the whole flight from the trends: (per strip, flight, attitude).
+
         Each strip of two pairs or more on its own, then all pairs of the flight together
-        (the per-pair increments combine across strips, Duan eq. 10 summed over strips), and
-        the self-calibrating adjustment of the flight (``refine_adjustment``, its longest
-        strips), which is published instead of the trends when it is trusted and agrees with
-        them (:func:`~radist_ros.core.publish.choose_published`). After a lens change
-        only the pairs of the new lens count.
-        ``test_passed`` is each one's detection test, without hysteresis.
+        (the per-pair increments combine across strips, Duan eq. 10 summed over strips), with
+        the flight's attitude reference for :meth:`adjusted`. After a lens change only the
+        pairs of the new lens count. ``test_passed`` is each one's detection test, without
+        hysteresis.
         """
         pairs_now = self.current_lens_pairs()
         if camera is None or len(pairs_now) < 2:
@@ -259,17 +202,32 @@ class FlightAnalysis:
                               'corner_distortion_px': est.corner_distortion_px,
                               'test_passed': est.test_passed})
         flight = estimate_window(pairs_now, camera, self.params, stamp)
-        estimate, refined = flight.estimate, None
+        return per_strip, flight.estimate, flight.attitude
+
+    def adjusted(self, camera: Camera | None, estimate: Estimate | None,
+                 attitude: AttitudeDecision | None) -> RefinedEstimate | None:
+        """
+        Run the flight's self-calibrating adjustment and the model comparison, if asked.
+
+        The adjustment of the flight (``refine_adjustment``, its longest strips) starts from the
+        trends' ``estimate`` and ``attitude`` (:meth:`trend_estimates`); it is published instead
+        of the trends when it is trusted and agrees with them
+        (:func:`~radist_ros.core.publish.choose_published`). With ``compare_models`` each model
+        is fitted too (:attr:`model_fits`, :attr:`model_chosen`).
+        """
+        if estimate is None:
+            return None
+        pairs_now, refined = self.current_lens_pairs(), None
         if self.params.refine_adjustment:
             refined = refine_window(adjustment_pairs(pairs_now), camera, self.params,
-                                    estimate, flight.attitude,
+                                    estimate, attitude,
                                     self.params.flight_adjustment_max_tracks)
         if self.params.compare_models:
             started = time.perf_counter()
             self.model_fits, self.model_chosen = compare_window(pairs_now, camera, self.params,
-                                                                estimate, flight.attitude)
+                                                                estimate, attitude)
             self.model_seconds = time.perf_counter() - started
-        return per_strip, estimate, refined
+        return refined
 
     def report_data(self, title: str, summary: dict, truth_kappa1: float | None,
                     camera: Camera | None, best: Estimate | None, t0_ns: int,

@@ -20,12 +20,14 @@ import html
 import io
 import re
 from collections.abc import Callable
+from concurrent.futures import Executor
 from datetime import datetime
 from pathlib import Path
 
 import numpy as np
 
 from ..core.conventions import CONVENTIONS
+from .plots import png_bytes
 
 FLEET_COLUMNS = ('camera', 'start_utc', 'bag', 'ok', 'detected', 'corner_distortion_px',
                  'corner_distortion_std_px', 'kappa1', 'kappa1_std', 'error')
@@ -152,9 +154,7 @@ def fleet_plot(rows: list[dict], drifts: dict[str, dict]) -> bytes:
     ax.tick_params(axis='x', labelrotation=25)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small')
-    buf = io.BytesIO()
-    fig.savefig(buf, format='png', dpi=110)
-    return buf.getvalue()
+    return png_bytes(fig)
 
 
 def _num(value, digits: int = 2) -> str:
@@ -198,15 +198,16 @@ standard deviation; flight start: the bag's first message (UTC).</p>
 
 
 def write_fleet(out_root: Path, entries: list[dict], group: Callable[[dict], str],
-                write) -> None:
+                write, plot_workers: Executor | None = None) -> None:
     """
     Write ``fleet.csv``, ``fleet.png`` and ``index.html`` into ``out_root``.
 
-    Write ``fleet.csv``, ``fleet.png`` and ``index.html`` into ``out_root`` with
-    ``write(path, data)``.
+    Write them with ``write(path, data)``; the plot drawn by ``plot_workers`` when given
+    (:func:`~radist_ros.offline.plots.plot_workers`, matplotlib imported while the bags ran).
     """
     rows = fleet_rows(entries, group)
     drifts = drift(rows)
     write(out_root / 'fleet.csv', fleet_csv(rows))
-    write(out_root / 'fleet.png', fleet_plot(rows, drifts))
+    write(out_root / 'fleet.png', fleet_plot(rows, drifts) if plot_workers is None else
+          plot_workers.submit(fleet_plot, rows, drifts).result())
     write(out_root / 'index.html', index_html(rows, drifts, out_root).encode())

@@ -18,9 +18,14 @@ import os
 import shutil
 import tempfile
 import time
-from dataclasses import asdict
+from collections.abc import Callable
+from concurrent.futures import Executor, Future
+from contextlib import nullcontext
+from dataclasses import asdict, replace
 from datetime import UTC, datetime
 from pathlib import Path
+
+from threadpoolctl import threadpool_limits
 
 from ..bags import io as bagio
 from ..bags.messages import (
@@ -41,12 +46,14 @@ from ..core.publish import Published, choose_published, refined_detected
 from ..core.records import Estimate, PairRecord
 from ..core.threads import use_one_thread
 from ..core.window import RefinedEstimate
-from .analysis import KEYFRAME, SKIPPED, FlightAnalysis, ReportData
+from .analysis import KEYFRAME, SKIPPED, FlightAnalysis
 from .calibration import calibration_files
 from .engines import run_jobs
 from .fleet import camera_group, write_fleet
 from .geotag import photo_names, pixel_size_um
+from .plots import submit_plots
 from .report import write_report
+from .report_data import ReportData
 from .simulate import truth_path
 from .sources import fingerprint, is_url, local_bag, source_name
 
@@ -168,10 +175,23 @@ class Replay:
             return
         analysis.collect(pipe.add_image(stamp, gray))
 
-    def finish(self) -> None:
+    def finish(self, before_adjustment: Callable[[], bool] | None = None) -> None:
+        """
+        Flush the pipeline; estimate the strips, the flight, and adjust it; choose what to publish.
+
+        ``before_adjustment`` is called once the trends are estimated, before the flight's
+        adjustment (most of this): the report's plots need only the trends, so a replay starts
+        drawing them there. When it says it started work on another process, the adjustment
+        runs on one BLAS thread: two threads beside a busy core took the 10-frame strip's
+        adjustment from 0.3 s to 0.4-1.3 s (see :func:`~radist_ros.core.threads.use_one_thread`).
+        """
         self.analysis.collect(self.pipeline.flush())
-        self.strip_estimates, self.flight_estimate, self.refined = \
-            self.analysis.combined_estimates(self.pipeline.camera)
+        camera = self.pipeline.camera
+        self.strip_estimates, self.flight_estimate, attitude = \
+            self.analysis.trend_estimates(camera)
+        beside = before_adjustment is not None and before_adjustment()
+        with threadpool_limits(1) if beside else nullcontext():
+            self.refined = self.analysis.adjusted(camera, self.flight_estimate, attitude)
         best = self.flight_estimate or (self.estimates[-1] if self.estimates else None)
         if best is not None:
             self.published = choose_published(best, self.refined, self.params)
@@ -243,12 +263,56 @@ class Replay:
         return {**change.as_dict(), 'found_s': (change.stamp_ns - t0) / 1e9,
                 'before_s': (change.before_ns - t0) / 1e9, 'after_s': (change.after_ns - t0) / 1e9}
 
-    def report_data(self, summary: dict, truth_kappa1: float | None) -> ReportData:
-        """Everything the report draws (see :mod:`radist_ros.offline.analysis`)."""
+    def report_data(self, truth_kappa1: float | None) -> ReportData:
+        """
+        Everything the report draws (see :mod:`radist_ros.offline.analysis`), its summary empty.
+
+        From the trends: callable before the flight's adjustment; the summary is set after it.
+        """
         best = self.flight_estimate or (self.estimates[-1] if self.estimates else None)
-        return self.analysis.report_data(self.bag.name, summary, truth_kappa1,
+        return self.analysis.report_data(self.bag.name, {}, truth_kappa1,
                                          self.pipeline.camera, best, self.first_ns or 0,
                                          photo_names(self.bag))
+
+
+class _EarlyReport:
+    """
+    The report of one replay, its plots started before the flight's adjustment.
+
+    The plots need only the trends (:meth:`Replay.report_data`), so with plot workers they are
+    drawn while the adjustment runs on this process; the HTML, which shows the adjustment,
+    waits for the summary. An error gathering the data is kept and raised when the report is
+    written, after the summary: a failing report never costs the numbers.
+    """
+
+    def __init__(self, run: Replay, truth_kappa1: float | None, workers: Executor | None):
+        self.run, self.truth_kappa1, self.workers = run, truth_kappa1, workers
+        self.data: ReportData | None = None
+        self.drawing: dict[str, Future] = {}
+        self.error: Exception | None = None
+
+    def start(self) -> bool:
+        """
+        Gather the report's data and hand its plots to the workers (Replay.finish calls it).
+
+        Returns whether the workers are drawing.
+        """
+        try:
+            self.data = self.run.report_data(self.truth_kappa1)
+            if self.workers is not None:
+                self.drawing = submit_plots(self.data, self.workers)
+        except Exception as err:  # raised again by write, once the summary is safe
+            self.error = err
+        return bool(self.drawing)
+
+    def write(self, summary: dict, out_dir: Path) -> None:
+        """Write the report with the run's summary: the plots drawn by now, or drawn here."""
+        if self.error is not None:
+            raise self.error
+        if self.data is None:
+            raise RuntimeError('the report was never started (Replay.finish did not run)')
+        plots = {name: future.result() for name, future in self.drawing.items()} or None
+        write_report(replace(self.data, summary=summary), out_dir, write_atomic, plots)
 
 
 def _truth_kappa1(bag: Path) -> float | None:
@@ -299,14 +363,17 @@ def open_any(bag: Path):
 def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None = None,
                pose_topic: str | None = None, camera_info_topic: str | None = None,
                write_bag: Path | None = None, quiet: bool = True, report: bool = True,
-               source: dict | None = None) -> dict:
+               source: dict | None = None, plot_workers: Executor | None = None) -> dict:
     """
     Run a bag through the pipeline.
 
     Write ``out_dir/summary.json``, ``estimates.csv``, ``report.html`` with its PNGs (unless
     ``report`` is false) and, with ``write_bag``, a results bag. Returns the summary; ``source``
     (the input's :func:`~radist_ros.offline.sources.fingerprint`) is kept in it as ``input``, and a
-    bag without an estimate says why in ``failure``.
+    bag without an estimate says why in ``failure``. The report's plots are drawn by
+    ``plot_workers`` when given (:func:`~radist_ros.offline.plots.plot_workers`, started before
+    this call so that matplotlib is imported while the bag is read), while the flight's
+    adjustment runs here; else here, after it.
 
     Raises :class:`bagio.BagError` for a bag that cannot be used at all; a bag damaged part-way
     gets its partial outputs written first, then the error is raised.
@@ -314,9 +381,11 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
     if write_bag is not None and write_bag.exists():
         raise bagio.BagError(f'{write_bag} exists already (results bag)')
     reader, salvage_note = open_any(bag)
+    truth = _truth_kappa1(bag)
     try:
         topics = bagio.find_topics(reader, image_topic, pose_topic, camera_info_topic)
         run = Replay(bag, params)
+        early = _EarlyReport(run, truth, plot_workers) if report else None
         bar = _progress(reader, topics, bag.name, quiet)
         try:
             for topic, msgtype, time_ns, msg in bagio.read_messages(reader, topics):
@@ -329,13 +398,12 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
             run.error = str(err)
         finally:
             bar.close()
-        run.finish()
+        run.finish(early.start if early else None)
     finally:
         reader.close()
     summary = run.summary()
     if salvage_note:
         summary['salvage'] = salvage_note
-    truth = _truth_kappa1(bag)
     if truth is not None:
         summary['truth_kappa1'] = truth
     summary['outputs'] = ['summary.json', 'estimates.csv']
@@ -348,8 +416,8 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
     write_summary()  # first, so that nothing below can lose the numbers
     write_atomic(out_dir / 'estimates.csv', estimates_csv(run.pairs, run.estimates))
     try:
-        if report:
-            write_report(run.report_data(summary, truth), out_dir, write_atomic)
+        if early is not None:
+            early.write(summary, out_dir)
             summary['outputs'].append('report.html')
         if run.published is not None and run.pipeline.camera is not None:
             for name, text in calibration_files(run.pipeline.camera, run.published,
@@ -455,7 +523,8 @@ def output_dirs(bags: list, out_root: Path) -> list[Path]:
 def replay_many(bags: list, params: Params, out_root: Path, jobs: int = 1,
                 topics: tuple = (None, None, None), write_bag_name: str | None = None,
                 on_done=None, engine: str = 'local', address: str | None = None,
-                force: bool = False, camera_key: str = 'frame_id') -> list[dict]:
+                force: bool = False, camera_key: str = 'frame_id',
+                plot_workers: Executor | None = None) -> list[dict]:
     """
     Replay several bags on an engine and write the index and the fleet summary.
 
@@ -468,6 +537,7 @@ def replay_many(bags: list, params: Params, out_root: Path, jobs: int = 1,
     A bag whose folder holds a summary of the same input is not replayed again (its entry
     says ``resumed``) unless ``force``. ``on_done(entry)`` is called as each bag finishes.
     With ``write_bag_name`` each bag's results bag goes to ``<its folder>/<write_bag_name>``.
+    ``plot_workers`` draw the fleet plot (:func:`~radist_ros.offline.plots.plot_workers`).
     """
     group = camera_group(camera_key)  # a bad key fails before any work
     work = [{'bag': bag if is_url(bag) else Path(bag), 'params': params, 'out_dir': out_dir,
@@ -480,5 +550,5 @@ def replay_many(bags: list, params: Params, out_root: Path, jobs: int = 1,
             on_done(entry)
         write_atomic(out_root / 'index.json', json.dumps(
             {'bags': [e for e in entries if e]}, indent=1, default=float))
-    write_fleet(out_root, entries, group, write_atomic)
+    write_fleet(out_root, entries, group, write_atomic, plot_workers)
     return entries

@@ -199,6 +199,46 @@ def test_failing_report_keeps_the_summary(replayed, tmp_path, monkeypatch):
     assert (out / 'estimates.csv').exists() and not (out / 'report.html').exists()
 
 
+def test_a_plot_worker_that_dies_costs_the_report_not_the_summary(replayed, tmp_path):
+    import os
+
+    from radist_ros.offline import replay
+    from radist_ros.offline.plots import plot_workers
+
+    root, flight = replayed
+    out = tmp_path / 'out'
+    with plot_workers(1) as workers:
+        workers.submit(os._exit, 1)  # the worker dies, as one the OOM killer takes would
+        with pytest.raises(bagio.BagError, match='writing the outputs failed: BrokenProcessPool'):
+            replay.replay_bag(root / 'flight', make_params(), out, plot_workers=workers)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['partial'] is True and 'BrokenProcessPool' in summary['error']
+    assert summary['kappa1'] == pytest.approx(flight.kappa1, rel=TOL['strip_rel'])
+    assert summary['refined_estimate'] is not None  # the adjustment ran all the same
+    assert (out / 'estimates.csv').exists() and not (out / 'report.html').exists()
+
+
+def test_plots_drawn_by_a_worker_beside_the_adjustment_change_no_number(replayed, tmp_path):
+    from radist_ros.offline import replay
+    from radist_ros.offline.plots import PLOTS, plot_workers
+
+    root, _ = replayed
+    with plot_workers(1) as workers:
+        beside = replay.replay_bag(root / 'flight', make_params(), tmp_path / 'beside',
+                                   plot_workers=workers)
+    here = replay.replay_bag(root / 'flight', make_params(), tmp_path / 'here')
+    for key in ('last_estimate', 'flight_estimate', 'strip_estimates', 'frames_used'):
+        assert beside[key] == here[key]
+    # the adjustment ran on one BLAS thread beside the drawing: its sums in another order
+    refined_beside, refined_here = beside['refined_estimate'], here['refined_estimate']
+    assert refined_beside['corner_distortion_px'] == pytest.approx(
+        refined_here['corner_distortion_px'], rel=1e-6)
+    for name in PLOTS:  # the plots need only the trends: the same bytes
+        assert (tmp_path / 'beside' / f'{name}.png').read_bytes() == \
+            (tmp_path / 'here' / f'{name}.png').read_bytes()
+    assert (tmp_path / 'beside' / 'report.html').exists()
+
+
 def test_interrupted_write_leaves_the_old_file(tmp_path, monkeypatch):
     from radist_ros.offline import replay
 
