@@ -7,11 +7,16 @@ analysis, report, simulator, photos) and :mod:`radist_ros.ros` (the rclpy node a
 :mod:`radist_ros.cli` is the ``radist`` command.
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version('radist_ros')  # from package.xml, through setup.py
-except PackageNotFoundError:  # a source tree that was never installed
-    __version__ = 'unknown'
-
 __all__ = ['__version__', 'bags', 'cli', 'core', 'offline', 'ros']
+
+
+def __getattr__(name: str) -> str:
+    """Look ``__version__`` up on first use: the installed distributions' scan takes 30 ms."""
+    if name != '__version__':
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version('radist_ros')  # from package.xml, through setup.py
+    except PackageNotFoundError:  # a source tree that was never installed
+        return 'unknown'

@@ -9,6 +9,7 @@ import shutil
 import sys
 import tempfile
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 
 import cv2
@@ -33,8 +34,13 @@ from .messages import (
 )
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-ROS1_TYPESTORE = get_typestore(Stores.ROS1_NOETIC)
 STORAGES = ('mcap', 'sqlite3', 'ros1')
+
+
+@cache
+def ros1_typestore():
+    """Return ROS 1 Noetic's typestore, built when a ROS 1 bag is first written (80 ms)."""
+    return get_typestore(Stores.ROS1_NOETIC)
 
 
 class BagError(Exception):
@@ -215,7 +221,7 @@ class BagWriter:
             self._writer.set_custom_data(key, value)
 
     def write(self, topic: str, msgtype: str, stamp_ns: int, msg) -> None:
-        store = ROS1_TYPESTORE if self._ros1 else self._typestore
+        store = ros1_typestore() if self._ros1 else self._typestore
         if topic not in self._connections:
             self._connections[topic] = self._writer.add_connection(topic, msgtype,
                                                                    typestore=store)

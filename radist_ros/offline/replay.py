@@ -54,7 +54,6 @@ from .geotag import photo_names, pixel_size_um
 from .plots import submit_plots
 from .report import write_report
 from .report_data import ReportData
-from .simulate import truth_path
 from .sources import fingerprint, is_url, local_bag, source_name
 
 CSV_COLUMNS = ('stamp_ns', 'strip', 'index_in_strip', 'bx', 'by', 'bz', 'phi_rad', 'omega_rad',
@@ -322,6 +321,8 @@ def _truth_kappa1(bag: Path) -> float | None:
     kappa1 of the lens the flight ends with, from the simulator's ``<bag>.truth.json``
     beside the bag (after its lens change, if it has one), when there is one.
     """
+    from .simulate import truth_path  # here: the simulator (scipy's splines) only for this
+
     path = truth_path(bag)
     if not path.exists():
         return None

@@ -20,7 +20,6 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path, PurePosixPath
 
-from .. import __version__
 from ..core.params import Params
 
 SIDE_TABLES = ('.truth.json', '.photos.json')
@@ -65,6 +64,8 @@ def fingerprint(source: str | Path, params: Params, topics, write_bag: str | Non
 
     Raises FileNotFoundError (an OSError) when the bag is not there.
     """
+    from .. import __version__  # here: the installed version's lookup costs 30 ms at start-up
+
     if is_url(source):
         size, modified = _stat_url(str(source))
     else:
