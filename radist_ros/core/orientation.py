@@ -24,6 +24,8 @@ GROSS_ERROR_SIGMAS = 5.0
 # photogrammetric (x right, y up, looking along -z) <-> OpenCV (x right, y down, along +z)
 PHOTO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
 ESSENTIAL_THRESHOLD_PX = 2.0  # RANSAC bound of the essential-matrix start
+CHEIRALITY_VOTERS = 300  # inliers that choose among the essential matrix's four poses
+SOLVE_TOLERANCE = 1e-14  # converged to rounding: the estimate is a trend of these angles
 
 
 def mad_sigma(values: np.ndarray) -> float:
@@ -132,7 +134,8 @@ def coplanarity_jacobian_px(params: np.ndarray, bx: float, left: np.ndarray, rig
 def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
                                focal_px: float = 1.0, robust_scale_px: float = 1.0,
                                inlier_threshold_px: float = 3.0,
-                               initial: np.ndarray | None = None) -> RelativeOrientation:
+                               initial: np.ndarray | None = None,
+                               tolerance: float = SOLVE_TOLERANCE) -> RelativeOrientation:
     """
     Robust least squares relative orientation on all correspondences.
 
@@ -145,6 +148,7 @@ def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
         ``max(inlier_threshold_px, GROSS_ERROR_SIGMAS * MAD scale)`` are dropped and the
         orientation solved again on the rest (the inliers).
     :param initial: starting (by, bz, phi, omega, kappa); zeros (vertical photography) if None.
+    :param tolerance: the solver's relative tolerances (step, cost and gradient).
     """
     _check_pairs(left, right)
     if left.shape[0] < 6:
@@ -155,8 +159,8 @@ def solve_relative_orientation(left: np.ndarray, right: np.ndarray, bx: float,
         condition = Coplanarity(bx, left[keep], right[keep], focal_px)
         return least_squares(condition.residuals_px, start, jac=condition.jacobian_px,
                              loss='soft_l1', f_scale=robust_scale_px, method='trf',
-                             x_scale=np.full(5, 1e-2), xtol=1e-14, ftol=1e-14, gtol=1e-14,
-                             max_nfev=200)
+                             x_scale=np.full(5, 1e-2), xtol=tolerance, ftol=tolerance,
+                             gtol=tolerance, max_nfev=200)
 
     result = solve(x0, np.ones(left.shape[0], bool))
     # soft-L1 bounds an outlier's pull but does not remove it: one false match hundreds of
@@ -205,8 +209,16 @@ def essential_geometry(left: np.ndarray, right: np.ndarray, focal_px: float
                                            ESSENTIAL_THRESHOLD_PX / focal_px)
     if essential is None or essential.shape != (3, 3):
         return None
-    _, rotation_cv, t_cv, _ = cv2.recoverPose(essential, left_cv, right_cv, np.eye(3),
-                                              mask=mask)
+    # recoverPose keeps the candidate (R, t) of the essential matrix that puts most points in
+    # front of both cameras, triangulating each point four times: 110 ms for 2000 points. A
+    # few hundred inliers cast the same vote (R and t come from the matrix, not the points)
+    inliers = np.flatnonzero(mask.ravel())
+    if inliers.size < 5:
+        return None
+    voters = inliers[np.linspace(0, inliers.size - 1, min(inliers.size, CHEIRALITY_VOTERS))
+                     .astype(int)]
+    _, rotation_cv, t_cv, _ = cv2.recoverPose(essential, left_cv[voters], right_cv[voters],
+                                              np.eye(3))
     # x_right = R_cv x_left + t in OpenCV frames; here R = P R_cv^T P and B = -R P t
     rotation = PHOTO_TO_OPENCV @ rotation_cv.T @ PHOTO_TO_OPENCV
     return rotation, -rotation @ PHOTO_TO_OPENCV @ t_cv.ravel()

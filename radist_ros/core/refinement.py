@@ -12,7 +12,7 @@ which keeps the latency flat.
 import numpy as np
 
 from .conventions import correct_points, rotation_from_phi_omega_kappa
-from .orientation import solve_relative_orientation, triangulate_depths
+from .orientation import SOLVE_TOLERANCE, solve_relative_orientation, triangulate_depths
 from .records import PairData
 
 
@@ -33,13 +33,15 @@ def image_scale_baseline(left: np.ndarray, right: np.ndarray,
 
 
 def orient_pair(pair: PairData, kappa1_applied: float, focal_px: float,
-                robust_scale_px: float, initial: np.ndarray | None = None) -> None:
+                robust_scale_px: float, initial: np.ndarray | None = None,
+                tolerance: float = SOLVE_TOLERANCE) -> None:
     """
     Correct the pair's points with ``kappa1_applied`` and solve its orientation in place.
 
     Correct the pair's points with ``kappa1_applied`` (paper convention) and solve its
     relative orientation in place, from ``initial`` (by, bz, phi, omega, kappa), else from
-    its orientation so far, else from vertical photography.
+    its orientation so far, else from vertical photography, to ``tolerance``
+    (:func:`~radist_ros.core.orientation.solve_relative_orientation`).
 
     The fixed ``bx`` sets the model's scale (the gauge). A new start measures it, the
     image-scale base with the start's rotation taken out (:func:`image_scale_baseline`); a
@@ -56,7 +58,8 @@ def orient_pair(pair: PairData, kappa1_applied: float, focal_px: float,
         rotation = None if initial is None else rotation_from_phi_omega_kappa(*initial[2:])
         bx = image_scale_baseline(left, right, rotation)
     pair.ro = solve_relative_orientation(left, right, bx, focal_px=focal_px,
-                                         robust_scale_px=robust_scale_px, initial=initial)
+                                         robust_scale_px=robust_scale_px, initial=initial,
+                                         tolerance=tolerance)
     pair.kappa1_applied = kappa1_applied
     pair.depth_left, pair.depth_right = triangulate_depths(left, right, pair.ro)
 

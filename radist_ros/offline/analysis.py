@@ -49,6 +49,9 @@ from .report_data import Profile, ReportData, ResidualProfile, StripTrend
 SKIPPED = 'skipped'  # status of a frame neither used nor rejected (overlap, or a lone strip start)
 KEYFRAME = 'keyframe'
 RESIDUAL_BANDS = 8
+# the report's re-orientations are only drawn: solved to 1e-8 (half the iterations) they
+# were within 3e-6 sigma of the 1e-14 solves on the 10-strip lawnmower's 231
+VIEW_TOLERANCE = 1e-8
 
 
 def _radius_residuals(pairs: list[PairData], focal_px: float) -> tuple[np.ndarray, np.ndarray]:
@@ -99,7 +102,7 @@ def chain_corrected(pairs: list[PairData], kappa1_applied: float, focal_px: floa
     oriented: list[PairData] = []
     for pair in pairs:
         copy = replace(pair)
-        orient_pair(copy, kappa1_applied, focal_px, robust_scale_px)
+        orient_pair(copy, kappa1_applied, focal_px, robust_scale_px, tolerance=VIEW_TOLERANCE)
         s = scale_transfer(oriented[-1], copy) if oriented else None
         copy.scale = oriented[-1].scale * (s if s is not None else 1.0) if oriented else 1.0
         oriented.append(copy)
