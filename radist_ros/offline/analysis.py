@@ -121,7 +121,7 @@ class FlightAnalysis:
         self.pose_east_north: list[tuple[float, float]] = []
         self.lens_changes: list[LensChangeRecord] = []
         self._pairs: list[PairData] = []
-        self.model_fits: list[ModelFit] = []  # with compare_models, after combined_estimates
+        self.model_fits: list[ModelFit] = []  # with compare_models, after adjusted
         self.model_chosen = ''
         self.model_seconds = 0.0
 

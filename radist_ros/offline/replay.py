@@ -308,8 +308,6 @@ class _EarlyReport:
         """Write the report with the run's summary: the plots drawn by now, or drawn here."""
         if self.error is not None:
             raise self.error
-        if self.data is None:
-            raise RuntimeError('the report was never started (Replay.finish did not run)')
         plots = {name: future.result() for name, future in self.drawing.items()} or None
         write_report(replace(self.data, summary=summary), out_dir, write_atomic, plots)
 
