@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 from rosbags.convert.converter import default_message, migrate_message
-from rosbags.highlevel import AnyReader
+from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -33,8 +33,21 @@ from .messages import (
     sec_nanosec,
 )
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 STORAGES = ('mcap', 'sqlite3', 'ros1')
+# what rosbags says of a bag that carries no message definitions (rosbag2 before Iron: Humble's
+# sqlite3 recordings), read with Jazzy's then
+NO_DEFINITIONS = 'no type definitions'
+
+
+@cache
+def ros2_typestore():
+    """
+    Return ROS 2 Jazzy's typestore, built when first needed (80 ms of a replay's start-up).
+
+    Messages are written with it; bags are read with the definitions they carry, with it
+    only when they carry none (:func:`open_reader`).
+    """
+    return get_typestore(Stores.ROS2_JAZZY)
 
 
 @cache
@@ -60,7 +73,7 @@ class Topics:
 
 def header_msg(stamp_ns: int, frame_id: str):
     """std_msgs/Header with an int-nanosecond stamp."""
-    t = TYPESTORE.types
+    t = ros2_typestore().types
     sec, nanosec = sec_nanosec(stamp_ns)
     stamp = t['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec)
     return t['std_msgs/msg/Header'](stamp=stamp, frame_id=frame_id)
@@ -94,9 +107,9 @@ def image_msg(stamp_ns: int, gray: np.ndarray, frame_id: str = 'camera_optical',
         raise ValueError(f'encoding {encoding!r} not one of {", ".join(IMAGE_ENCODINGS)}')
     h, w = gray.shape
     rows, bytes_per_px = _pixels(gray, encoding)
-    return TYPESTORE.types[IMAGE_TYPE](header=header_msg(stamp_ns, frame_id), height=h, width=w,
-                                       encoding=encoding, is_bigendian=0, step=w * bytes_per_px,
-                                       data=np.ascontiguousarray(rows).reshape(-1))
+    return ros2_typestore().types[IMAGE_TYPE](
+        header=header_msg(stamp_ns, frame_id), height=h, width=w, encoding=encoding,
+        is_bigendian=0, step=w * bytes_per_px, data=np.ascontiguousarray(rows).reshape(-1))
 
 
 def compressed_msg(stamp_ns: int, gray: np.ndarray, frame_id: str = 'camera_optical',
@@ -113,15 +126,15 @@ def compressed_msg(stamp_ns: int, gray: np.ndarray, frame_id: str = 'camera_opti
 def encoded_image_msg(stamp_ns: int, data: bytes, image_format: str = 'jpeg',
                       frame_id: str = 'camera_optical'):
     """sensor_msgs/CompressedImage around already encoded bytes (e.g. a camera's JPEG file)."""
-    return TYPESTORE.types[COMPRESSED_TYPE](header=header_msg(stamp_ns, frame_id),
-                                            format=image_format,
-                                            data=np.frombuffer(data, np.uint8))
+    return ros2_typestore().types[COMPRESSED_TYPE](header=header_msg(stamp_ns, frame_id),
+                                                   format=image_format,
+                                                   data=np.frombuffer(data, np.uint8))
 
 
 def camera_info_msg(stamp_ns: int, width: int, height: int, K: np.ndarray,
                     D=(0.0, 0.0, 0.0, 0.0, 0.0), frame_id: str = 'camera_optical'):
     """sensor_msgs/CameraInfo, plumb_bob, P = [K | 0]."""
-    t = TYPESTORE.types
+    t = ros2_typestore().types
     P = np.hstack([K, np.zeros((3, 1))])
     roi = t['sensor_msgs/msg/RegionOfInterest'](x_offset=0, y_offset=0, height=0, width=0,
                                                 do_rectify=False)
@@ -141,7 +154,7 @@ def pose_msg(stamp_ns: int, position_m: np.ndarray, map_from_optical: np.ndarray
     it is false (orientation not measured, :func:`~radist_ros.bags.messages.attitude_unknown`),
     else ``attitude_sigma_deg`` squared (rad^2) when given, else zero (not stated).
     """
-    t = TYPESTORE.types
+    t = ros2_typestore().types
     q = quaternion_xyzw_from_matrix(map_from_optical)
     pose = t['geometry_msgs/msg/Pose'](
         position=t['geometry_msgs/msg/Point'](x=float(position_m[0]), y=float(position_m[1]),
@@ -174,7 +187,7 @@ class BagWriter:
     interrupted run never leaves half a bag that blocks the next one.
     """
 
-    def __init__(self, path: str | Path, storage: str = 'mcap', typestore=TYPESTORE):
+    def __init__(self, path: str | Path, storage: str = 'mcap', typestore=None):
         if storage not in STORAGES:
             raise BagError(f'unknown storage {storage!r} ({", ".join(STORAGES)})')
         self.path = Path(path)
@@ -182,7 +195,7 @@ class BagWriter:
             raise BagError(f'{path} exists already')
         self._ros1 = storage == 'ros1'
         self._storage = storage
-        self._typestore = typestore
+        self._typestore = typestore or ros2_typestore()  # the messages' own
         self._partial_dir: Path | None = None
         self._writer = None
         self._connections = {}
@@ -295,8 +308,14 @@ def open_reader(paths: list[Path]) -> AnyReader:
         if not_a_bag(path):
             raise BagError(not_a_bag(path))
     try:
-        reader = AnyReader(paths, default_typestore=TYPESTORE)
-        reader.open()
+        try:
+            reader = AnyReader(paths)
+            reader.open()
+        except AnyReaderError as err:
+            if NO_DEFINITIONS not in str(err):
+                raise
+            reader = AnyReader(paths, default_typestore=ros2_typestore())
+            reader.open()
     except Exception as err:  # rosbags raises many kinds for damaged files
         raise BagError(f'{paths[0]}: cannot open bag: {err}') from err
     return reader

@@ -22,7 +22,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from .io import TYPESTORE, BagError
+from .io import BagError, ros2_typestore
 
 SUFFIXES = ('.mcap', '.db3')
 
@@ -153,7 +153,7 @@ class SalvageReader:
 
     @staticmethod
     def deserialize(raw, msgtype: str):
-        return TYPESTORE.deserialize_cdr(raw, msgtype)
+        return ros2_typestore().deserialize_cdr(raw, msgtype)
 
     def close(self) -> None:
         self._tmp.cleanup()

@@ -36,7 +36,8 @@ def gray_image(seed=0, shape=(48, 64)):
 
 def through_cdr(msg, msgtype):
     """Serialize and deserialize as a bag or a live topic would carry the message."""
-    return bagio.TYPESTORE.deserialize_cdr(bagio.TYPESTORE.serialize_cdr(msg, msgtype), msgtype)
+    store = bagio.ros2_typestore()
+    return store.deserialize_cdr(store.serialize_cdr(msg, msgtype), msgtype)
 
 
 @pytest.mark.parametrize('encoding', messages.IMAGE_ENCODINGS)
@@ -129,7 +130,7 @@ def test_ros1_camera_info_spells_d_and_k_in_capitals():
 def test_every_pose_type_gives_stamp_position_quaternion(pose_type):
     rot = np.diag([1.0, -1.0, -1.0])
     stamped = bagio.pose_msg(7, np.array([1.0, 2.0, 3.0]), rot)
-    t = bagio.TYPESTORE.types
+    t = bagio.ros2_typestore().types
     with_cov = t['geometry_msgs/msg/PoseWithCovariance'](pose=stamped.pose,
                                                          covariance=np.zeros(36))
     zero = t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)

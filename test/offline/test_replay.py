@@ -7,11 +7,12 @@ every encoding is covered by the fast message round trips of ``test/bags/test_me
 
 import csv
 import json
+import sqlite3
 
 import numpy as np
 import pytest
 from conftest import TOL
-from rosbags.highlevel import AnyReader
+from rosbags.highlevel import AnyReader, AnyReaderError
 
 from radist_ros.bags import io as bagio
 from radist_ros.cli import main
@@ -124,6 +125,28 @@ def test_the_model_comparison_is_in_the_summary_and_the_report(tmp_path, small_f
     assert json.loads((plain / 'summary.json').read_text())['model_comparison'] is None
 
 
+def test_a_bag_without_message_definitions_is_read_with_jazzys(tmp_path, small_flight):
+    """
+    Replay a sqlite3 bag that carries no message definitions, as Humble's recorder writes them.
+
+    Read with the bag's own definitions when it has them; without, with ROS 2 Jazzy's.
+    """
+    write_flight_bag(small_flight, tmp_path / 'humble', storage='sqlite3')
+    (db,) = (tmp_path / 'humble').glob('*.db3')
+    with sqlite3.connect(db) as con:
+        assert con.execute('DELETE FROM message_definitions').rowcount >= 3
+    with pytest.raises(AnyReaderError, match=bagio.NO_DEFINITIONS):  # rosbags alone refuses it
+        AnyReader([tmp_path / 'humble']).open()
+    write_flight_bag(small_flight, tmp_path / 'iron', storage='sqlite3')
+    for name in ('humble', 'iron'):
+        assert main(['replay', str(tmp_path / name), '--out', str(tmp_path / f'{name}_out'),
+                     '--quiet']) == 0
+    humble, iron = (json.loads((tmp_path / f'{name}_out' / 'summary.json').read_text())
+                    for name in ('humble', 'iron'))
+    assert humble['frames_used'] == iron['frames_used'] > 0
+    assert humble['kappa1'] == iron['kappa1'] and humble['detected'] is True
+
+
 def test_bad_attitude_is_dropped_with_reason(tmp_path, small_flight):
     spec = FlightSpec(corner_px=8.0, seed=6, attitude_error_deg=3.0, attitude_noise_deg=0.05,
                       width=640, height=480, focal_px=550.0, frames=13)
@@ -149,7 +172,7 @@ def test_replay_body_pose_types_with_the_px4_mount(tmp_path, small_flight, pose_
 
     mount = [0.70710678, -0.70710678, 0.0, 0.0]
     body_from_optical = matrix_from_quaternion_xyzw(mount)
-    t = bagio.TYPESTORE.types
+    t = bagio.ros2_typestore().types
 
     def body_pose(i, stamp, position, rot):
         pose = bagio.pose_msg(stamp, position, rot @ body_from_optical.T)

@@ -116,7 +116,7 @@ MOUNT_XYZW = [0.70710678, -0.70710678, 0.0, 0.0]
 
 def odometry_msg(stamp, position, map_from_optical):
     """nav_msgs/Odometry of base_link, for a camera mounted at BODY_FROM_OPTICAL."""
-    t = bagio.TYPESTORE.types
+    t = bagio.ros2_typestore().types
     pose = bagio.pose_msg(stamp, position, map_from_optical @ BODY_FROM_OPTICAL.T)
     zero = t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)
     return t['nav_msgs/msg/Odometry'](
