@@ -36,7 +36,7 @@ setup(
     python_requires='>=3.11',
     entry_points={
         'console_scripts': [
-            'radist = radist_ros.cli:main',
+            'radist = radist_ros.cli:run',
             'monitor = radist_ros.ros.node:main',
         ],
     },

@@ -3,24 +3,21 @@ The ``radist`` command line: simulate, replay, from-orientation.
 
 Every subcommand is a function returning an exit code; errors a user can fix print one line
 ``radist: error: ...`` and exit 1 (2 for bad arguments), never a traceback.
+
+Imported light: the pipeline, rosbags and OpenCV (0.6 s) come with the parser and the
+subcommands, after a replay's plot worker is started (:func:`main`).
 """
 
 import argparse
+import gc
 import json
 import math
 import sys
+from contextlib import nullcontext
 from datetime import UTC, datetime
 from pathlib import Path
 
-from .bags import io as bagio
-from .bags.messages import COMPRESSED_FORMATS, IMAGE_ENCODINGS
-from .core.conventions import CONVENTIONS
 from .core.params import ParamsError, load_params_file, make_params
-from .offline.engines import ENGINES
-
-CONVENTION_HELP = ('Conventions: kappa1 is the ' + CONVENTIONS['kappa1'] + '. k1_opencv is the '
-                   + CONVENTIONS['k1_opencv'] + '. Corner distortion is '
-                   + CONVENTIONS['corner_distortion_px'] + '.')
 
 
 def _simulate(args) -> int:
@@ -77,7 +74,6 @@ def _load_params(path: str | None):
 def _replay(args) -> int:
     from .offline.engines import EngineError
     from .offline.fleet import camera_group
-    from .offline.plots import plot_workers
     from .offline.replay import replay_bag, replay_many
     from .offline.sources import is_url
 
@@ -93,9 +89,8 @@ def _replay(args) -> int:
     if len(bags) == 1 and args.jobs == 1 and args.engine == 'local' and not is_url(bags[0]):
         out = Path(args.out) if args.out else Path('out') / bags[0].name.removesuffix('.bag')
         write_bag = Path(args.write_bag) if args.write_bag else None
-        with plot_workers() as workers:  # importing matplotlib while the bag is read
-            summary = replay_bag(bags[0], params, out, *topics, write_bag=write_bag,
-                                 quiet=args.quiet, plot_workers=workers)
+        summary = replay_bag(bags[0], params, out, *topics, write_bag=write_bag,
+                             quiet=args.quiet, plot_workers=args.plot_workers)
         _print_summary(summary, out)
         return 0
     out_root = Path(args.out) if args.out else Path('out')
@@ -108,11 +103,10 @@ def _replay(args) -> int:
             print(f'{entry["bag"]}: {state} ({took}) -> {entry["out"]}')
 
     try:
-        with plot_workers() as workers:  # the fleet plot's, importing matplotlib meanwhile
-            entries = replay_many(bags, params, out_root, args.jobs, topics, args.write_bag,
-                                  done, engine=args.engine, address=args.address,
-                                  force=args.force, camera_key=args.camera_key,
-                                  plot_workers=workers)
+        entries = replay_many(bags, params, out_root, args.jobs, topics, args.write_bag,
+                              done, engine=args.engine, address=args.address,
+                              force=args.force, camera_key=args.camera_key,
+                              plot_workers=args.plot_workers)  # the fleet plot's
     except EngineError as err:
         raise UserError(str(err)) from None
     failed = [e for e in entries if not e['ok']]
@@ -122,6 +116,7 @@ def _replay(args) -> int:
 
 
 def _inspect(args) -> int:
+    from .bags import io as bagio
     from .offline.replay import open_any
 
     reader, salvage_note = open_any(Path(args.bag))
@@ -334,6 +329,14 @@ def _topic_options(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .bags.io import STORAGES
+    from .bags.messages import COMPRESSED_FORMATS, IMAGE_ENCODINGS
+    from .core.conventions import CONVENTIONS
+    from .offline.engines import ENGINES
+
+    CONVENTION_HELP = ('Conventions: kappa1 is the ' + CONVENTIONS['kappa1'] + '. k1_opencv is '
+                       'the ' + CONVENTIONS['k1_opencv'] + '. Corner distortion is '
+                       + CONVENTIONS['corner_distortion_px'] + '.')
     description = "Monitor a UAV camera's radial lens distortion from its image strips. "
     parser = _Parser(prog='radist', description=description + CONVENTION_HELP)
     sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
@@ -412,7 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
                      'unless a zone is given; default 2023-11-14T22:13:20Z): flights of a fleet')
     sim.add_argument('--camera-frame', default='camera_optical', help='frame id of the images and '
                      'the CameraInfo (default camera_optical): the camera of a fleet')
-    sim.add_argument('--storage', choices=bagio.STORAGES, default='mcap', help='rosbag2 mcap or '
+    sim.add_argument('--storage', choices=STORAGES, default='mcap', help='rosbag2 mcap or '
                      'sqlite3 folder, or a ROS 1 .bag file (default mcap)')
     sim.add_argument('--encoding', choices=IMAGE_ENCODINGS + COMPRESSED_FORMATS,
                      help='Image encoding on /camera/image_raw, or jpeg/png as CompressedImage '
@@ -423,11 +426,11 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser('replay', help='run bags through the monitor, write summary and report',
                          description='Replay bags (ROS 1 .bag, ROS 2 sqlite3 or mcap) through the '
                          'monitor pipeline. Per bag: summary.json, estimates.csv (one row per '
-                         'keyframe pair), report.html with PNG plots, optionally a results bag. '
+                         'keyframe pair), report.html with SVG plots, optionally a results bag. '
                          'Topics are found automatically when unambiguous. Several bags run in '
                          'parallel processes (--jobs) or on a Dask cluster (--engine dask), '
                          'one folder each under --out, with OUT/index.json and the fleet '
-                         'summary (OUT/index.html, fleet.csv, fleet.png: each camera\'s '
+                         'summary (OUT/index.html, fleet.csv, fleet.svg: each camera\'s '
                          'distortion across flights). A bag given as a URL (s3://..., any '
                          'fsspec URL) is copied by its worker. A bag whose folder already holds '
                          'its summary of the same input and parameters is skipped (resume) '
@@ -501,7 +504,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help='ground altitude in the GPS altitude '
                      'reference, m (default: first photo altitude minus its DJI '
                      'RelativeAltitude)')
-    imp.add_argument('--storage', choices=bagio.STORAGES, default='mcap')
+    imp.add_argument('--storage', choices=STORAGES, default='mcap')
     imp.set_defaults(func=_import_images)
 
     mon = sub.add_parser('monitor', help='run the live monitor node (rclpy)',
@@ -533,22 +536,45 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``radist``."""
-    from .offline.table import TableError
+    """
+    Run ``radist`` with ``argv`` (default: the command line's); return its exit code.
+
+    A replay draws its report's plots in a worker process (:func:`~radist_ros.offline.plots.
+    plot_workers`): started here, before the parser brings in the pipeline, so that the
+    worker's imports (matplotlib's 0.4 s) run beside this process's.
+    """
+    from .offline.plots import plot_workers
 
     argv = list(sys.argv[1:] if argv is None else argv)
     ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
-    args = build_parser().parse_args(argv[:len(argv) - len(ros_args)])
-    args.ros_args = ros_args
-    try:
-        return args.func(args)
-    except (UserError, bagio.BagError, ParamsError, TableError, OSError) as err:
-        print(f'radist: error: {err}', file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print('radist: interrupted', file=sys.stderr)
-        return 130
+    with plot_workers() if argv[:1] == ['replay'] else nullcontext() as workers:
+        from .bags.io import BagError
+        from .offline.table import TableError
+
+        args = build_parser().parse_args(argv[:len(argv) - len(ros_args)])
+        args.ros_args, args.plot_workers = ros_args, workers
+        try:
+            return args.func(args)
+        except (UserError, BagError, ParamsError, TableError, OSError) as err:
+            print(f'radist: error: {err}', file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print('radist: interrupted', file=sys.stderr)
+            return 130
+
+
+def run() -> None:
+    """
+    Run ``radist`` as a program (the console script, ``python -m radist_ros``) and exit.
+
+    Every object lives until the process ends, so the interpreter's last garbage collection
+    at exit only walks them (0.06 s after a replay): frozen, they are skipped. ``main`` itself
+    leaves the collector alone (tests call it in one long process).
+    """
+    code = main()
+    gc.freeze()
+    sys.exit(code)
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    run()

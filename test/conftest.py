@@ -7,6 +7,7 @@ hooks. Tests under ``test/ros/`` are marked ``ros``, the end-to-end ones ``slow`
 runs the rest.
 """
 
+import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +81,14 @@ def random_ground(rng, n, bx):
     xy = rng.uniform([-0.5 + bx, -0.45], [0.5, 0.45], (n, 2))
     z = -1.0 + rng.uniform(-0.05, 0.05, (n, 1))
     return np.hstack([xy * -z, z])
+
+
+def svg_texts(svg: bytes) -> list[str]:
+    """Return the text of an SVG's text elements; fails unless it parses as an SVG."""
+    namespace = '{http://www.w3.org/2000/svg}'
+    root = ElementTree.fromstring(svg)
+    assert root.tag == f'{namespace}svg'
+    return [''.join(t.itertext()) for t in root.iter(f'{namespace}text')]
 
 
 @pytest.fixture(scope='session')

@@ -12,7 +12,7 @@ __all__ = [
     'fleet',     # each camera's distortion across the flights of a multi-bag replay
     'analysis',  # post-flight: every pair kept, strips and flight estimated, report data
     'report_data',  # what the report draws: plain data, light to send to a plot worker
-    'plots',     # the report's matplotlib PNGs, here or in worker processes
+    'plots',     # the report's matplotlib SVGs, here or in worker processes
     'report',    # renders the report: one self-contained HTML
     'simulate',  # a rendered strip with known distortion, written as a bag with its truth
     'geotag',    # geotagged photos (EXIF, XMP) to intrinsics, ENU poses and a bag

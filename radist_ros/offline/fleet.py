@@ -10,7 +10,7 @@ by each flight's stated standard deviation, gives the drift in px per day with i
 deviation (scaled by the Birge ratio sqrt(chi2 / dof) when the flights scatter more than
 their sigmas say; at least three successful flights).
 
-Outputs in the replay's folder: ``fleet.csv`` (a row per bag), ``fleet.png`` (corner
+Outputs in the replay's folder: ``fleet.csv`` (a row per bag), ``fleet.svg`` (corner
 distortion per camera against time) and ``index.html`` (the bags, the drift per camera, the
 plot, links to each bag's report).
 """
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.conventions import CONVENTIONS
-from .plots import png_bytes
+from .plots import svg_bytes
 
 FLEET_COLUMNS = ('camera', 'start_utc', 'bag', 'ok', 'detected', 'corner_distortion_px',
                  'corner_distortion_std_px', 'kappa1', 'kappa1_std', 'error')
@@ -154,7 +154,7 @@ def fleet_plot(rows: list[dict], drifts: dict[str, dict]) -> bytes:
     ax.tick_params(axis='x', labelrotation=25)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small')
-    return png_bytes(fig)
+    return svg_bytes(fig)
 
 
 def _num(value, digits: int = 2) -> str:
@@ -188,7 +188,7 @@ standard deviation; flight start: the bag's first message (UTC).</p>
 <h2>Drift per camera</h2>
 <table><tr><th>camera</th><th>flights</th><th>span (days)</th>
 <th>drift (px/day)</th></tr>{cameras}</table>
-<h2>Across flights</h2><img src="fleet.png" alt="fleet">
+<h2>Across flights</h2><img src="fleet.svg" alt="fleet">
 <h2>Bags</h2>
 <table><tr><th>camera</th><th>start (UTC)</th><th>bag</th><th>ok</th><th>corner (px)</th>
 <th>detected</th><th>error</th><th></th></tr>{bags}</table>
@@ -200,7 +200,7 @@ standard deviation; flight start: the bag's first message (UTC).</p>
 def write_fleet(out_root: Path, entries: list[dict], group: Callable[[dict], str],
                 write, plot_workers: Executor | None = None) -> None:
     """
-    Write ``fleet.csv``, ``fleet.png`` and ``index.html`` into ``out_root``.
+    Write ``fleet.csv``, ``fleet.svg`` and ``index.html`` into ``out_root``.
 
     Write them with ``write(path, data)``; the plot drawn by ``plot_workers`` when given
     (:func:`~radist_ros.offline.plots.plot_workers`, matplotlib imported while the bags ran).
@@ -208,6 +208,6 @@ def write_fleet(out_root: Path, entries: list[dict], group: Callable[[dict], str
     rows = fleet_rows(entries, group)
     drifts = drift(rows)
     write(out_root / 'fleet.csv', fleet_csv(rows))
-    write(out_root / 'fleet.png', fleet_plot(rows, drifts) if plot_workers is None else
+    write(out_root / 'fleet.svg', fleet_plot(rows, drifts) if plot_workers is None else
           plot_workers.submit(fleet_plot, rows, drifts).result())
     write(out_root / 'index.html', index_html(rows, drifts, out_root).encode())

@@ -1,19 +1,23 @@
 """
-The flight report's plots: PNG bytes of each, drawn from a ReportData with matplotlib (Agg).
+The flight report's plots: SVG bytes of each, drawn from a ReportData with matplotlib.
 
 Every axis names its unit and convention; kappa1 is the paper's (correction model, normalized,
 positive = barrel) and the radial profile is ``r_ideal - r_dist`` in pixels, signed the same
 way. :mod:`radist_ros.offline.report` puts them in the HTML.
 
 Drawing is much of a short replay's time: importing matplotlib costs 0.3-0.7 s and each plot
-0.07-0.2 s. The plots need only the trends, not the flight's adjustment, so a replay of one bag
-starts :func:`plot_workers` before it reads the bag (matplotlib is imported while the pipeline
-runs) and hands them the plots before the adjustment, which then runs beside the drawing. A
-replay of many bags draws in each bag's own worker process, whose cores are busy with the
-other bags anyway.
+0.05-0.1 s. The plots need only the trends, not the flight's adjustment, so ``radist replay``
+starts :func:`plot_workers` before it imports the pipeline (matplotlib is imported while this
+process starts and reads the bag) and a replay of one bag hands them the plots before the
+adjustment, which then runs beside the drawing. A replay of many bags draws in each bag's own
+worker process, whose cores are busy with the other bags anyway, and only the fleet plot in
+the plot worker.
 """
 
+import atexit
 import io
+import os
+import sys
 from collections.abc import Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from contextlib import contextmanager
@@ -27,9 +31,11 @@ MAP_NAMES_MAX = 40  # frames named on the map; beyond, every n-th keyframe
 # axes margins (figure fractions), fixed: a layout engine (tight or constrained) draws every
 # figure twice, and the report's five plots took 1 s of a 10-frame replay's 2.7 s
 MARGINS = {'left': 0.12, 'right': 0.89, 'bottom': 0.13, 'top': 0.91}
-# zlib level of the PNGs: level 1 writes them in a fifth of the default's time (6: 20 ms a
-# plot, a sixth of the drawing), a few kB larger; PNG is lossless at every level
-PNG_COMPRESS_LEVEL = 1
+# SVG with its text as text (the browser draws the glyphs; sans-serif where DejaVu Sans is
+# missing) and ids from a fixed salt (the same data, the same bytes): the six plots of a
+# 10-frame replay in 0.42 s against 0.67 s as 110 dpi PNGs rasterized by Agg, and a third of
+# their size (20 against 50 kB each), sharp at any zoom
+SVG_SETTINGS = {'svg.fonttype': 'none', 'svg.hashsalt': 'radist'}
 PLOT_WORKERS = 1  # drawing beside the adjustment: the two cores of a companion or a laptop
 
 
@@ -42,21 +48,24 @@ def _figure(height_in: float = 4.2):
     return fig, fig.add_subplot()
 
 
-def png_bytes(fig) -> bytes:
-    """Render a figure as PNG bytes (110 dpi, fast zlib level)."""
+def svg_bytes(fig) -> bytes:
+    """Render a figure as SVG bytes (:data:`SVG_SETTINGS`, no date: reproducible)."""
+    from matplotlib import rc_context
+
     buf = io.BytesIO()
-    fig.savefig(buf, format='png', dpi=110, pil_kwargs={'compress_level': PNG_COMPRESS_LEVEL})
+    with rc_context(SVG_SETTINGS):
+        fig.savefig(buf, format='svg', metadata={'Date': None})
     return buf.getvalue()
 
 
 def _finish(fig, ax, xlabel: str, ylabel: str, title: str, zero_line: bool = True) -> bytes:
-    """Label the axes, draw y = 0 when asked, and return the figure as PNG bytes."""
+    """Label the axes, draw y = 0 when asked, and return the figure as SVG bytes."""
     if zero_line:
         ax.axhline(0.0, color='grey', linewidth=0.6)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    return png_bytes(fig)
+    ax.set_title(title, y=1.0)  # placed, not fitted above the axes: a tenth of the drawing
+    return svg_bytes(fig)
 
 
 def _empty(fig, ax, text: str) -> None:
@@ -223,26 +232,46 @@ PLOTS = {
     'radial_profile': _profile_plot,
     'residual_radius': _residual_plot,
     'keyframe_map': _map_plot,
-}  # the PNG file names and the figure ids, in the report's order
+}  # the SVG file names and the figure ids, in the report's order
 
 
 def render_plot(name: str, data: ReportData) -> bytes:
-    """Draw the plot ``name`` of :data:`PLOTS`: PNG bytes."""
+    """Draw the plot ``name`` of :data:`PLOTS`: SVG bytes."""
     return PLOTS[name](data)
 
 
 def render_plots(data: ReportData) -> dict[str, bytes]:
-    """PNG bytes of every plot, by name, drawn here."""
+    """SVG bytes of every plot, by name, drawn here."""
     return {name: draw(data) for name, draw in PLOTS.items()}
 
 
 def submit_plots(data: ReportData, workers: Executor) -> dict[str, Future]:
-    """Hand every plot to ``workers`` (:func:`plot_workers`): futures of the PNG bytes, by name."""
+    """Hand every plot to ``workers`` (:func:`plot_workers`): futures of the SVG bytes, by name."""
     return {name: workers.submit(render_plot, name, data) for name in PLOTS}
 
 
-def _import_matplotlib() -> None:
-    import matplotlib.figure  # noqa: F401  (the slow part of a plot worker's start)
+def _start_plot_worker() -> None:
+    """
+    Ready a plot worker while the replay reads its bag; make its exit fast.
+
+    It imports matplotlib (0.4 s, the slow part of its start) and draws a small plot (the SVG
+    backend's import, the font and text caches: the first of a report's plots took 0.03 to
+    0.3 s longer than the same plot drawn again). Its interpreter then took 0.1 s to tear its
+    modules down after its last plot, time the replay spends waiting for it at exit: its exit
+    skips that (:func:`_exit_now`).
+    """
+    fig, ax = _figure()
+    ax.plot([0.0, 1.0], [0.0, 1.0], 'o-', label='line')
+    ax.legend(fontsize=7)
+    _finish(fig, ax, 'x', 'y', 'warm-up')
+    atexit.register(_exit_now)
+
+
+def _exit_now() -> None:
+    """Flush this process's output and leave at once (a plot worker: nothing else to keep)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _started() -> None:
@@ -260,7 +289,7 @@ def plot_workers(processes: int = PLOT_WORKERS) -> Iterator[Executor]:
     failed report, the summary kept.
     """
     pool = ProcessPoolExecutor(processes, mp_context=get_context('spawn'),
-                               initializer=_import_matplotlib)
+                               initializer=_start_plot_worker)
     try:
         for _ in range(processes):  # the pool spawns a worker per task no idle one can take
             pool.submit(_started)

@@ -5,7 +5,7 @@ The bag adapter: it reads messages in time order, converts them
 (:mod:`radist_ros.bags.messages`) and feeds one :class:`~radist_ros.core.pipeline.Pipeline`,
 exactly as the live node does; a :class:`~radist_ros.offline.analysis.FlightAnalysis` keeps
 what the outputs need. Per bag it writes ``summary.json``, ``estimates.csv``, ``report.html``
-with its PNG plots and optionally a results bag; a bag damaged part-way still gets all of them
+with its SVG plots and optionally a results bag; a bag damaged part-way still gets all of them
 for everything before the damage, the summary marked ``partial``. Several bags run in parallel
 processes, each into its own folder, with an ``index.json`` saying which succeeded and why the
 others failed.
@@ -366,7 +366,7 @@ def replay_bag(bag: Path, params: Params, out_dir: Path, image_topic: str | None
     """
     Run a bag through the pipeline.
 
-    Write ``out_dir/summary.json``, ``estimates.csv``, ``report.html`` with its PNGs (unless
+    Write ``out_dir/summary.json``, ``estimates.csv``, ``report.html`` with its SVGs (unless
     ``report`` is false) and, with ``write_bag``, a results bag. Returns the summary; ``source``
     (the input's :func:`~radist_ros.offline.sources.fingerprint`) is kept in it as ``input``, and a
     bag without an estimate says why in ``failure``. The report's plots are drawn by

@@ -1,5 +1,5 @@
 """
-The flight report: one self-contained ``report.html`` (plots embedded) and the plots' PNGs.
+The flight report: one self-contained ``report.html`` (plots embedded) and the plots' SVGs.
 
 Rendering only: :mod:`radist_ros.offline.analysis` assembles the
 :class:`~radist_ros.offline.report_data.ReportData` from what the pipeline produced and
@@ -188,10 +188,10 @@ def report_html(data: ReportData, plots: dict[str, bytes]) -> str:
     conventions = ''.join(f'<li><b>{html.escape(k)}</b>: {html.escape(v)}</li>'
                           for k, v in data.summary.get('conventions', {}).items())
     figures = ''.join(
-        f'<figure><img id="{name}" alt="{name}" src="data:image/png;base64,'
-        f'{base64.b64encode(png).decode()}"><figcaption>{html.escape(CAPTIONS.get(name, ""))}'
-        f' <small>({name}.png)</small></figcaption></figure>'
-        for name, png in plots.items())
+        f'<figure><img id="{name}" alt="{name}" src="data:image/svg+xml;base64,'
+        f'{base64.b64encode(svg).decode()}"><figcaption>{html.escape(CAPTIONS.get(name, ""))}'
+        f' <small>({name}.svg)</small></figcaption></figure>'
+        for name, svg in plots.items())
     partial = ('<p class="warn">Partial result: ' + html.escape(data.summary.get('error', ''))
                + '</p>') if data.summary.get('partial') else ''
     return f'''<!DOCTYPE html>
@@ -228,14 +228,14 @@ window.addEventListener('load', function () {{
 def write_report(data: ReportData, out_dir: Path, write,
                  plots: dict[str, bytes] | None = None) -> Path:
     """
-    Write the PNGs and ``report.html`` into ``out_dir`` with ``write(path, bytes)``.
+    Write the SVGs and ``report.html`` into ``out_dir`` with ``write(path, bytes)``.
 
-    ``plots`` are the PNGs drawn already (:func:`~radist_ros.offline.plots.submit_plots`); without
+    ``plots`` are the SVGs drawn already (:func:`~radist_ros.offline.plots.submit_plots`); without
     them they are drawn here.
     """
     plots = render_plots(data) if plots is None else plots
-    for name, png in plots.items():
-        write(out_dir / f'{name}.png', png)
+    for name, svg in plots.items():
+        write(out_dir / f'{name}.svg', svg)
     path = out_dir / 'report.html'
     write(path, report_html(data, plots).encode())
     return path

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import dask
 import pytest
-from conftest import TOL
+from conftest import TOL, svg_texts
 from dask.distributed import Client, LocalCluster
 
 from radist_ros.cli import main
@@ -132,7 +132,7 @@ def test_the_fleet_summary_shows_the_drifting_lens(local_entries, tmp_path):
     assert [r.split(',')[0] for r in rows[1:]] == ['camA'] * 3 + ['camB'] * 3
     page = (out / 'index.html').read_text()
     assert page.count('/report.html">report</a>') == len(FLIGHTS)
-    assert (out / 'fleet.png').read_bytes().startswith(b'\x89PNG')
+    assert 'Distortion per camera across flights' in svg_texts((out / 'fleet.svg').read_bytes())
     by_folder = fleet_rows(local_entries, camera_group('folder'))
     assert {r['camera'] for r in by_folder} == {'camA', 'camB'}  # the bags lie per camera
     by_day = fleet_rows(local_entries, camera_group(r'regex:may(\d)'))

@@ -1,11 +1,17 @@
 """The report's plots (``radist_ros/offline/plots.py``): drawn here or by a worker process."""
 
 import numpy as np
+from conftest import svg_texts
 
 from radist_ros.offline.plots import PLOTS, plot_workers, render_plots, submit_plots
 from radist_ros.offline.report_data import Profile, ReportData, ResidualProfile, StripTrend
 
-PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
+TITLES = {'phi_trend': 'Relative angle (phi)_n along the strip (Duan Fig. 8)',
+          'bz_trend': 'Relative height (b_z)_n along the strip (Duan Fig. 9)',
+          'kappa1_over_flight': 'kappa1 over the flight',
+          'radial_profile': 'radial distortion profile',
+          'residual_radius': 'tie-point residual against radius',
+          'keyframe_map': 'image centres: keyframes and why other frames were not used'}
 
 
 def _data() -> ReportData:
@@ -30,12 +36,14 @@ def _data() -> ReportData:
                                   np.full(8, 0.2), np.full(8, 100)))
 
 
-def test_a_plot_worker_draws_the_same_pngs_as_this_process():
+def test_a_plot_worker_draws_the_same_svgs_as_this_process():
     data = _data()
     here = render_plots(data)
-    assert list(here) == list(PLOTS)
-    assert all(png.startswith(PNG_SIGNATURE) and len(png) > 10_000 for png in here.values())
+    assert list(here) == list(PLOTS) == list(TITLES)
+    for name, svg in here.items():  # text as text: the titles and labels searchable
+        texts = svg_texts(svg)
+        assert TITLES[name] in texts and len(texts) > 10, name
     with plot_workers(1) as workers:
         drawing = submit_plots(data, workers)
         there = {name: future.result(timeout=120) for name, future in drawing.items()}
-    assert there == here  # Agg and zlib are deterministic: the same bytes, plot by plot
+    assert there == here  # no date, ids from a fixed salt: the same bytes, plot by plot

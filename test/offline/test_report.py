@@ -14,7 +14,7 @@ from html import escape as html_escape
 
 import numpy as np
 import pytest
-from conftest import SMALL, TOL
+from conftest import SMALL, TOL, svg_texts
 from rosbags.highlevel import AnyReader
 
 from radist_ros.bags import io as bagio
@@ -64,8 +64,7 @@ def test_report_renders_in_headless_chromium(replayed, tmp_path):
                  'residual_radius', 'keyframe_map'):
         width, height = status.split(f'{name} ')[1].split(',')[0].split('x')
         assert int(width) > 400 and int(height) > 300
-        png = (root / 'out' / f'{name}.png').read_bytes()
-        assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 10_000
+        assert len(svg_texts((root / 'out' / f'{name}.svg').read_bytes())) > 10
     shot = tmp_path / 'report.png'
     _chromium('--window-size=1300,2400', f'--screenshot={shot}', report.as_uri(), cwd=tmp_path)
     import cv2
@@ -234,8 +233,8 @@ def test_plots_drawn_by_a_worker_beside_the_adjustment_change_no_number(replayed
     assert refined_beside['corner_distortion_px'] == pytest.approx(
         refined_here['corner_distortion_px'], rel=1e-6)
     for name in PLOTS:  # the plots need only the trends: the same bytes
-        assert (tmp_path / 'beside' / f'{name}.png').read_bytes() == \
-            (tmp_path / 'here' / f'{name}.png').read_bytes()
+        assert (tmp_path / 'beside' / f'{name}.svg').read_bytes() == \
+            (tmp_path / 'here' / f'{name}.svg').read_bytes()
     assert (tmp_path / 'beside' / 'report.html').exists()
 
 
@@ -296,7 +295,7 @@ def test_lawnmower_turn_rejected_strips_combined(tmp_path, monkeypatch):
     east = np.asarray(data.frames_east_m)
     true_east = flight.position(flight.image_times_s)[:, 0]
     assert east[banked] == pytest.approx(true_east[banked], abs=TOL['map_m'])
-    assert (tmp_path / 'out' / 'keyframe_map.png').exists()
+    assert (tmp_path / 'out' / 'keyframe_map.svg').exists()
 
 
 def test_the_report_opens_with_the_verdict(replayed):
