@@ -10,12 +10,16 @@ The bag is a 10-strip lawnmower (25 images per strip, 301 images in all with the
 1280x960 mono8 at 85 % forward overlap, in mcap. Each run is the real command line in a
 subprocess (``python -m radist_ros replay ... --quiet``), timed from start to exit, so it
 includes reading, decoding, the pipeline, the per-strip and flight estimates and the report.
+The runs keep Python's default bytecode cache (``__pycache__``), as a user's ``radist`` does:
+without ``PYTHONDONTWRITEBYTECODE``, which this machine's shells set (it made every run compile
+radist_ros again: 0.1-0.15 s of a short replay).
 
     python scripts/bench_throughput.py
 
 Writes the throughput section of docs/benchmarks.md.
 """
 
+import os
 import shutil
 import subprocess
 import sys
@@ -35,6 +39,7 @@ SHORT = FlightSpec(corner_px=15.0, seed=3, frames=10)
 STRIP = FlightSpec(corner_px=15.0, frames=25)  # the fleet rows: one strip per bag
 FLEET_BAGS = 8
 REPEATS = 3  # the short runs: the fastest of three (start-up is mostly disk cache)
+ENV = {k: v for k, v in os.environ.items() if k != 'PYTHONDONTWRITEBYTECODE'}
 
 
 def replay(bags: list[Path], out: Path, jobs: int, engine: str = 'local') -> float:
@@ -42,14 +47,14 @@ def replay(bags: list[Path], out: Path, jobs: int, engine: str = 'local') -> flo
     started = time.perf_counter()
     subprocess.run([sys.executable, '-m', 'radist_ros', 'replay', *map(str, bags),
                     '--jobs', str(jobs), '--engine', engine, '--out', str(out), '--quiet'],
-                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV)
     return time.perf_counter() - started
 
 
 def start_up() -> float:
     """Wall time (s) of a Python that imports the replay module and exits."""
     started = time.perf_counter()
-    subprocess.run([sys.executable, '-c', 'import radist_ros.offline.replay'], check=True)
+    subprocess.run([sys.executable, '-c', 'import radist_ros.offline.replay'], check=True, env=ENV)
     return time.perf_counter() - started
 
 
@@ -95,7 +100,9 @@ def main():
         f'{frames} images 1280x960 mono8 ({size_mb:.0f} MB mcap), 85 % forward overlap (the '
         'monitor keeps about every other image); `radist replay` as a subprocess, wall time '
         'including start-up, the per-strip and whole-flight estimates and the report. OpenCV '
-        'threads left at their default. The short runs are the fastest of three. '
+        'threads left at their default, Python\'s bytecode cache kept (as for a user; this '
+        'machine\'s shells set PYTHONDONTWRITEBYTECODE=1). The short runs are the fastest of '
+        'three. '
         f'The strips: {FLEET_BAGS} bags of one {STRIP.frames}-image strip each. The Dask engine '
         'starts a local cluster of --jobs single-threaded worker processes; its wall time '
         f'against the local pool: {overheads[0]:+.0f} % (2 bags), {overheads[1]:+.0f} % '
